@@ -1,0 +1,31 @@
+"""formation-env: multi-robot formation navigation with dynamical virtual structures.
+
+`parallel_env()` gives the PettingZoo ParallelEnv, `env()` its AEC view, `raw_env` the class.
+"""
+
+from __future__ import annotations
+
+from pettingzoo.utils.conversions import parallel_to_aec
+
+from .env import ENV_NAME, FormationParallelEnv
+from .scenarios import Scenario, get_scenario, load_scenario, register_scenario, scenario_names
+
+__version__ = "0.1.0"
+
+raw_env = FormationParallelEnv
+
+
+def parallel_env(scenario="paper_diamond", render_mode=None, max_cycles=None, **overrides):
+    """The PettingZoo ParallelEnv for `scenario` (name, TOML path or Scenario) with overrides."""
+    return FormationParallelEnv(scenario=scenario, render_mode=render_mode, max_cycles=max_cycles, **overrides)
+
+
+def env(scenario="paper_diamond", render_mode=None, max_cycles=None, **overrides):
+    """The AEC view of `parallel_env` (pettingzoo's parallel_to_aec)."""
+    return parallel_to_aec(parallel_env(scenario, render_mode, max_cycles, **overrides))
+
+
+__all__ = [
+    "ENV_NAME", "FormationParallelEnv", "Scenario", "env", "get_scenario", "load_scenario", "parallel_env",
+    "raw_env", "register_scenario", "scenario_names", "__version__",
+]

@@ -1,0 +1,210 @@
+"""The PettingZoo parallel environment: one world of the batched `Simulation`."""
+
+from __future__ import annotations
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+
+from .observations import state_size, state_vector
+from .scenarios import get_scenario
+from .simulation import Simulation
+
+ENV_NAME = "formation_v0"
+
+
+class FormationParallelEnv(ParallelEnv):
+    """N unicycle robots reach and keep a formation that moves as a dynamical virtual structure.
+
+    A main target follows its trajectory; node i of the structure sits at (D_i, Phi_i) from it.
+    Each robot is assigned a node (the paper's Algorithm 1 by default) and must reach it while
+    avoiding circular obstacles and the other robots. Robots may join or leave mid-episode and the
+    formation may change shape. Units are SI (m, s, rad); angles lie in (-pi, pi].
+
+    ## Agents
+    `possible_agents` = robot_0 .. robot_{N-1}, every robot the scenario can ever have; `agents`
+    holds those present now. A joining robot appears in `agents` on the step its join time is
+    reached (if its spawn point is free); a robot that leaves is `terminations[a] = True` on that
+    step and never comes back.
+
+    ## Action space
+    `Box(-1, 1, (2,), float32)` per agent: a[0] -> linear speed v in [0, v_max] (or
+    [-v_max, v_max] with `allow_reverse`), a[1] -> turn rate omega in [-omega_max, omega_max].
+    Actions outside [-1, 1], of the wrong shape, non-numeric, NaN or inf raise ValueError.
+
+    ## Observation space
+    `Box(-inf, inf, (obs_dim,), float32)` per agent, in the robot's own frame; the field table is
+    `env.observation_layout.fields()` and docs/observations.md. Own speed, turn rate, radius and
+    episode progress; assigned node (index, position, relative heading, velocity); the
+    `observed_obstacles` nearest obstacles and `observed_robots` nearest robots (mask, position,
+    radius, velocity), padded with zeros.
+
+    ## Rewards
+    Per robot: minus the distance to its node, minus penalties for contact events and ongoing
+    contacts (weights in `scenario.reward`, see docs/rewards.md).
+
+    ## Episode end
+    Truncation of every agent after `max_cycles` steps (default duration / dt); termination of a
+    robot when it leaves.
+
+    ## Infos (per agent)
+    "t" (s), "node" (int, -1 none), "distance_error" (m), "collisions" = {"robot", "obstacle",
+    "wall"} contact events that started this step, "pose" (x, y, theta).
+
+    ## Arguments
+    `scenario`: a bundled name (`formation_env.scenario_names()`), a TOML path or a Scenario;
+    `render_mode`: None, "human" or "rgb_array"; `max_cycles`; any top-level scenario field as a
+    keyword override (unknown ones raise, listing the valid ones).
+    """
+
+    metadata = {"name": ENV_NAME, "render_modes": ["human", "rgb_array"], "render_fps": 20, "is_parallelizable": True}
+
+    def __init__(self, scenario="paper_diamond", render_mode=None, max_cycles=None, **overrides):
+        if max_cycles is not None:
+            overrides["max_cycles"] = max_cycles
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
+        self.scenario = get_scenario(scenario, **overrides)
+        self.render_mode = render_mode
+        self.sim = Simulation(self.scenario, num_worlds=1)
+        self.observation_layout = self.sim.layout
+        n = self.scenario.dims()[0]
+        self.possible_agents = [f"robot_{i}" for i in range(n)]
+        self._slot = {a: i for i, a in enumerate(self.possible_agents)}
+        self._obs_space = spaces.Box(-np.inf, np.inf, (self.observation_layout.size,), np.float32)
+        self._act_spaces = {a: spaces.Box(-1.0, 1.0, (2,), np.float32) for a in self.possible_agents}
+        self.state_space = spaces.Box(-np.inf, np.inf, (state_size(self.scenario.dims()),), np.float32)
+        self.agents = []
+        self._rng = np.random.default_rng()
+        self._renderer = None
+
+    @property
+    def dt(self):
+        """Control period (s)."""
+        return self.sim.dt
+
+    @property
+    def max_cycles(self):
+        """Steps until truncation."""
+        return self.sim.max_cycles
+
+    def observation_space(self, agent):
+        """Box of one robot's observation (the same object every call)."""
+        self._check_agent(agent, self.possible_agents)
+        return self._obs_space
+
+    def action_space(self, agent):
+        """Box(-1, 1, (2,)) of one robot's action (the same object every call)."""
+        self._check_agent(agent, self.possible_agents)
+        return self._act_spaces[agent]
+
+    def _check_agent(self, agent, allowed):
+        if agent not in allowed:
+            raise KeyError(f"unknown agent {agent!r}; expected one of {list(allowed)}")
+
+    # --- episode -------------------------------------------------------------------------
+    def reset(self, seed=None, options=None):
+        """Start an episode; returns (observations, infos) of the robots present at t = 0."""
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+            # pettingzoo's seed tests seed only the spaces of agents present after reset; a robot
+            # that joins later must sample reproducibly too.
+            for i, a in enumerate(self.possible_agents):
+                self._act_spaces[a].seed(seed + 1000 + i)
+        self.sim.reset([self.scenario.sample(self._rng)])
+        self._sync_agents()
+        if self._renderer is not None:
+            self._renderer.reset()
+        return self._observations(self.agents), self._infos(self.agents)
+
+    def step(self, actions):
+        """Apply {agent: action} for every agent in `agents`; returns the five PettingZoo dicts."""
+        if not self.agents:
+            raise RuntimeError("step() called with no agents: call reset() first (the episode is over)")
+        self.sim.step(self._action_array(actions))
+        was = list(self.agents)
+        left = [a for a in was if self.sim.terminated[0, self._slot[a]]]
+        trunc = bool(self.sim.truncated[0])
+        self._sync_agents()
+        reported = was + [a for a in self.agents if a not in was]
+        obs = self._observations(reported)
+        rewards = {a: float(self.sim.reward[0, self._slot[a]]) for a in reported}
+        terminations = {a: a in left for a in reported}
+        truncations = {a: trunc for a in reported}
+        infos = self._infos(reported)
+        if trunc:
+            self.agents = []
+        if self.render_mode == "human":
+            self.render()
+        return obs, rewards, terminations, truncations, infos
+
+    def _action_array(self, actions):
+        """Validate the action dict (nothing changes on error) into a (1, N, 2) array."""
+        if not isinstance(actions, dict):
+            raise TypeError(f"actions must be a dict {{agent: action}}, got {type(actions).__name__}")
+        unknown = [a for a in actions if a not in self.agents]
+        if unknown:
+            raise ValueError(f"actions for agents not in env.agents: {unknown}; present agents: {self.agents}")
+        missing = [a for a in self.agents if a not in actions]
+        if missing:
+            raise ValueError(f"missing actions for agents {missing}")
+        out = np.zeros((1, len(self.possible_agents), 2))
+        for a, act in actions.items():
+            arr = np.asarray(act)
+            if arr.dtype.kind not in "fiu":
+                raise ValueError(f"action for {a} must be a real number array, got dtype {arr.dtype} ({act!r})")
+            if arr.shape != (2,):
+                raise ValueError(f"action for {a} must have shape (2,), got {arr.shape} ({act!r})")
+            if not np.all(np.isfinite(arr)):
+                raise ValueError(f"action for {a} contains NaN or inf: {act!r}")
+            if np.any(np.abs(arr) > 1.0 + 1e-6):
+                raise ValueError(f"action for {a} must lie in [-1, 1] (scaled to v, omega limits), got {act!r}")
+            out[0, self._slot[a]] = np.clip(arr, -1.0, 1.0)  # only float rounding is clipped here
+        return out
+
+    def _sync_agents(self):
+        self.agents = [a for a in self.possible_agents if self.sim.present[0, self._slot[a]]]
+
+    def _observations(self, agents):
+        obs = self.sim.observations()[0]
+        return {a: obs[self._slot[a]] for a in agents}
+
+    def _infos(self, agents):
+        sim = self.sim
+        t = float(sim.time[0])
+        out = {}
+        for a in agents:
+            i = self._slot[a]
+            out[a] = {
+                "t": t,
+                "node": int(sim.assigned[0, i]),
+                "distance_error": float(sim.distance_error[0, i]),
+                "collisions": {
+                    "robot": int(sim.contacts_robot[0, i]),
+                    "obstacle": int(sim.contacts_obstacle[0, i]),
+                    "wall": int(sim.contacts_wall[0, i]),
+                },
+                "pose": tuple(float(v) for v in sim.world.pose[0, i]),
+            }
+        return out
+
+    def state(self):
+        """Global state vector (world frame) for centralized critics; see `state_vector`."""
+        return state_vector(self.sim)[0]
+
+    # --- rendering -----------------------------------------------------------------------
+    def render(self):
+        """rgb_array: uint8 (H, W, 3) frame; human: draw to a window and return None."""
+        if self.render_mode is None:
+            return None
+        if self._renderer is None:
+            from .render import PygameRenderer
+
+            self._renderer = PygameRenderer(self.render_mode, fps=self.metadata["render_fps"])
+        return self._renderer.render(self.sim)
+
+    def close(self):
+        """Release the renderer (and its window)."""
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None

@@ -1,0 +1,341 @@
+"""Scenario dataclasses, validated once on construction (errors name the field and its value).
+
+A `Scenario` describes a family of episodes: start regions are uniform ranges, so each
+`sample(rng)` draws one concrete `Layout`. Lengths in m, angles in rad, times in s.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields, replace
+
+import numpy as np
+
+from ..assignment import METHODS
+from ..structure import SHAPES, TRAJECTORIES, shape_nodes
+from .layout import Layout
+
+KHEPERA_RADIUS = 0.065  # m, Khepera III body (13 cm diameter)
+NODE_SPEED_MARGIN = 0.8  # kappa: nodes must stay below kappa * v_max (paper_spec section 3)
+PLACEMENT_TRIES = 1000
+
+
+class ScenarioError(ValueError):
+    """A scenario field has an invalid value; the message names the field path and value."""
+
+
+def _require(ok, path, message, value):
+    if not ok:
+        raise ScenarioError(f"{path} {message}, got {value!r}")
+
+
+def _as_range(value, path):
+    """A scalar v becomes (v, v); a pair stays a (low, high) range."""
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        return (float(value), float(value))
+    try:
+        low, high = (float(v) for v in value)
+    except (TypeError, ValueError):
+        raise ScenarioError(f"{path} must be a number or a [low, high] pair, got {value!r}") from None
+    _require(low <= high, path, "must have low <= high", value)
+    return (low, high)
+
+
+@dataclass(frozen=True)
+class RobotSpec:
+    """One robot slot: start (or join) pose drawn uniformly from x, y, heading ranges.
+
+    x, y (m) and heading (rad) are numbers or (low, high) ranges; priority: rank for Algorithm 1
+    (1 = highest; default: slot order); joins_at / leaves_at (s): when the robot appears and
+    breaks down; radius (m).
+    """
+
+    x: tuple[float, float] | float
+    y: tuple[float, float] | float
+    heading: tuple[float, float] | float = (-math.pi, math.pi)
+    priority: int | None = None
+    joins_at: float = 0.0
+    leaves_at: float = math.inf
+    radius: float = KHEPERA_RADIUS
+
+    def __post_init__(self):
+        for name in ("x", "y", "heading"):
+            object.__setattr__(self, name, _as_range(getattr(self, name), name))
+
+    @property
+    def fixed(self):
+        """True when the start position is a single point."""
+        return self.x[0] == self.x[1] and self.y[0] == self.y[1]
+
+
+@dataclass(frozen=True)
+class ObstacleSpec:
+    """A circular obstacle: centre (x, y) m at t = 0, radius m, constant velocity (vx, vy) m/s."""
+
+    x: float
+    y: float
+    radius: float
+    vx: float = 0.0
+    vy: float = 0.0
+
+
+@dataclass(frozen=True)
+class FormationSpec:
+    """A formation: a named shape scaled by `spacing` (m), or custom `nodes` as (D m, Phi rad)."""
+
+    shape: str = "triangle"
+    spacing: float = 0.25
+    num_nodes: int | None = None
+    nodes: tuple[tuple[float, float], ...] | None = None
+
+    def node_arrays(self):
+        """(D, Phi) arrays (K,) of this formation."""
+        if self.nodes is not None:
+            arr = np.asarray(self.nodes, dtype=float).reshape(-1, 2)
+            return arr[:, 0].copy(), arr[:, 1].copy()
+        return shape_nodes(self.shape, self.num_nodes or 0, self.spacing)
+
+
+@dataclass(frozen=True)
+class Reshape:
+    """At `time` (s) the structure takes `formation`."""
+
+    time: float
+    formation: FormationSpec
+
+
+@dataclass(frozen=True)
+class TrajectorySpec:
+    """Main-target motion: kind in TRAJECTORIES, speed v_T (m/s), turn_rate omega_T (rad/s) for
+    arcs, waypoints ((x, y) m, ...) followed with |omega_T| <= max_turn_rate (rad/s)."""
+
+    kind: str = "line"
+    speed: float = 0.042
+    turn_rate: float = 0.0
+    waypoints: tuple[tuple[float, float], ...] = ()
+    max_turn_rate: float = 0.1
+
+
+@dataclass(frozen=True)
+class StructureSpec:
+    """The virtual structure: main target start pose (x, y, theta), trajectory, formation, and
+    the shape changes that happen on the way."""
+
+    start: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    trajectory: TrajectorySpec = field(default_factory=TrajectorySpec)
+    formation: FormationSpec = field(default_factory=FormationSpec)
+    reshapes: tuple[Reshape, ...] = ()
+
+    def formations(self):
+        """(time s, FormationSpec) pairs in time order, starting at t = 0."""
+        return [(0.0, self.formation)] + sorted(((r.time, r.formation) for r in self.reshapes), key=lambda p: p[0])
+
+
+@dataclass(frozen=True)
+class RewardWeights:
+    """Per-robot reward weights (docs/rewards.md): r = -distance * e - collision * events
+    - contact * [touching] - turning * |omega| / omega_max, then times dt if `per_second`."""
+
+    distance: float = 1.0
+    collision: float = 5.0
+    contact: float = 0.5
+    turning: float = 0.0
+    per_second: bool = False
+
+
+@dataclass(frozen=True, kw_only=True)
+class ScenarioBase:
+    """Fields every scenario shares: timing, robot limits, assignment, observation sizes."""
+
+    name: str = "custom"
+    description: str = ""
+    dt: float = 0.05
+    duration: float = 60.0
+    max_cycles: int | None = None
+    v_max: float = 0.15
+    omega_max: float = 4.0
+    allow_reverse: bool = False
+    arena: tuple[float, float, float, float] | None = None
+    assignment: str = "priority"
+    hysteresis: float = 0.05
+    observed_obstacles: int = 4
+    observed_robots: int = 4
+    min_separation: float = 0.0
+    reward: RewardWeights = field(default_factory=RewardWeights)
+
+    @property
+    def cycles(self):
+        """Steps until truncation: max_cycles, or duration / dt."""
+        return self.max_cycles if self.max_cycles is not None else int(round(self.duration / self.dt))
+
+    def _validate_common(self):
+        p = "scenario"
+        _require(self.dt > 0, f"{p}.dt", "must be > 0 s", self.dt)
+        _require(self.duration > 0, f"{p}.duration", "must be > 0 s", self.duration)
+        if self.max_cycles is not None:
+            _require(isinstance(self.max_cycles, int) and self.max_cycles > 0, f"{p}.max_cycles", "must be a positive int", self.max_cycles)
+        _require(self.v_max > 0, f"{p}.v_max", "must be > 0 m/s", self.v_max)
+        _require(self.omega_max > 0, f"{p}.omega_max", "must be > 0 rad/s", self.omega_max)
+        _require(self.assignment in METHODS, f"{p}.assignment", f"must be one of {METHODS}", self.assignment)
+        _require(self.hysteresis >= 0, f"{p}.hysteresis", "must be >= 0 m", self.hysteresis)
+        _require(self.observed_obstacles >= 0, f"{p}.observed_obstacles", "must be >= 0", self.observed_obstacles)
+        _require(self.observed_robots >= 0, f"{p}.observed_robots", "must be >= 0", self.observed_robots)
+        if self.arena is not None:
+            _require(len(self.arena) == 4 and self.arena[0] < self.arena[1] and self.arena[2] < self.arena[3],
+                     f"{p}.arena", "must be (x_min, x_max, y_min, y_max) with min < max", self.arena)
+
+    def with_overrides(self, **overrides):
+        """A copy with top-level fields replaced; an unknown key lists the valid ones."""
+        valid = sorted(f.name for f in fields(self))
+        unknown = sorted(set(overrides) - set(valid))
+        if unknown:
+            raise ScenarioError(f"unknown scenario field(s) {unknown} for {type(self).__name__} {self.name!r}; valid: {valid}")
+        return replace(self, **overrides)
+
+
+@dataclass(frozen=True, kw_only=True)
+class Scenario(ScenarioBase):
+    """An explicit scenario: robots, obstacles and a structure (see docs/scenarios.md)."""
+
+    robots: tuple[RobotSpec, ...]
+    obstacles: tuple[ObstacleSpec, ...] = ()
+    structure: StructureSpec = field(default_factory=StructureSpec)
+
+    def __post_init__(self):
+        object.__setattr__(self, "robots", tuple(self.robots))
+        object.__setattr__(self, "obstacles", tuple(self.obstacles))
+        self._validate_common()
+        self._validate_robots()
+        self._validate_structure()
+
+    # --- validation ----------------------------------------------------------------------
+    def _validate_robots(self):
+        _require(len(self.robots) > 0, "scenario.robots", "must list at least one robot", self.robots)
+        for i, o in enumerate(self.obstacles):
+            p = f"scenario.obstacles[{i}]"
+            _require(o.radius > 0, f"{p}.radius", "must be > 0 m", o.radius)
+            for name in ("x", "y", "vx", "vy"):
+                _require(math.isfinite(getattr(o, name)), f"{p}.{name}", "must be finite", getattr(o, name))
+        prios = []
+        for i, r in enumerate(self.robots):
+            p = f"scenario.robots[{i}]"
+            _require(r.radius > 0, f"{p}.radius", "must be > 0 m", r.radius)
+            _require(r.joins_at >= 0, f"{p}.joins_at", "must be >= 0 s", r.joins_at)
+            _require(r.leaves_at > r.joins_at, f"{p}.leaves_at", f"must be after joins_at = {r.joins_at} s", r.leaves_at)
+            prios.append(i + 1 if r.priority is None else r.priority)
+            if r.fixed:
+                for k, o in enumerate(self.obstacles):
+                    ox, oy = o.x + o.vx * r.joins_at, o.y + o.vy * r.joins_at
+                    gap = math.hypot(r.x[0] - ox, r.y[0] - oy) - r.radius - o.radius
+                    _require(gap >= 0, f"{p}", f"starts inside scenario.obstacles[{k}] (overlap {-gap:.4f} m)", (r.x[0], r.y[0]))
+                for j, q in enumerate(self.robots[:i]):
+                    if q.fixed and q.joins_at == r.joins_at == 0.0:
+                        gap = math.hypot(r.x[0] - q.x[0], r.y[0] - q.y[0]) - r.radius - q.radius
+                        _require(gap >= 0, f"{p}", f"overlaps scenario.robots[{j}] at the start (overlap {-gap:.4f} m)", (r.x[0], r.y[0]))
+        _require(len(set(prios)) == len(prios), "scenario.robots[*].priority", "must be distinct", prios)
+
+    def _validate_structure(self):
+        s = self.structure
+        t = s.trajectory
+        p = "scenario.structure.trajectory"
+        _require(t.kind in TRAJECTORIES, f"{p}.kind", f"must be one of {TRAJECTORIES}", t.kind)
+        _require(t.speed >= 0, f"{p}.speed", "must be >= 0 m/s", t.speed)
+        if t.kind == "waypoints":
+            _require(len(t.waypoints) > 0, f"{p}.waypoints", "must list at least one (x, y) point", t.waypoints)
+            _require(t.max_turn_rate > 0, f"{p}.max_turn_rate", "must be > 0 rad/s", t.max_turn_rate)
+        r_max = max(r.radius for r in self.robots)
+        d_max = 0.0
+        for i, (time, f) in enumerate(s.formations()):
+            fp = "scenario.structure.formation" if i == 0 else f"scenario.structure.reshapes[{i - 1}]"
+            if i:
+                _require(time >= 0, f"{fp}.time", "must be >= 0 s", time)
+            if f.nodes is None:
+                _require(f.shape in SHAPES, f"{fp}.shape", f"must be one of {SHAPES} (or give custom nodes)", f.shape)
+                _require(f.spacing > 0, f"{fp}.spacing", "must be > 0 m", f.spacing)
+                if f.shape in ("line", "column", "wedge", "polygon", "circle"):
+                    _require(f.num_nodes is not None and f.num_nodes >= 1, f"{fp}.num_nodes", f"must be >= 1 for shape {f.shape!r}", f.num_nodes)
+            d, phi = f.node_arrays()
+            _require(len(d) > 0, f"{fp}.nodes", "must hold at least one node", f.nodes)
+            xy = np.stack([d * np.cos(phi), d * np.sin(phi)], -1)
+            gaps = np.hypot(*(xy[:, None] - xy[None]).transpose(2, 0, 1)) + np.eye(len(d)) * 1e9
+            _require(gaps.min() >= 2 * r_max, f"{fp}", f"has nodes {gaps.min():.4f} m apart, closer than two robot radii ({2 * r_max} m)", f.nodes or f.shape)
+            d_max = max(d_max, float(d.max()))
+        turn = {"arc": abs(t.turn_rate), "waypoints": t.max_turn_rate}.get(t.kind, 0.0)
+        speed = 0.0 if t.kind == "stationary" else t.speed
+        node_speed = speed + turn * d_max
+        _require(node_speed <= NODE_SPEED_MARGIN * self.v_max, p,
+                 f"makes a node move at {node_speed:.4f} m/s, above {NODE_SPEED_MARGIN} v_max = {NODE_SPEED_MARGIN * self.v_max:.4f} m/s (robots could never catch it)",
+                 (t.kind, t.speed, turn))
+
+    # --- sizes and sampling --------------------------------------------------------------
+    @property
+    def num_robots(self):
+        """Robot slots N (every robot the scenario can ever have)."""
+        return len(self.robots)
+
+    def dims(self):
+        """Array sizes (N robots, M obstacles, K nodes, F formations, W waypoints)."""
+        forms = self.structure.formations()
+        k = max(len(f.node_arrays()[0]) for _, f in forms)
+        w = max(1, len(self.structure.trajectory.waypoints))
+        return len(self.robots), len(self.obstacles), k, len(forms), w
+
+    def sample(self, rng, dims=None):
+        """Draw one concrete `Layout` with `rng` (numpy Generator), padded to `dims`."""
+        n, m, k, f, w = dims or self.dims()
+        lay = Layout.empty(n, m, k, f, w)
+        for j, o in enumerate(self.obstacles):
+            lay.obstacle_pos[j] = (o.x, o.y)
+            lay.obstacle_vel[j] = (o.vx, o.vy)
+            lay.obstacle_radius[j] = o.radius
+            lay.obstacle_mask[j] = True
+        placed = []
+        for i, r in enumerate(self.robots):
+            lay.robot_pose[i] = self._place(i, r, rng, placed)
+            lay.robot_radius[i] = r.radius
+            lay.join_time[i] = r.joins_at
+            lay.leave_time[i] = r.leaves_at
+            lay.priority[i] = i + 1 if r.priority is None else r.priority
+            if r.joins_at == 0.0:
+                placed.append((lay.robot_pose[i, :2], r.radius))
+        s = self.structure
+        lay.target[:] = (*s.start, 0.0 if s.trajectory.kind == "stationary" else s.trajectory.speed,
+                         s.trajectory.turn_rate if s.trajectory.kind == "arc" else 0.0)
+        lay.is_waypoints = s.trajectory.kind == "waypoints"
+        lay.max_turn_rate = s.trajectory.max_turn_rate
+        if lay.is_waypoints:
+            wp = np.asarray(s.trajectory.waypoints, float)
+            lay.waypoints[:] = wp[-1]
+            lay.waypoints[: len(wp)] = wp
+        for j, (time, form) in enumerate(s.formations()):
+            d, phi = form.node_arrays()
+            lay.formation_time[j] = time
+            lay.formation_distance[j, : len(d)] = d
+            lay.formation_angle[j, : len(d)] = phi
+            lay.formation_mask[j, : len(d)] = True
+        lay.arena[:] = self.arena if self.arena is not None else (-np.inf, np.inf, -np.inf, np.inf)
+        return lay
+
+    def _place(self, i, r, rng, placed):
+        """A start pose for robot i clear of obstacles (where they are when it joins) and of the
+        robots already placed at t = 0, at least min_separation (m) between centres."""
+        obs = [(np.array([o.x + o.vx * r.joins_at, o.y + o.vy * r.joins_at]), o.radius) for o in self.obstacles]
+        for _ in range(PLACEMENT_TRIES):
+            xy = np.array([rng.uniform(*r.x), rng.uniform(*r.y)])
+            heading = rng.uniform(*r.heading)
+            if any(np.hypot(*(xy - c)) < r.radius + rad for c, rad in obs):
+                continue
+            if r.joins_at == 0.0 and any(
+                np.hypot(*(xy - c)) < max(r.radius + rad, self.min_separation) for c, rad in placed
+            ):
+                continue
+            if self.arena is not None and not (
+                self.arena[0] + r.radius <= xy[0] <= self.arena[1] - r.radius
+                and self.arena[2] + r.radius <= xy[1] <= self.arena[3] - r.radius
+            ):
+                continue
+            return (xy[0], xy[1], heading)
+        raise ScenarioError(
+            f"scenario.robots[{i}] cannot be placed in x={r.x}, y={r.y} clear of obstacles, walls and "
+            f"the other robots (min_separation {self.min_separation} m) after {PLACEMENT_TRIES} draws"
+        )

@@ -1,0 +1,224 @@
+"""The batched episode engine shared by the PettingZoo env and the vector env.
+
+`Simulation` owns B worlds of one scenario as arrays and runs one step as:
+scaled controls -> world physics -> main target -> events (leave, join, reshape) -> nodes ->
+assignment -> observations, rewards. Adapters only validate input and reshape output.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .assignment import assign
+from .observations import ObservationLayout
+from .rewards import reward
+from .structure import advance_target, node_states
+from .world import World
+
+_EPS_T = 1e-9
+NEVER = 2**62  # step index of an event that never happens
+
+
+class Simulation:
+    """B worlds of `scenario` (a Scenario or RandomScenario). Arrays: (B, N, ...) robots,
+    (B, K, ...) nodes; all in SI units. Call `reset(layouts)` then `step(unit_actions)`."""
+
+    def __init__(self, scenario, num_worlds=1):
+        self.scenario = scenario
+        self.num_worlds = num_worlds
+        self.dims = scenario.dims()
+        self.dt = float(scenario.dt)
+        self.max_cycles = scenario.cycles
+        self.layout = ObservationLayout(scenario.observed_obstacles, scenario.observed_robots)
+        self.world = None
+
+    # --- episode start -------------------------------------------------------------------
+    def reset(self, layouts, worlds=None):
+        """Start episodes from `layouts` (one Layout per world); `worlds` selects which worlds
+        (indices) to restart, all when None (layouts then has B entries)."""
+        if self.world is None or worlds is None:
+            self._allocate(layouts)
+            worlds = np.arange(self.num_worlds)
+        else:
+            self._fill(layouts, np.asarray(worlds))
+        w = np.asarray(worlds)
+        self.step_count[w] = 0
+        self.present[w] = False
+        self.departed[w] = False
+        self.assigned[w] = -1
+        self.world.velocity[w] = 0.0
+        self._events(w)
+        self.world.refresh_contacts()
+        self._update_nodes()
+        self._assign(w)
+        self.contacts_robot[w] = 0
+        self.contacts_obstacle[w] = 0
+        self.contacts_wall[w] = 0
+        self.terminated[w] = False
+        self.reward[w] = 0.0
+        self.distance_error = self._distance_error()
+
+    def _allocate(self, layouts):
+        b = self.num_worlds
+        stack = {k: np.stack([getattr(l, k) for l in layouts]) for k in vars(layouts[0])}
+        self.world = World(
+            pose=stack["robot_pose"].copy(),
+            velocity=np.zeros((b, self.dims[0], 2)),
+            radius=stack["robot_radius"].copy(),
+            active=np.zeros((b, self.dims[0]), bool),
+            obstacle_pos=stack["obstacle_pos"].copy(),
+            obstacle_vel=stack["obstacle_vel"].copy(),
+            obstacle_radius=stack["obstacle_radius"].copy(),
+            obstacle_mask=stack["obstacle_mask"].copy(),
+            arena=stack["arena"].copy(),
+            t=np.zeros(b),
+        )
+        self.spawn_pose = stack["robot_pose"].copy()
+        self.join_step = self._to_steps(stack["join_time"])
+        self.leave_step = self._to_steps(stack["leave_time"])
+        self.priority = stack["priority"].astype(np.int64)
+        self.target = stack["target"].copy()
+        self.waypoints = stack["waypoints"].copy()
+        self.waypoint_index = np.zeros(b, np.int64)
+        self.is_waypoints = stack["is_waypoints"].astype(bool)
+        self.max_turn_rate = stack["max_turn_rate"].astype(float)
+        self.formation_step = self._to_steps(stack["formation_time"])
+        self.formation_distance = stack["formation_distance"]
+        self.formation_angle = stack["formation_angle"]
+        self.formation_mask = stack["formation_mask"]
+        self.formation_index = np.zeros(b, np.int64)
+        n = self.dims[0]
+        self.step_count = np.zeros(b, np.int64)
+        self.present = np.zeros((b, n), bool)
+        self.departed = np.zeros((b, n), bool)
+        self.assigned = np.full((b, n), -1, np.int64)
+        self.terminated = np.zeros((b, n), bool)
+        self.reward = np.zeros((b, n))
+        self.contacts_robot = np.zeros((b, n), np.int64)
+        self.contacts_obstacle = np.zeros((b, n), np.int64)
+        self.contacts_wall = np.zeros((b, n), np.int64)
+
+    def _fill(self, layouts, worlds):
+        wd = self.world
+        for w, l in zip(worlds, layouts):
+            wd.pose[w] = l.robot_pose
+            wd.radius[w] = l.robot_radius
+            wd.obstacle_pos[w], wd.obstacle_vel[w] = l.obstacle_pos, l.obstacle_vel
+            wd.obstacle_radius[w], wd.obstacle_mask[w] = l.obstacle_radius, l.obstacle_mask
+            wd.arena[w] = l.arena
+            wd.t[w] = 0.0
+            self.spawn_pose[w] = l.robot_pose
+            self.join_step[w] = self._to_steps(l.join_time)
+            self.leave_step[w] = self._to_steps(l.leave_time)
+            self.priority[w] = l.priority
+            self.target[w] = l.target
+            self.waypoints[w] = l.waypoints
+            self.waypoint_index[w] = 0
+            self.is_waypoints[w] = l.is_waypoints
+            self.max_turn_rate[w] = l.max_turn_rate
+            self.formation_step[w] = self._to_steps(l.formation_time)
+            self.formation_distance[w] = l.formation_distance
+            self.formation_angle[w] = l.formation_angle
+            self.formation_mask[w] = l.formation_mask
+
+    def _to_steps(self, times):
+        """Event times (s) to the step count at which they take effect (first step t >= time)."""
+        steps = np.ceil(np.asarray(times, float) / self.dt - _EPS_T)
+        return np.where(np.isfinite(steps), steps, NEVER).astype(np.int64)
+
+    # --- one step ------------------------------------------------------------------------
+    def controls(self, unit_actions):
+        """Scale actions in [-1, 1] (B, N, 2) to (v m/s, omega rad/s)."""
+        sc = self.scenario
+        a = np.asarray(unit_actions, dtype=float)
+        v = a[..., 0] * sc.v_max if sc.allow_reverse else 0.5 * (a[..., 0] + 1.0) * sc.v_max
+        return np.stack([v, a[..., 1] * sc.omega_max], axis=-1)
+
+    def step(self, unit_actions, worlds_mask=None):
+        """Advance every world one dt under actions (B, N, 2) in [-1, 1]; absent slots ignore
+        theirs. Updates observations-to-be, rewards, contacts and events in place."""
+        controls = np.where(self.present[..., None], self.controls(unit_actions), 0.0)
+        contacts = self.world.step(controls, self.dt)
+        advance_target(self.target, self.waypoints, self.waypoint_index, self.is_waypoints, self.max_turn_rate, self.dt)
+        self.step_count += 1
+        all_worlds = np.arange(self.num_worlds)
+        self.terminated = self._events(all_worlds)
+        self._update_nodes()
+        self._assign(all_worlds)
+        self.contacts_robot, self.contacts_obstacle, self.contacts_wall = contacts.robot, contacts.obstacle, contacts.wall
+        self.distance_error = self._distance_error()
+        self.reward = reward(self, controls)
+
+    @property
+    def truncated(self):
+        """(B,) bool: the episode reached max_cycles."""
+        return self.step_count >= self.max_cycles
+
+    def _events(self, worlds):
+        """Apply leaves, joins and reshapes due at the current step; returns who left (B, N)."""
+        k = self.step_count[:, None]
+        sel = np.zeros(self.num_worlds, bool)
+        sel[worlds] = True
+        leaving = sel[:, None] & self.present & (k >= self.leave_step)
+        self.present &= ~leaving
+        self.departed |= leaving
+        due = sel[:, None] & ~self.present & ~self.departed & (k >= self.join_step) & (k < self.leave_step)
+        if due.any():
+            self._spawn(due)
+        self.world.active[:] = self.present
+        self.formation_index = np.maximum((self.formation_step <= k).sum(-1) - 1, 0)
+        return leaving
+
+    def _spawn(self, due):
+        """Robots whose join time has come appear at their spawn pose if it is free; otherwise
+        they wait for the next step (a spawn never creates an overlap)."""
+        wd = self.world
+        saved = wd.pose.copy(), wd.active.copy()
+        wd.pose[due] = self.spawn_pose[due]
+        wd.active[:] = self.present | due
+        blocked = due & wd.overlaps()
+        ok = due & ~blocked
+        wd.pose[blocked] = saved[0][blocked]
+        wd.velocity[ok] = 0.0
+        self.present |= ok
+        if ok.any():
+            # A robot appearing against another body starts "touching": no event for that.
+            wd.active[:] = self.present
+            wd.refresh_contacts()
+
+    def _update_nodes(self):
+        b = np.arange(self.num_worlds)
+        f = self.formation_index
+        self.node_distance = self.formation_distance[b, f]
+        self.node_angle = self.formation_angle[b, f]
+        self.node_mask = self.formation_mask[b, f]
+        self.node_pos, self.node_vel, self.node_heading = node_states(self.target, self.node_distance, self.node_angle)
+
+    def robot_node_distances(self):
+        """Distances (B, N, K) m from every robot to every node."""
+        d = self.world.pose[:, :, None, :2] - self.node_pos[:, None, :, :]
+        return np.hypot(d[..., 0], d[..., 1])
+
+    def _assign(self, worlds):
+        sc = self.scenario
+        new = assign(sc.assignment, self.robot_node_distances(), self.present, self.node_mask,
+                     self.priority, self.assigned, sc.hysteresis)
+        sel = np.zeros(self.num_worlds, bool)
+        sel[worlds] = True
+        self.assigned = np.where(sel[:, None], new, self.assigned)
+
+    def _distance_error(self):
+        """Distance (B, N) m of each robot to its assigned node; 0 without a node."""
+        b = np.arange(self.num_worlds)[:, None]
+        node = np.clip(self.assigned, 0, None)
+        d = self.world.pose[..., :2] - self.node_pos[b, node]
+        return np.where(self.assigned >= 0, np.hypot(d[..., 0], d[..., 1]), 0.0)
+
+    @property
+    def time(self):
+        """(B,) s: simulated time of each world."""
+        return self.step_count * self.dt
+
+    def observations(self):
+        """Per-robot observations (B, N, obs_dim) float32 (zeros for absent slots)."""
+        return self.layout.build(self)

@@ -1,0 +1,104 @@
+"""Dynamical virtual structures: formation shapes (D_i, Phi_i) and the main target's motion.
+
+A node i sits at distance D_i (m) and angle Phi_i (rad, from the main target's heading) from
+the main target T:  p_i = p_T + D_i (cos(theta_T + Phi_i), sin(theta_T + Phi_i)).
+Its velocity is the rigid-body one, v_T (cos theta_T, sin theta_T) + omega_T D_i
+(-sin(theta_T + Phi_i), cos(theta_T + Phi_i)): the second term is the extra node velocity
+that appears when the structure turns.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .world import integrate_unicycle, wrap_angle
+
+SHAPES = ("line", "column", "triangle", "diamond", "wedge", "square", "polygon", "circle")
+TRAJECTORIES = ("stationary", "line", "arc", "waypoints")
+WAYPOINT_GAIN = 1.0  # 1/s: heading gain of the waypoint follower before the turn-rate bound
+WAYPOINT_REACHED = 0.05  # m: a waypoint closer than this counts as passed
+
+
+def shape_nodes(shape, num_nodes, spacing):
+    """(D, Phi) arrays (K,) in m and rad for a named shape with `spacing` (m) between neighbours.
+
+    triangle/diamond are the paper's: nodes at distance `spacing` in front, left, right (and
+    behind for the diamond), so a triangle grows into a diamond without moving its nodes.
+    line (abreast), column and wedge are centred on the main target; square has side `spacing`;
+    polygon/circle puts `num_nodes` nodes on a circle of radius `spacing`.
+    """
+    s = float(spacing)
+    if shape == "triangle":
+        offsets = [(s, 0.0), (0.0, s), (0.0, -s)]
+    elif shape == "diamond":
+        offsets = [(s, 0.0), (0.0, s), (0.0, -s), (-s, 0.0)]
+    elif shape == "square":
+        h = s / 2
+        offsets = [(h, h), (h, -h), (-h, h), (-h, -h)]
+    elif shape in ("polygon", "circle"):
+        a = 2 * np.pi * np.arange(num_nodes) / num_nodes
+        offsets = list(zip(s * np.cos(a), s * np.sin(a)))
+    elif shape in ("line", "column", "wedge"):
+        k = np.arange(num_nodes, dtype=float)
+        if shape == "line":
+            offsets = [(0.0, y) for y in (k - k.mean()) * s]
+        elif shape == "column":
+            offsets = [(x, 0.0) for x in (k.mean() - k) * s]
+        else:  # leader in front, then pairs left/right on two arms 30 deg off the heading
+            rank = np.ceil(k / 2)
+            side = np.where(k % 2 == 1, 1.0, -1.0) * (k > 0)
+            xs, ys = -rank * s * np.cos(np.pi / 6), side * rank * s * np.sin(np.pi / 6)
+            offsets = list(zip(xs - xs.mean(), ys))
+    else:
+        raise ValueError(f"unknown formation shape {shape!r}; expected one of {SHAPES} or custom nodes")
+    xy = np.asarray(offsets, dtype=float)
+    return np.hypot(xy[:, 0], xy[:, 1]), np.arctan2(xy[:, 1], xy[:, 0])
+
+
+def node_states(target, distance, angle):
+    """Node positions (B,K,2) m, velocities (B,K,2) m/s and headings (B,K) rad.
+
+    target (B, 5) = (x, y, theta, v, omega) of the main target; distance, angle (B, K).
+    A node's heading is the direction of its velocity, or theta_T when it does not move.
+    """
+    x, y, th, v, om = (target[:, i, None] for i in range(5))
+    a = th + angle
+    c, s = np.cos(a), np.sin(a)
+    pos = np.stack([x + distance * c, y + distance * s], axis=-1)
+    vel = np.stack([v * np.cos(th) - om * distance * s, v * np.sin(th) + om * distance * c], axis=-1)
+    speed = np.hypot(vel[..., 0], vel[..., 1])
+    heading = np.where(speed > 1e-12, np.arctan2(vel[..., 1], vel[..., 0]), np.broadcast_to(th, speed.shape))
+    return pos, vel, heading
+
+
+def target_turn_rate(target, waypoints, waypoint_index, is_waypoints, max_turn_rate):
+    """Turn rate (B,) rad/s the main target applies over the coming step.
+
+    For waypoint trajectories it steers toward the current waypoint with |omega| <= max_turn_rate;
+    other trajectories keep their constant rate target[:, 4].
+    """
+    b = np.arange(len(target))
+    goal = waypoints[b, np.minimum(waypoint_index, waypoints.shape[1] - 1)]
+    bearing = np.arctan2(goal[:, 1] - target[:, 1], goal[:, 0] - target[:, 0])
+    steer = np.clip(WAYPOINT_GAIN * wrap_angle(bearing - target[:, 2]), -max_turn_rate, max_turn_rate)
+    done = waypoint_index >= waypoints.shape[1]
+    return np.where(is_waypoints & ~done, steer, np.where(is_waypoints, 0.0, target[:, 4]))
+
+
+def advance_target(target, waypoints, waypoint_index, is_waypoints, max_turn_rate, dt):
+    """Move the main target (B, 5) in place over dt along its trajectory; updates waypoint_index.
+
+    The pose follows an exact arc at the step's (v, omega); for waypoint trajectories omega is
+    re-chosen at the start of each step (see `target_turn_rate`) and after the last waypoint
+    the target carries straight on.
+    """
+    target[:, 4] = target_turn_rate(target, waypoints, waypoint_index, is_waypoints, max_turn_rate)
+    target[:, :3] = integrate_unicycle(target[:, :3], target[:, 3], target[:, 4], dt)
+    if is_waypoints.any():
+        b = np.arange(len(target))
+        goal = waypoints[b, np.minimum(waypoint_index, waypoints.shape[1] - 1)]
+        reached = np.hypot(*(goal - target[:, :2]).T) < WAYPOINT_REACHED
+        waypoint_index += (is_waypoints & reached & (waypoint_index < waypoints.shape[1])).astype(
+            waypoint_index.dtype
+        )
+        target[:, 4] = target_turn_rate(target, waypoints, waypoint_index, is_waypoints, max_turn_rate)
