@@ -85,8 +85,14 @@ class FormationParallelEnv(ParallelEnv):
 
     @property
     def max_cycles(self):
-        """Steps until truncation."""
+        """Steps until truncation (settable; takes effect at once)."""
         return self.sim.max_cycles
+
+    @max_cycles.setter
+    def max_cycles(self, value):
+        if not (isinstance(value, (int, np.integer)) and value > 0):
+            raise ValueError(f"max_cycles must be a positive int, got {value!r}")
+        self.sim.max_cycles = int(value)
 
     def observation_space(self, agent):
         """Box of one robot's observation (the same object every call)."""

@@ -25,7 +25,7 @@ def shape_nodes(shape, num_nodes, spacing):
     triangle/diamond are the paper's: nodes at distance `spacing` in front, left, right (and
     behind for the diamond), so a triangle grows into a diamond without moving its nodes.
     line (abreast), column and wedge are centred on the main target; square has side `spacing`;
-    polygon/circle puts `num_nodes` nodes on a circle of radius `spacing`.
+    polygon/circle puts `num_nodes` nodes on a circle around the target, neighbours `spacing` apart.
     """
     s = float(spacing)
     if shape == "triangle":
@@ -37,7 +37,8 @@ def shape_nodes(shape, num_nodes, spacing):
         offsets = [(h, h), (h, -h), (-h, h), (-h, -h)]
     elif shape in ("polygon", "circle"):
         a = 2 * np.pi * np.arange(num_nodes) / num_nodes
-        offsets = list(zip(s * np.cos(a), s * np.sin(a)))
+        radius = s / (2 * np.sin(np.pi / num_nodes)) if num_nodes > 1 else 0.0
+        offsets = list(zip(radius * np.cos(a), radius * np.sin(a)))
     elif shape in ("line", "column", "wedge"):
         k = np.arange(num_nodes, dtype=float)
         if shape == "line":

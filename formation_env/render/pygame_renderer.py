@@ -1,0 +1,370 @@
+"""Top-down pygame view of one world of a `Simulation`.
+
+World frame: x right, y up, metres. Screen frame: pixels, origin top-left, y down. The camera
+maps a world point to the screen with a fixed scale (`pixels_per_metre`) around a centre that
+follows the main target, or, for camera="arena", a scale and centre that fit a finite arena.
+
+pygame is imported when a `PygameRenderer` is built, not when this module is imported, so the
+colour constants are usable (and the package importable) without pygame or a display.
+"""
+
+from __future__ import annotations
+
+import importlib
+import math
+from collections import deque
+
+import numpy as np
+
+# RGB colours, 0-255. Robot slot i is drawn in robot_colour(i); the palette (tab10 without its
+# red, which marks contacts, and its grey, which is the obstacles') repeats after 8 slots.
+ROBOT_COLOURS = (
+    (31, 119, 180),  # blue
+    (255, 127, 14),  # orange
+    (44, 160, 44),  # green
+    (148, 103, 189),  # purple
+    (140, 86, 75),  # brown
+    (227, 119, 194),  # pink
+    (188, 189, 34),  # olive
+    (23, 190, 207),  # cyan
+)
+OBSTACLE_COLOUR = (70, 70, 70)
+BACKGROUND_COLOUR = (255, 255, 255)
+GRID_COLOUR = (232, 232, 232)
+WALL_COLOUR = (0, 0, 0)
+INFLUENCE_COLOUR = (150, 150, 170)
+AVOIDED_COLOUR = (255, 140, 0)
+CONTACT_COLOUR = (230, 0, 0)
+STRUCTURE_COLOUR = (160, 160, 160)
+TARGET_COLOUR = (0, 0, 0)
+TEXT_COLOUR = (0, 0, 0)
+
+GRID_SPACING = 0.5  # m
+INFLUENCE_MARGIN = 0.04  # m: influence radius of an obstacle = R_O + R_R + this margin
+ARENA_FILL = 0.95  # camera="arena" leaves 5 % of the window free around the arena
+_MAX_PX = 10**6  # pygame draws with C ints: far-off points are clamped, not overflowed
+RENDER_MODES = ("human", "rgb_array")
+CAMERAS = ("follow", "arena")
+
+
+def robot_colour(slot):
+    """RGB colour (0-255 ints) of robot slot `slot` (an int >= 0)."""
+    return ROBOT_COLOURS[slot % len(ROBOT_COLOURS)]
+
+
+def _lighter(colour, amount=0.6):
+    """`colour` blended towards white by `amount` in [0, 1]."""
+    return tuple(int(round(c + (255 - c) * amount)) for c in colour)
+
+
+def _slot_of(key):
+    """Robot slot from an overlay key: an int, or an agent name ending in "_<slot>"."""
+    if isinstance(key, (int, np.integer)):
+        return int(key)
+    tail = str(key).rsplit("_", 1)[-1]
+    return int(tail) if tail.isdigit() else None
+
+
+class PygameRenderer:
+    """Draws world `world_index` of a `Simulation` (see `render`).
+
+    render_mode: "rgb_array" (frames as arrays, never a window) or "human" (a window).
+    width, height: frame size in pixels. pixels_per_metre: scale of the "follow" camera (and of
+    "arena" when the arena is unbounded). camera: "follow" centres on the main target; "arena"
+    fits a finite arena in the window. fps: frame rate the "human" window is held to.
+    trail_length: positions kept per robot for its trail (one per simulated step rendered).
+
+    Trails and the collision counts in the HUD accumulate over successive `render` calls of
+    the same episode: render after every step to see every position and every contact event
+    (a re-render of an unchanged step adds nothing). They restart by themselves when the
+    simulated time goes backwards (a new episode) or the world index changes, or on `reset()`.
+    The counts are sums of the per-robot `contacts_*` events, so a robot-robot contact counts
+    once for each of the two robots.
+    """
+
+    metadata = {"render_modes": RENDER_MODES}
+
+    def __init__(self, render_mode, width=800, height=600, pixels_per_metre=200.0, camera="follow",
+                 fps=20, trail_length=400):
+        if render_mode not in RENDER_MODES:
+            raise ValueError(f"render_mode must be one of {RENDER_MODES}, got {render_mode!r}")
+        if camera not in CAMERAS:
+            raise ValueError(f"camera must be one of {CAMERAS}, got {camera!r}")
+        if width <= 0 or height <= 0 or pixels_per_metre <= 0 or fps <= 0 or trail_length < 0:
+            raise ValueError("width, height, pixels_per_metre and fps must be > 0, trail_length >= 0; got "
+                             f"{(width, height, pixels_per_metre, fps, trail_length)}")
+        self._pg = importlib.import_module("pygame")
+        self.render_mode = render_mode
+        self.width, self.height = int(width), int(height)
+        self.pixels_per_metre = float(pixels_per_metre)
+        self.camera = camera
+        self.fps = fps
+        self.trail_length = int(trail_length)
+        # Camera of the latest frame: world point (m) at the window centre, and pixels per metre.
+        self.centre = np.zeros(2)
+        self.scale = self.pixels_per_metre
+        self._window = None
+        self._clock = None
+        self._font = None
+        self._font_tried = False
+        self.reset()
+
+    # --- public --------------------------------------------------------------------------
+    def reset(self):
+        """Forget trails and collision counts (call at the start of an episode)."""
+        self.trails = {}  # robot slot -> deque of (x, y) m, oldest first
+        self.collisions = {"robot": 0, "obstacle": 0, "wall": 0}
+        self._last = None  # (world index, simulated time s) of the latest frame
+
+    def close(self):
+        """Close the window, if one was opened."""
+        if self._window is not None:
+            self._pg.display.quit()
+            self._window = None
+            self._clock = None
+
+    def world_to_pixel(self, xy):
+        """Pixel (px, py) ints of world point xy = (x, y) m under the latest frame's camera
+        (the window centre shows `self.centre`; y grows upward in the world, downward on
+        screen). Before any frame the centre is (0, 0) m."""
+        x, y = self._to_px(np.asarray(xy, float)[None, :2])[0]
+        return int(x), int(y)
+
+    def render(self, sim, world_index=0, overlay=None):
+        """Draw world `world_index` of `sim` (a Simulation).
+
+        overlay: optional {robot slot or agent name: {"mode": "avoidance" | "attraction",
+        "obstacle": obstacle slot or None, ...}} from a policy; the influence circle of each
+        obstacle a robot is avoiding is highlighted. Returns the frame as a uint8 array
+        (height, width, 3) in "rgb_array" mode, None in "human" mode.
+        """
+        pg = self._pg
+        w = int(world_index)
+        self._advance(sim, w)
+        self._set_camera(sim, w)
+        if self.render_mode == "human":
+            surface = self._open_window()
+            pg.event.pump()  # keeps the window responsive (and closable) between frames
+        else:
+            surface = pg.Surface((self.width, self.height))
+        self._draw(surface, sim, w, overlay or {})
+        if self.render_mode == "human":
+            pg.display.flip()
+            self._clock.tick(self.fps)
+            return None
+        return np.ascontiguousarray(pg.surfarray.array3d(surface).transpose(1, 0, 2), dtype=np.uint8)
+
+    # --- state kept across frames --------------------------------------------------------
+    def _advance(self, sim, w):
+        """Extend trails and collision counts when `sim` has moved on since the last frame."""
+        now = float(sim.time[w])
+        if self._last is not None and (self._last[0] != w or now < self._last[1]):
+            self.reset()
+        if self._last is not None and now == self._last[1]:
+            return
+        first = self._last is None
+        self._last = (w, now)
+        if not first:
+            # contacts_* are the events of the latest step only, hence summed here.
+            self.collisions["robot"] += int(np.sum(sim.contacts_robot[w]))
+            self.collisions["obstacle"] += int(np.sum(sim.contacts_obstacle[w]))
+            self.collisions["wall"] += int(np.sum(sim.contacts_wall[w]))
+        if self.trail_length == 0:
+            return
+        for i in np.flatnonzero(sim.present[w]):
+            trail = self.trails.setdefault(int(i), deque(maxlen=self.trail_length))
+            trail.append(tuple(sim.world.pose[w, i, :2]))
+
+    def _set_camera(self, sim, w):
+        arena = sim.world.arena[w]
+        if self.camera == "arena" and np.all(np.isfinite(arena)):
+            x0, x1, y0, y1 = arena
+            self.centre = np.array([(x0 + x1) / 2, (y0 + y1) / 2])
+            self.scale = ARENA_FILL * min(self.width / (x1 - x0), self.height / (y1 - y0))
+        else:
+            self.centre = np.asarray(sim.target[w, :2], float).copy()
+            self.scale = self.pixels_per_metre
+
+    def _to_px(self, xy):
+        """World points (..., 2) m to pixel coordinates (..., 2) int under the current camera."""
+        rel = (xy - self.centre) * self.scale
+        px = np.stack([self.width / 2 + rel[..., 0], self.height / 2 - rel[..., 1]], axis=-1)
+        return np.clip(np.round(px), -_MAX_PX, _MAX_PX).astype(int)
+
+    def _px_len(self, metres):
+        return max(1, int(round(metres * self.scale)))
+
+    def _open_window(self):
+        pg = self._pg
+        if self._window is None:
+            pg.display.init()
+            self._window = pg.display.set_mode((self.width, self.height))
+            pg.display.set_caption("formation_env")
+            self._clock = pg.time.Clock()
+        return self._window
+
+    def _get_font(self):
+        """The HUD font, or None where pygame.font cannot start (text is then skipped)."""
+        if not self._font_tried:
+            self._font_tried = True
+            try:
+                self._pg.font.init()
+                self._font = self._pg.font.Font(None, 18)
+            except Exception:
+                self._font = None
+        return self._font
+
+    # --- drawing -------------------------------------------------------------------------
+    def _draw(self, surface, sim, w, overlay):
+        # Painter's order: references first, obstacles over them, robots over everything, so
+        # a robot's (and an obstacle's) centre pixel always shows its own colour.
+        surface.fill(BACKGROUND_COLOUR)
+        self._draw_grid(surface)
+        self._draw_arena(surface, sim.world.arena[w])
+        self._draw_trails(surface)
+        self._draw_structure(surface, sim, w)
+        self._draw_obstacles(surface, sim, w, overlay)
+        self._draw_labels(surface, sim, w)
+        self._draw_hud(surface, sim, w)
+        self._draw_robots(surface, sim, w)
+
+    def _visible_bounds(self):
+        """(x_min, x_max, y_min, y_max) m of the world the window shows."""
+        hw, hh = self.width / 2 / self.scale, self.height / 2 / self.scale
+        cx, cy = self.centre
+        return cx - hw, cx + hw, cy - hh, cy + hh
+
+    def _draw_grid(self, surface):
+        pg = self._pg
+        x0, x1, y0, y1 = self._visible_bounds()
+        for x in np.arange(math.ceil(x0 / GRID_SPACING), math.floor(x1 / GRID_SPACING) + 1) * GRID_SPACING:
+            px = self.world_to_pixel((x, 0.0))[0]
+            pg.draw.line(surface, GRID_COLOUR, (px, 0), (px, self.height - 1))
+        for y in np.arange(math.ceil(y0 / GRID_SPACING), math.floor(y1 / GRID_SPACING) + 1) * GRID_SPACING:
+            py = self.world_to_pixel((0.0, y))[1]
+            pg.draw.line(surface, GRID_COLOUR, (0, py), (self.width - 1, py))
+
+    def _draw_arena(self, surface, arena):
+        # Each finite side is a wall of its own, so half-bounded arenas draw correctly too.
+        vx0, vx1, vy0, vy1 = self._visible_bounds()
+        x0, x1, y0, y1 = arena
+        lo_x, hi_x = max(x0, vx0 - 1), min(x1, vx1 + 1)
+        lo_y, hi_y = max(y0, vy0 - 1), min(y1, vy1 + 1)
+        walls = []
+        if np.isfinite(x0):
+            walls.append(((x0, lo_y), (x0, hi_y)))
+        if np.isfinite(x1):
+            walls.append(((x1, lo_y), (x1, hi_y)))
+        if np.isfinite(y0):
+            walls.append(((lo_x, y0), (hi_x, y0)))
+        if np.isfinite(y1):
+            walls.append(((lo_x, y1), (hi_x, y1)))
+        for a, b in walls:
+            self._pg.draw.line(surface, WALL_COLOUR, self.world_to_pixel(a), self.world_to_pixel(b), 3)
+
+    def _draw_trails(self, surface):
+        for i, trail in self.trails.items():
+            if len(trail) >= 2:
+                points = [tuple(p) for p in self._to_px(np.asarray(trail))]
+                self._pg.draw.lines(surface, _lighter(robot_colour(i)), False, points, 1)
+
+    def _draw_structure(self, surface, sim, w):
+        pg = self._pg
+        target = sim.target[w]
+        t_px = self.world_to_pixel(target[:2])
+        nodes = self._to_px(sim.node_pos[w])
+        live = np.flatnonzero(sim.node_mask[w])
+        for k in live:
+            pg.draw.line(surface, STRUCTURE_COLOUR, t_px, tuple(nodes[k]), 1)
+        for i in np.flatnonzero(sim.present[w] & (sim.assigned[w] >= 0)):
+            robot = self.world_to_pixel(sim.world.pose[w, i, :2])
+            pg.draw.line(surface, _lighter(robot_colour(i), 0.3), robot, tuple(nodes[sim.assigned[w, i]]), 1)
+        for k in live:
+            pg.draw.circle(surface, STRUCTURE_COLOUR, tuple(nodes[k]), 5, 1)
+        # Main target: a triangle pointing along its heading, with a cross on its centre.
+        th, size = target[2], 9
+        c, s = math.cos(th), -math.sin(th)  # screen y is down, so the heading's y flips
+        tip = (t_px[0] + size * c, t_px[1] + size * s)
+        left = (t_px[0] - 0.6 * size * c - 0.5 * size * s, t_px[1] - 0.6 * size * s + 0.5 * size * c)
+        right = (t_px[0] - 0.6 * size * c + 0.5 * size * s, t_px[1] - 0.6 * size * s - 0.5 * size * c)
+        pg.draw.polygon(surface, TARGET_COLOUR, [tip, left, right], 1)
+        pg.draw.line(surface, TARGET_COLOUR, (t_px[0] - 3, t_px[1]), (t_px[0] + 3, t_px[1]))
+        pg.draw.line(surface, TARGET_COLOUR, (t_px[0], t_px[1] - 3), (t_px[0], t_px[1] + 3))
+
+    def _draw_obstacles(self, surface, sim, w, overlay):
+        wd = sim.world
+        live = np.flatnonzero(wd.obstacle_mask[w])
+        present = sim.present[w]
+        # R_R of the largest robot, so the circle bounds every robot's influence zone.
+        r_robot = float(wd.radius[w][present].max()) if present.any() else float(wd.radius[w].max(initial=0.0))
+        avoided = set()
+        for key, info in overlay.items():
+            if not isinstance(info, dict) or info.get("mode") != "avoidance":
+                continue
+            slot, ob = _slot_of(key), info.get("obstacle")
+            if slot is not None and ob is not None and 0 <= int(ob) < len(wd.obstacle_mask[w]):
+                avoided.add((slot, int(ob)))
+        centres = self._to_px(wd.obstacle_pos[w])
+        for j in live:
+            radius = self._px_len(wd.obstacle_radius[w, j] + r_robot + INFLUENCE_MARGIN)
+            self._dashed_circle(surface, INFLUENCE_COLOUR, tuple(centres[j]), radius)
+        for slot, j in sorted(avoided):
+            if wd.obstacle_mask[w, j]:
+                radius = self._px_len(wd.obstacle_radius[w, j] + r_robot + INFLUENCE_MARGIN)
+                self._pg.draw.circle(surface, AVOIDED_COLOUR, tuple(centres[j]), radius, 2)
+                if 0 <= slot < len(present) and present[slot]:
+                    self._pg.draw.line(surface, AVOIDED_COLOUR, self.world_to_pixel(wd.pose[w, slot, :2]),
+                                       tuple(centres[j]), 1)
+        for j in live:
+            self._pg.draw.circle(surface, OBSTACLE_COLOUR, tuple(centres[j]), self._px_len(wd.obstacle_radius[w, j]))
+
+    def _dashed_circle(self, surface, colour, centre, radius, dash_px=6):
+        """A circle of `radius` px drawn as dashes about `dash_px` long with equal gaps."""
+        n = max(8, int(2 * math.pi * radius / dash_px) // 2 * 2)
+        a = np.linspace(0.0, 2 * math.pi, n + 1)
+        pts = np.stack([centre[0] + radius * np.cos(a), centre[1] + radius * np.sin(a)], -1)
+        for k in range(0, n, 2):
+            self._pg.draw.line(surface, colour, pts[k], pts[k + 1], 1)
+
+    def _draw_labels(self, surface, sim, w):
+        font = self._get_font()
+        if font is None:
+            return
+        for i in np.flatnonzero(sim.present[w]):
+            x, y = self.world_to_pixel(sim.world.pose[w, i, :2])
+            r = self._px_len(sim.world.radius[w, i])
+            text = font.render(str(i), True, TEXT_COLOUR)
+            # Up-right of the disk; the disks are drawn afterwards, so a label never hides one.
+            surface.blit(text, (x + r + 1, y - r - text.get_height() + 2))
+
+    def _draw_hud(self, surface, sim, w):
+        font = self._get_font()
+        if font is None:
+            return
+        has_node = sim.present[w] & (sim.assigned[w] >= 0)
+        error = f"{100.0 * float(np.mean(sim.distance_error[w][has_node])):.1f} cm" if has_node.any() else "-"
+        c = self.collisions
+        lines = (
+            f"t = {float(sim.time[w]):.2f} s",
+            f"mean formation error = {error}",
+            f"contact events: robot {c['robot']}  obstacle {c['obstacle']}  wall {c['wall']}",
+        )
+        for row, line in enumerate(lines):
+            # An opaque background keeps the text legible over walls and trails.
+            surface.blit(font.render(line, True, TEXT_COLOUR, BACKGROUND_COLOUR), (6, 6 + 16 * row))
+
+    def _draw_robots(self, surface, sim, w):
+        pg = self._pg
+        wd = sim.world
+        touching = wd.touching_robot[w].any(-1) | wd.touching_obstacle[w].any(-1) | wd.touching_wall[w]
+        for i in np.flatnonzero(sim.present[w]):
+            x, y, th = wd.pose[w, i]
+            centre = self.world_to_pixel((x, y))
+            r = self._px_len(wd.radius[w, i])
+            pg.draw.circle(surface, robot_colour(i), centre, r)
+            # Heading line from half the radius to the rim: inside the disk, off its centre pixel.
+            c, s = math.cos(th), -math.sin(th)
+            pg.draw.line(surface, (255, 255, 255), (centre[0] + 0.5 * r * c, centre[1] + 0.5 * r * s),
+                         (centre[0] + r * c, centre[1] + r * s), 2)
+            if touching[i]:
+                pg.draw.circle(surface, CONTACT_COLOUR, centre, r, 2)

@@ -1,0 +1,136 @@
+"""Every bad input raises a clear error naming the value, and a rejected step changes nothing."""
+
+import numpy as np
+import pytest
+
+import formation_env
+from formation_env.scenarios import (
+    FormationSpec,
+    ObstacleSpec,
+    RobotSpec,
+    Scenario,
+    ScenarioError,
+    StructureSpec,
+    scenario_from_dict,
+)
+
+
+@pytest.fixture
+def env():
+    e = formation_env.parallel_env("paper_obstacles")
+    e.reset(seed=0)
+    return e
+
+
+def good(env):
+    return {a: np.zeros(2, np.float32) for a in env.agents}
+
+
+@pytest.mark.parametrize(
+    "bad,match",
+    [
+        (np.zeros(3), r"shape \(2,\)"),
+        (np.zeros((2, 1)), r"shape \(2,\)"),
+        (np.array([np.nan, 0.0]), "NaN or inf"),
+        (np.array([0.0, np.inf]), "NaN or inf"),
+        (np.array(["a", "b"]), "dtype"),
+        (np.array([1.5, 0.0]), r"\[-1, 1\]"),
+    ],
+)
+def test_bad_action_raises_and_changes_nothing(env, bad, match):
+    before = env.state().copy()
+    actions = good(env)
+    actions["robot_1"] = bad
+    with pytest.raises(ValueError, match=match):
+        env.step(actions)
+    np.testing.assert_array_equal(env.state(), before)
+    env.step(good(env))  # the episode goes on
+
+
+def test_unknown_and_missing_agents(env):
+    actions = good(env)
+    actions["robot_9"] = np.zeros(2)
+    with pytest.raises(ValueError, match="robot_9"):
+        env.step(actions)
+    actions = good(env)
+    del actions["robot_0"]
+    with pytest.raises(ValueError, match="robot_0"):
+        env.step(actions)
+    with pytest.raises(KeyError, match="robot_7"):
+        env.action_space("robot_7")
+
+
+def test_unknown_scenario_lists_bundled():
+    with pytest.raises(ScenarioError, match="nowhere.*paper_diamond"):
+        formation_env.parallel_env("nowhere")
+
+
+def test_unknown_override_lists_valid_fields():
+    with pytest.raises(ScenarioError, match="warp_speed.*valid.*dt"):
+        formation_env.parallel_env("paper_diamond", warp_speed=3)
+
+
+@pytest.mark.parametrize("field,value,match", [
+    ("dt", 0.0, r"scenario.dt must be > 0 s, got 0.0"),
+    ("dt", -1.0, r"scenario.dt"),
+    ("v_max", -0.1, r"scenario.v_max"),
+    ("assignment", "lottery", r"scenario.assignment"),
+])
+def test_bad_scalar_fields(field, value, match):
+    with pytest.raises(ScenarioError, match=match):
+        formation_env.parallel_env("paper_diamond", **{field: value})
+
+
+def base(**kw):
+    args = dict(robots=[RobotSpec(x=0.0, y=0.0), RobotSpec(x=-0.5, y=0.0)])
+    args.update(kw)
+    return Scenario(**args)
+
+
+def test_robot_inside_obstacle():
+    with pytest.raises(ScenarioError, match=r"robots\[0\] starts inside scenario.obstacles\[0\]"):
+        base(obstacles=[ObstacleSpec(x=0.05, y=0.0, radius=0.1)])
+
+
+def test_robots_overlapping():
+    with pytest.raises(ScenarioError, match=r"robots\[1\] overlaps scenario.robots\[0\]"):
+        base(robots=[RobotSpec(x=0.0, y=0.0), RobotSpec(x=0.1, y=0.0)])
+
+
+def test_non_positive_radii():
+    with pytest.raises(ScenarioError, match=r"obstacles\[0\].radius must be > 0 m, got -0.1"):
+        base(obstacles=[ObstacleSpec(x=3.0, y=0.0, radius=-0.1)])
+    with pytest.raises(ScenarioError, match=r"robots\[0\].radius must be > 0 m, got 0.0"):
+        base(robots=[RobotSpec(x=0.0, y=0.0, radius=0.0)])
+
+
+def test_formation_nodes_too_close():
+    st = StructureSpec(formation=FormationSpec(nodes=((0.2, 0.0), (0.25, 0.0))))
+    with pytest.raises(ScenarioError, match="closer than two robot radii"):
+        base(structure=st)
+
+
+def test_infeasible_turning_structure():
+    from formation_env.scenarios import TrajectorySpec
+
+    st = StructureSpec(trajectory=TrajectorySpec(kind="arc", speed=0.042, turn_rate=1.0))
+    with pytest.raises(ScenarioError, match="robots could never catch it"):
+        base(structure=st)
+
+
+def test_unplaceable_region():
+    sc = base(robots=[RobotSpec(x=(0.0, 0.01), y=(0.0, 0.01)), RobotSpec(x=(0.0, 0.01), y=(0.0, 0.01))])
+    with pytest.raises(ScenarioError, match=r"robots\[1\] cannot be placed"):
+        sc.sample(np.random.default_rng(0))
+
+
+@pytest.mark.parametrize("data,match", [
+    ({"robots": [{"x": 0.0}]}, r"scenario.robots\[0\].y is missing"),
+    ({"robots": [{"x": "left", "y": 0.0}]}, r"scenario.robots\[0\].x must be"),
+    ({"robots": [{"x": 0.0, "y": 0.0}], "dt": "fast"}, r"scenario.dt must be a number, got 'fast'"),
+    ({"robots": [{"x": 0.0, "y": 0.0, "colour": 1}]}, r"unknown field\(s\) \['colour'\]"),
+    ({}, r"scenario.robots is missing"),
+])
+def test_scenario_file_fields(data, match):
+    with pytest.raises(ScenarioError, match=match):
+        scenario_from_dict(data)

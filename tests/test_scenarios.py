@@ -1,0 +1,81 @@
+"""Scenario files, overrides, the random generator and bit-for-bit seeding."""
+
+import numpy as np
+import pytest
+
+import formation_env
+from formation_env.scenarios import get_scenario, load_scenario
+
+
+def rollout(env, seed, steps=200):
+    obs, _ = env.reset(seed=seed)
+    rng = np.random.default_rng(123)
+    trace = [np.concatenate([obs[a] for a in env.agents])]
+    for _ in range(steps):
+        if not env.agents:
+            break
+        acts = {a: rng.uniform(-1, 1, 2).astype(np.float32) for a in env.agents}
+        obs, rew, *_ = env.step(acts)
+        trace.append(np.concatenate([obs[a] for a in sorted(obs)] + [np.array([rew[a] for a in sorted(rew)])]))
+    return trace
+
+
+@pytest.mark.parametrize("name", formation_env.scenario_names())
+def test_same_seed_same_episode_bit_for_bit(name):
+    a = rollout(formation_env.parallel_env(name), seed=7)
+    b = rollout(formation_env.parallel_env(name), seed=7)
+    assert len(a) == len(b) and all(np.array_equal(x, y) for x, y in zip(a, b))
+    c = rollout(formation_env.parallel_env(name), seed=8)
+    assert not all(np.array_equal(x, y) for x, y in zip(a, c))
+
+
+def test_toml_round_trip_and_worked_example(tmp_path):
+    path = tmp_path / "two_robots.toml"
+    path.write_text(
+        'name = "two_robots"\nduration = 10.0\n'
+        "[structure]\nformation = { shape = \"line\", spacing = 0.3, num_nodes = 2 }\n"
+        "[structure.trajectory]\nkind = \"stationary\"\n"
+        "[[robots]]\nx = -0.5\ny = 0.2\nheading = 0.0\n"
+        "[[robots]]\nx = -0.5\ny = -0.2\nheading = 0.0\n"
+        "[[obstacles]]\nx = 1.0\ny = 0.0\nradius = 0.1\n"
+    )
+    env = formation_env.parallel_env(str(path))
+    obs, infos = env.reset(seed=0)
+    assert env.max_cycles == 200 and set(env.agents) == {"robot_0", "robot_1"}
+    assert load_scenario(path).structure.trajectory.kind == "stationary"
+
+
+def test_overrides_and_random_parameters():
+    env = formation_env.parallel_env("random", num_robots=6, num_obstacles=5, shape="wedge", trajectory="arc", dt=0.1)
+    obs, _ = env.reset(seed=1)
+    assert len(env.agents) == 6 and env.dt == 0.1
+    assert env.scenario.num_obstacles == 5
+    assert get_scenario("paper_diamond", max_cycles=10).cycles == 10
+
+
+def test_random_layouts_are_valid_and_differ():
+    sc = get_scenario("random", num_robots=5, num_obstacles=8, trajectory="any")
+    rng = np.random.default_rng(0)
+    seen = set()
+    for _ in range(30):
+        lay = sc.sample(rng)
+        d = np.hypot(*(lay.robot_pose[:, None, :2] - lay.obstacle_pos[None]).transpose(2, 0, 1))
+        assert np.all(d > lay.robot_radius[:, None] + lay.obstacle_radius[None])
+        seen.add(round(float(lay.obstacle_pos[0, 0]), 6))
+    assert len(seen) > 20
+
+
+def test_paper_obstacles_priorities_send_robots_to_their_nodes():
+    env = formation_env.parallel_env("paper_obstacles")
+    _, infos = env.reset(seed=0)
+    # triangle nodes: 0 front, 1 left, 2 right; R1 (y=+0.35) -> left, R3 -> right, R2 -> front
+    assert [infos[a]["node"] for a in env.agents] == [1, 0, 2]
+
+
+def test_diamond_reshape_keeps_first_three_nodes():
+    env = formation_env.parallel_env("paper_diamond")
+    env.reset(seed=0)
+    assert env.sim.node_mask[0].sum() == 3
+    for _ in range(800):
+        env.step({a: np.zeros(2) for a in env.agents})
+    assert env.sim.node_mask[0].sum() == 4 and "robot_3" in env.agents

@@ -1,0 +1,66 @@
+"""Virtual structure: node poses and velocities, shapes, main-target trajectories."""
+
+import numpy as np
+import pytest
+
+from formation_env.structure import advance_target, node_states, shape_nodes
+
+
+def test_node_velocity_matches_finite_difference_while_turning():
+    target = np.array([[0.3, -0.2, 0.4, 0.05, 0.1]])
+    d, phi = shape_nodes("diamond", 4, 0.25)
+    d, phi = d[None], phi[None]
+    wp, idx, is_wp = np.zeros((1, 1, 2)), np.zeros(1, np.int64), np.array([False])
+    dt = 1e-4
+    pos0, vel0, head0 = node_states(target, d, phi)
+    t2 = target.copy()
+    advance_target(t2, wp, idx, is_wp, np.array([0.1]), dt)
+    pos1, _, _ = node_states(t2, d, phi)
+    np.testing.assert_allclose((pos1 - pos0) / dt, vel0, atol=1e-5)
+    # the outer node moves faster than the target when the structure turns
+    speeds = np.hypot(vel0[..., 0], vel0[..., 1])
+    assert speeds.max() > 0.05 + 0.1 * 0.25 * 0.99
+    np.testing.assert_allclose(head0, np.arctan2(vel0[..., 1], vel0[..., 0]))
+
+
+def test_arc_trajectory_is_exact_circle():
+    target = np.array([[0.0, 0.0, 0.0, 0.1, 0.5]])
+    wp, idx, is_wp = np.zeros((1, 1, 2)), np.zeros(1, np.int64), np.array([False])
+    for _ in range(100):
+        advance_target(target, wp, idx, is_wp, np.array([0.1]), 0.05)
+    r = 0.1 / 0.5
+    np.testing.assert_allclose(np.hypot(target[0, 0], target[0, 1] - r), r, atol=1e-12)
+
+
+def test_waypoints_are_reached_with_bounded_turn_rate():
+    target = np.array([[0.0, 0.0, 0.0, 0.1, 0.0]])
+    wp = np.array([[[1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]])
+    idx, is_wp = np.zeros(1, np.int64), np.array([True])
+    rates = []
+    for _ in range(1200):
+        advance_target(target, wp, idx, is_wp, np.array([0.3]), 0.05)
+        rates.append(target[0, 4])
+    assert idx[0] == 3
+    assert np.max(np.abs(rates)) <= 0.3 + 1e-12
+
+
+@pytest.mark.parametrize("shape,n", [("line", 4), ("column", 3), ("triangle", 3), ("diamond", 4), ("wedge", 5),
+                                     ("square", 4), ("polygon", 6), ("circle", 8)])
+def test_shapes_have_distinct_nodes(shape, n):
+    d, phi = shape_nodes(shape, n, 0.3)
+    assert len(d) == n
+    xy = np.stack([d * np.cos(phi), d * np.sin(phi)], -1)
+    gaps = np.hypot(*(xy[:, None] - xy[None]).transpose(2, 0, 1)) + np.eye(n) * 9
+    assert gaps.min() >= 0.3 * 0.99
+
+
+def test_triangle_grows_into_diamond_without_moving_nodes():
+    dt, pt = shape_nodes("triangle", 3, 0.25)
+    dd, pd = shape_nodes("diamond", 4, 0.25)
+    np.testing.assert_allclose(dd[:3], dt)
+    np.testing.assert_allclose(pd[:3], pt)
+
+
+def test_unknown_shape_names_value():
+    with pytest.raises(ValueError, match="hexagram"):
+        shape_nodes("hexagram", 3, 0.2)
