@@ -1,6 +1,7 @@
 """formation-env: multi-robot formation navigation with dynamical virtual structures.
 
-`parallel_env()` gives the PettingZoo ParallelEnv, `env()` its AEC view, `raw_env` the class.
+`parallel_env()` gives the PettingZoo ParallelEnv, `env()` its AEC view, `raw_env` the class,
+`vector_env()` B worlds at once as arrays.
 """
 
 from __future__ import annotations
@@ -9,6 +10,7 @@ from pettingzoo.utils.conversions import parallel_to_aec
 
 from .env import ENV_NAME, FormationParallelEnv
 from .scenarios import Scenario, get_scenario, load_scenario, register_scenario, scenario_names
+from .vector import FormationVectorEnv, vector_env
 
 __version__ = "0.1.0"
 
@@ -26,6 +28,6 @@ def env(scenario="paper_diamond", render_mode=None, max_cycles=None, **overrides
 
 
 __all__ = [
-    "ENV_NAME", "FormationParallelEnv", "Scenario", "env", "get_scenario", "load_scenario", "parallel_env",
-    "raw_env", "register_scenario", "scenario_names", "__version__",
+    "ENV_NAME", "FormationParallelEnv", "FormationVectorEnv", "Scenario", "env", "get_scenario", "load_scenario", "parallel_env",
+    "raw_env", "register_scenario", "scenario_names", "vector_env", "__version__",
 ]

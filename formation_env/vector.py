@@ -1,0 +1,100 @@
+"""The batched world seen as arrays: B worlds x N robot slots, auto-reset, for RL and sweeps.
+
+It runs the very same `Simulation` as `parallel_env` (dynamics, observations, rewards), so a
+1-world vector env and `parallel_env` give the same episode for the same seed and actions.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from gymnasium import spaces
+
+from .scenarios import get_scenario
+from .simulation import Simulation
+
+
+class FormationVectorEnv:
+    """B worlds of one scenario. Observations (B, N, obs_dim) float32, actions (B, N, 2) in
+    [-1, 1], rewards (B, N); absent robot slots are zero and flagged by info["active"] (B, N).
+
+    A world whose episode ends (truncation, or no robot left or to come) is reset in the same
+    step: the returned observation is the new episode's first, and info["final_observation"],
+    info["final_active"] hold the last one; info["done"] (B,) marks those worlds. World w is
+    seeded with seed + w, as Gymnasium's vector envs do, so world 0 matches
+    `parallel_env().reset(seed=seed)`.
+    """
+
+    def __init__(self, scenario="random", num_worlds=8, seed=None, **overrides):
+        self.scenario = get_scenario(scenario, **overrides)
+        self.num_worlds = int(num_worlds)
+        if self.num_worlds < 1:
+            raise ValueError(f"num_worlds must be >= 1, got {num_worlds!r}")
+        self.sim = Simulation(self.scenario, self.num_worlds)
+        self.num_slots = self.scenario.dims()[0]
+        self.observation_layout = self.sim.layout
+        self.single_observation_space = spaces.Box(-np.inf, np.inf, (self.sim.layout.size,), np.float32)
+        self.single_action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
+        self._seed = seed
+        self._rngs = None
+
+    @property
+    def dt(self):
+        """Control period (s)."""
+        return self.sim.dt
+
+    def reset(self, seed=None):
+        """Start every world; returns obs (B, N, obs_dim) and info {"active": (B, N)}."""
+        seed = self._seed if seed is None else seed
+        if seed is None:
+            seed = int(np.random.SeedSequence().entropy % 2**31)
+        self._rngs = [np.random.default_rng(seed + w) for w in range(self.num_worlds)]
+        self.sim.reset([self.scenario.sample(r) for r in self._rngs])
+        return self.sim.observations(), {"active": self.sim.present.copy()}
+
+    def step(self, actions):
+        """Advance all worlds; returns obs, rewards (B, N), terminated (B, N), truncated (B, N), info."""
+        if self._rngs is None:
+            raise RuntimeError("call reset() before step()")
+        a = np.asarray(actions)
+        sim = self.sim
+        shape = (self.num_worlds, self.num_slots, 2)
+        if a.shape != shape:
+            raise ValueError(f"actions must have shape {shape} (worlds, robot slots, 2), got {a.shape}")
+        if a.dtype.kind not in "fiu":
+            raise ValueError(f"actions must be real numbers, got dtype {a.dtype}")
+        live = np.broadcast_to(sim.present[..., None], shape)
+        bad = live & ~np.isfinite(a)
+        if bad.any():
+            w, i, _ = np.argwhere(bad)[0]
+            raise ValueError(f"actions[{w}, {i}] contains NaN or inf: {a[w, i]}")
+        out = live & (np.abs(np.where(live, a, 0.0)) > 1.0 + 1e-6)
+        if out.any():
+            w, i, _ = np.argwhere(out)[0]
+            raise ValueError(f"actions[{w}, {i}] must lie in [-1, 1], got {a[w, i]}")
+        sim.step(np.clip(np.where(live, a, 0.0), -1.0, 1.0))
+        observed = sim.present | sim.terminated
+        obs = sim.observations()
+        rewards = sim.reward.astype(np.float32)
+        terminated = sim.terminated.copy()
+        truncated = sim.truncated[:, None] & observed
+        pending = (~sim.present & ~sim.departed & (sim.join_step < sim.leave_step)).any(-1)
+        done = sim.truncated | ~(sim.present.any(-1) | pending)
+        info = {
+            "done": done,
+            "distance_error": sim.distance_error.copy(),
+            "node": sim.assigned.copy(),
+            "collisions": np.stack([sim.contacts_robot, sim.contacts_obstacle, sim.contacts_wall], -1),
+        }
+        if done.any():
+            worlds = np.flatnonzero(done)
+            info["final_observation"] = obs.copy()
+            info["final_active"] = observed.copy()
+            sim.reset([self.scenario.sample(self._rngs[w]) for w in worlds], worlds)
+            obs[worlds] = sim.observations()[worlds]
+        info["active"] = sim.present.copy()
+        return obs, rewards, terminated, truncated, info
+
+
+def vector_env(scenario="random", num_worlds=8, seed=None, **overrides):
+    """A `FormationVectorEnv` of `num_worlds` worlds of `scenario` (name, TOML path or object)."""
+    return FormationVectorEnv(scenario, num_worlds, seed, **overrides)
