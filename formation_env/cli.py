@@ -1,0 +1,138 @@
+"""`formation-env` command line: run an episode, list scenarios."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+
+
+def _save_png(frame, path):
+    """Write an (H, W, 3) uint8 frame to `path` atomically (a reader never sees half a file)."""
+    os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
+    import pygame
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp.png")
+    pygame.image.save(pygame.surfarray.make_surface(np.ascontiguousarray(frame.swapaxes(0, 1))), str(tmp))
+    os.replace(tmp, path)
+
+
+def run_episode(scenario, policy_name, seed, render_mode=None, max_cycles=None, frame_path=None, quiet=False):
+    """Run one episode; returns a summary dict (final errors m, contact events, steps)."""
+    import formation_env
+    from formation_env.policies import make_policy
+
+    env = formation_env.parallel_env(scenario, render_mode=render_mode or ("rgb_array" if frame_path else None),
+                                     max_cycles=max_cycles)
+    policy = make_policy(policy_name, env)
+    obs, infos = env.reset(seed=seed)
+    policy.reset(seed=seed)
+    contacts = {"robot": 0, "obstacle": 0, "wall": 0}
+    joined, left, last = [], [], dict(infos)
+    steps = 0
+    while env.agents:
+        before = set(env.agents)
+        obs, _, term, _, infos = env.step(policy.act(obs))
+        steps += 1
+        if frame_path and steps % 10 == 0:
+            env.render()  # feeds the renderer's trails
+        last.update(infos)
+        for a, info in infos.items():
+            for k in contacts:
+                contacts[k] += info["collisions"][k]
+        joined += [(a, infos[a]["t"]) for a in env.agents if a not in before]
+        left += [(a, infos[a]["t"]) for a, done in term.items() if done]
+    frame = env.render() if frame_path else None
+    env.close()
+    summary = {
+        "scenario": env.scenario.name, "policy": policy_name, "seed": seed, "steps": steps,
+        "t_end": steps * env.dt, "final_error": {a: last[a]["distance_error"] for a in sorted(last)},
+        # robot-robot events are seen by both robots of the pair
+        "contacts": {"robot": contacts["robot"] // 2, "obstacle": contacts["obstacle"], "wall": contacts["wall"]},
+        "joined": joined, "left": left,
+    }
+    if frame_path is not None:
+        _save_png(frame, frame_path)
+        summary["frame"] = str(frame_path)
+    if not quiet:
+        print(f"{summary['scenario']}: policy {policy_name}, seed {seed}, {steps} steps ({summary['t_end']:.1f} s)")
+        for a, t in joined:
+            print(f"  {a} joined at t = {t:.2f} s")
+        for a, t in left:
+            print(f"  {a} left at t = {t:.2f} s")
+        for a, e in summary["final_error"].items():
+            print(f"  {a}: final distance to its node {100 * e:.2f} cm")
+        c = summary["contacts"]
+        print(f"  contact events: robot-robot {c['robot']}, robot-obstacle {c['obstacle']}, robot-wall {c['wall']}")
+        if frame_path is not None:
+            print(f"  last frame written to {frame_path}")
+    return summary
+
+
+def main(argv=None):
+    """Entry point of the `formation-env` command."""
+    parser = argparse.ArgumentParser(prog="formation-env", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    run = sub.add_parser("run", help="run one episode and print what happened")
+    run.add_argument("--scenario", default="paper_diamond", help="bundled name or TOML path")
+    run.add_argument("--policy", default="reference", help="registered policy name")
+    run.add_argument("--seed", type=int, default=0)
+    run.add_argument("--max-cycles", type=int, default=None)
+    run.add_argument("--render", choices=["human", "rgb_array"], default=None)
+    run.add_argument("--frame", default=None, help="write the last frame as PNG here")
+    sub.add_parser("scenarios", help="list bundled scenarios")
+    sub.add_parser("suites", help="list evaluation suites and their scenarios")
+    ev = sub.add_parser("evaluate", help="score policies on a suite and print the comparison table")
+    ev.add_argument("--policy", action="append", required=True, help="registered policy name (repeat)")
+    ev.add_argument("--suite", default="paper")
+    ev.add_argument("--episodes", type=int, default=20, help="seeds per scenario")
+    ev.add_argument("--seed", type=int, default=0, help="first seed")
+    ev.add_argument("--out", default=None, help="directory for episodes.csv and summary.json")
+    ev.add_argument("--workers", type=int, default=1)
+    ev.add_argument("--backend", choices=["local", "ray"], default="local")
+    ev.add_argument("--plots", action="store_true", help="write PNG plots under OUT/plots (matplotlib)")
+    ev.add_argument("--no-progress", action="store_true")
+    args = parser.parse_args(argv)
+
+    if args.command == "suites":
+        from formation_env.evaluation import load_suite, suite_names
+
+        for name in suite_names():
+            desc, entries = load_suite(name)
+            print(f"{name}: {desc}")
+            for e in entries:
+                extra = ", ".join(f"{k}={v}" for k, v in e.overrides.items())
+                print(f"    {e.label:16s} {e.scenario}{f' ({extra})' if extra else ''}")
+        return 0
+    if args.command == "evaluate":
+        from formation_env.evaluation import evaluate, format_table
+
+        if args.plots and args.out is None:
+            parser.error("--plots needs --out")
+        _, summary = evaluate(args.policy, args.suite, args.episodes, args.seed, args.out, args.workers,
+                              args.backend, progress=not args.no_progress, plots=args.plots)
+        print(format_table(summary))
+        if args.out:
+            print(f"episodes: {Path(args.out) / 'episodes.csv'}  summary: {Path(args.out) / 'summary.json'}")
+        return 0
+
+    if args.command == "scenarios":
+        import formation_env
+
+        for name in formation_env.scenario_names():
+            sc = formation_env.get_scenario(name)
+            print(f"{name:16s} {sc.description}")
+        return 0
+    if args.command == "run":
+        run_episode(args.scenario, args.policy, args.seed, args.render, args.max_cycles, args.frame)
+        return 0
+    return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
