@@ -111,6 +111,8 @@ def evaluate(policies, suite="paper", episodes=20, seed=0, out=None, workers=1, 
     todo = [j for j in jobs if (j[0], j[1].label, j[2]) not in done]
     bar = _Progress(len(jobs), len(jobs) - len(todo), enabled=progress)
     sink = open(out / "episodes.jsonl", "a") if out is not None else None
+    if sink is not None and sink.tell() > 0 and not (out / "episodes.jsonl").read_bytes().endswith(b"\n"):
+        sink.write("\n")  # end a line cut by an interruption, so the next row starts clean
     try:
         for row in _execute(todo, workers, backend):
             done[(row["policy"], row["scenario"], row["seed"])] = row
@@ -177,7 +179,8 @@ def summarize(rows):
     groups = {}
     for r in rows:
         groups.setdefault(r["policy"], {}).setdefault(r["scenario"], []).append(r)
-        groups[r["policy"]].setdefault("all", []).append(r)
+    for by in groups.values():
+        by["all"] = [r for rs in list(by.values()) for r in rs]
     return {p: {s: {m: mean_ci([r[m] for r in rs]) for m in SUMMARY_METRICS} for s, rs in by.items()}
             for p, by in groups.items()}
 
