@@ -136,5 +136,8 @@ def load_scenario(path):
         data = tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as err:
         raise ScenarioError(f"{path}: not valid TOML: {err}") from None
-    return scenario_from_dict(data, path.stem)
+    try:
+        return scenario_from_dict(data)
+    except ScenarioError as err:
+        raise ScenarioError(f"{path}: {err}") from None
 
