@@ -1,0 +1,132 @@
+"""Parameters of the reference controller (Benzerrouk, Adouane, Lequievre, Martinet, IROS 2010).
+
+Source tags: [P] symbol or rule from the paper, [X] value or rule of ours (the paper gives no
+numbers except v_T = 4.2 cm/s). Defaults follow paper_spec.md section 9.
+
+| field                   | symbol      | default  | unit  | source | meaning                                         |
+|-------------------------|-------------|----------|-------|--------|-------------------------------------------------|
+| v_max                   | v_max       | 0.15     | m/s   | P / X  | top linear speed, eq. (20a)                     |
+| sigma                   | sigma       | 0.15     | m     | P / X  | speed blending distance, eq. (20a)              |
+| k1                      | k1          | 2.0      | 1/s   | P / X  | heading gain, eq. (20b)                         |
+| delta                   | Delta       | 0.04     | m     | P / X  | safety margin, R_I = R_O + R_R + Delta          |
+| xi                      | xi          | 0.01     | m     | P / X  | limit-cycle offset, R_c = R_I -/+ xi (Alg. 2)   |
+| mu                      | mu          | 1.0      | 1     | X      | radial gain of the normalized limit cycle       |
+| eps_d                   | eps_d       | 0.005    | m     | X      | line-of-sight freeze radius                     |
+| omega_max               | omega_max   | 4.0      | rad/s | X      | turn-rate saturation                            |
+| v_wheel_max             | -           | 0.40     | m/s   | X      | wheel speed limit (Khepera III)                 |
+| wheel_base              | L           | 0.0916   | m     | X      | wheel track (Khepera III)                       |
+| dt                      | dt          | 0.05     | s     | X      | control period (finite differences)             |
+| normalized_cycle        | -           | True     | -     | X      | eqs. (17)/(18) in units of R_c (False: metres)  |
+| speed_to_obstacle       | -           | True     | -     | P      | in avoidance d_S is measured to the obstacle    |
+|                         |             |          |       |        | centre (P_S = O), else to the target            |
+| avoid_robots            | -           | True     | -     | P / X  | other robots are obstacles of radius R_Rj       |
+| robot_range             | -           | 0.10     | m     | X      | robots count only within R_I + robot_range      |
+| velocity_compensation   | -           | True     | -     | X      | add the obstacle's velocity to the field        |
+| robot_compensation      | -           | approach | -     | X      | for robots: compensate only their approach      |
+|                         |             |          |       |        | velocity ("full": all of it, "none")            |
+| shadow_target           | -           | True     | -     | X      | node inside an influence circle -> its rim      |
+| latch_direction         | -           | True     | -     | X      | keep s for the whole avoidance episode          |
+| keep_direction_range    | -           | 2.0      | R_I   | X      | A -> B switch keeps s when |O_A O_B| < 2 R_I,A  |
+| cluster_obstacles       | -           | True     | -     | X      | merge obstacles whose influence circles overlap |
+| cluster_passes          | -           | 2        | 1     | X      | merge passes (clusters of clusters)             |
+| chatter_switches        | -           | 4        | 1     | X      | more switches than this within ...              |
+| chatter_window          | -           | 5.0      | s     | X      | ... this window trigger a hold of ...           |
+| chatter_hold            | -           | 2.0      | s     | X      | ... this long on the current obstacle           |
+| turn_before_go          | -           | True     | -     | X      | v *= max(0, cos theta~) in avoidance            |
+| speed_barrier           | alpha       | 4.0      | 1/s   | X      | approach rate to any body <= alpha * gap        |
+|                         |             |          |       |        | (robots: half each); 0 = off                    |
+| barrier_margin          | -           | 0.005    | m     | X      | gap the speed barrier keeps free                |
+| match_tolerance         | -           | 0.03     | m     | X      | identity match of a latched body between steps  |
+| node_jump               | -           | 0.01     | m     | X      | node moved more than predicted -> node switch   |
+| paper_strict            | -           | False    | -     | X      | turn every [X] safety addition off (ablations)  |
+
+`paper_strict` switches off shadow target, direction latching, clustering, chatter guard,
+turn-before-go, the speed barrier and velocity compensation; read the effective switches
+through the `use_*` properties and `barrier`. Robots still avoid each other in strict mode (the paper requires it, Sec. I).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class ReferenceParams:
+    """Gains, margins and switches of the reference controller; see the module table."""
+
+    v_max: float = 0.15
+    sigma: float = 0.15
+    k1: float = 2.0
+    delta: float = 0.04
+    xi: float = 0.01
+    mu: float = 1.0
+    eps_d: float = 0.005
+    omega_max: float = 4.0
+    v_wheel_max: float = 0.40
+    wheel_base: float = 0.0916
+    dt: float = 0.05
+    normalized_cycle: bool = True
+    speed_to_obstacle: bool = True
+    avoid_robots: bool = True
+    robot_range: float = 0.10
+    velocity_compensation: bool = True
+    robot_compensation: str = "approach"
+    shadow_target: bool = True
+    latch_direction: bool = True
+    keep_direction_range: float = 2.0
+    cluster_obstacles: bool = True
+    cluster_passes: int = 2
+    chatter_switches: int = 4
+    chatter_window: float = 5.0
+    chatter_hold: float = 2.0
+    turn_before_go: bool = True
+    speed_barrier: float = 4.0
+    barrier_margin: float = 0.005
+    match_tolerance: float = 0.03
+    node_jump: float = 0.01
+    paper_strict: bool = False
+
+    def __post_init__(self):
+        positive = ("v_max", "sigma", "k1", "omega_max", "v_wheel_max", "wheel_base", "dt", "eps_d")
+        for name in positive:
+            if not getattr(self, name) > 0:
+                raise ValueError(f"ReferenceParams.{name} must be > 0, got {getattr(self, name)!r}")
+        for name in ("delta", "xi", "mu", "robot_range", "match_tolerance", "node_jump", "chatter_window", "chatter_hold",
+                     "speed_barrier", "barrier_margin"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"ReferenceParams.{name} must be >= 0, got {getattr(self, name)!r}")
+        if self.robot_compensation not in ("approach", "full", "none"):
+            raise ValueError(f"ReferenceParams.robot_compensation must be 'approach', 'full' or 'none', "
+                             f"got {self.robot_compensation!r}")
+        if not self.xi < self.delta:
+            # The paper requires xi < Delta: the attractive orbit R_I - xi must stay off the obstacle margin.
+            raise ValueError(f"ReferenceParams.xi must be < delta, got xi={self.xi!r}, delta={self.delta!r}")
+
+    @property
+    def use_shadow_target(self):
+        return self.shadow_target and not self.paper_strict
+
+    @property
+    def use_latch(self):
+        return self.latch_direction and not self.paper_strict
+
+    @property
+    def use_clusters(self):
+        return self.cluster_obstacles and not self.paper_strict
+
+    @property
+    def use_chatter_guard(self):
+        return self.chatter_switches > 0 and not self.paper_strict
+
+    @property
+    def use_turn_before_go(self):
+        return self.turn_before_go and not self.paper_strict
+
+    @property
+    def barrier(self):
+        """Effective speed-barrier rate alpha (1/s), 0 when off."""
+        return 0.0 if self.paper_strict else self.speed_barrier
+
+    @property
+    def use_velocity_compensation(self):
+        return self.velocity_compensation and not self.paper_strict

@@ -1,0 +1,16 @@
+"""Policies: reset(seed), act({agent: obs}) -> {agent: action}, act_batch((B, N, D)) -> (B, N, 2).
+
+reference        the paper's controller (formation_env.control), observations only
+random           uniform actions, seeded by reset(seed)
+potential_field  artificial potential fields, the classic baseline
+sb3:<path>       a trained stable-baselines3 checkpoint (policies.sb3, needs the `rl` extra)
+"""
+
+from .base import BatchPolicy, Policy, unit_action
+from .baselines import RandomPolicy
+from .potential_field import PotentialFieldPolicy
+from .reference import ReferencePolicy
+from .registry import make_policy, policy_names, register_policy
+
+__all__ = ["BatchPolicy", "Policy", "PotentialFieldPolicy", "RandomPolicy", "ReferencePolicy", "make_policy",
+           "policy_names", "register_policy", "unit_action"]

@@ -1,0 +1,26 @@
+"""Baseline policies to compare the reference controller against."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .base import BatchPolicy
+
+
+class RandomPolicy(BatchPolicy):
+    """Uniform actions over the action space's box, from a generator seeded by `reset(seed)`
+    (the same seed gives the same action sequence). Absent slots get samples too; the env
+    ignores them."""
+
+    def __init__(self, env, seed=None):
+        super().__init__(env)
+        self.low = np.asarray(self.action_space.low, dtype=np.float32)
+        self.high = np.asarray(self.action_space.high, dtype=np.float32)
+        self.rng = np.random.default_rng(seed)
+
+    def reset(self, seed=None):
+        self.rng = np.random.default_rng(seed)
+
+    def act_batch(self, obs):
+        b, n = np.shape(obs)[:2]
+        return self.rng.uniform(self.low, self.high, (b, n) + self.low.shape).astype(np.float32)

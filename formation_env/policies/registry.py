@@ -1,0 +1,46 @@
+"""Policies by name: `make_policy("reference", env)`; add your own with `register_policy`.
+
+Built in: "reference" (the paper's controller), "random", "potential_field", and
+"sb3:<path/to/model.zip>" for a trained stable-baselines3 checkpoint (needs the `rl` extra).
+"""
+
+from __future__ import annotations
+
+from .baselines import RandomPolicy
+from .potential_field import PotentialFieldPolicy
+from .reference import ReferencePolicy
+
+_REGISTRY = {}
+SB3_PREFIX = "sb3:"
+
+
+def register_policy(name, factory):
+    """Register `factory(env, **kwargs) -> Policy` (a class or a function) under `name`."""
+    if not callable(factory):
+        raise TypeError(f"policy factory for {name!r} must be callable, got {factory!r}")
+    if name.startswith(SB3_PREFIX):
+        raise ValueError(f"policy names may not start with {SB3_PREFIX!r} (reserved for checkpoints), got {name!r}")
+    _REGISTRY[name] = factory
+
+
+def policy_names():
+    """Registered policy names, sorted (plus any "sb3:<path>" checkpoint)."""
+    return sorted(_REGISTRY)
+
+
+def make_policy(name, env, **kwargs):
+    """A new policy `name` for `env`, built with `kwargs` (e.g. ReferenceParams overrides)."""
+    if name.startswith(SB3_PREFIX):
+        from .sb3 import SB3Policy  # imports stable_baselines3 and torch: only when asked for
+
+        return SB3Policy(env, name[len(SB3_PREFIX):], **kwargs)
+    try:
+        factory = _REGISTRY[name]
+    except KeyError:
+        raise ValueError(f"unknown policy {name!r}; registered: {policy_names()} or {SB3_PREFIX}<checkpoint path>") from None
+    return factory(env, **kwargs)
+
+
+register_policy("reference", ReferencePolicy)
+register_policy("random", RandomPolicy)
+register_policy("potential_field", PotentialFieldPolicy)

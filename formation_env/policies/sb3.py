@@ -1,0 +1,65 @@
+"""A trained stable-baselines3 model as a Policy: `make_policy("sb3:path/to/model.zip", env)`.
+
+The checkpoint directory may hold `vecnormalize.pkl` (observation statistics saved by
+training); observations are normalized with them exactly as during training. Needs the `rl` extra.
+"""
+
+from __future__ import annotations
+
+import json
+import pickle
+from pathlib import Path
+
+import numpy as np
+
+from .base import BatchPolicy
+
+ALGORITHMS = ("PPO", "SAC")
+
+
+class SB3Policy(BatchPolicy):
+    """Deterministic actions of an SB3 model (PPO or SAC, named in the sidecar `config.json`
+    or guessed) for observations (B, N, obs_dim); absent slots get zero actions."""
+
+    def __init__(self, env, path, deterministic=True):
+        super().__init__(env)
+        import stable_baselines3
+
+        path = Path(path)
+        if not path.exists():
+            raise FileNotFoundError(f"no SB3 checkpoint at {path}")
+        algo = _algorithm(path)
+        self.model = getattr(stable_baselines3, algo).load(str(path), device="cpu")
+        expected = self.model.observation_space.shape
+        if expected != (self.obs_dim,):
+            raise ValueError(f"checkpoint {path} expects observations of shape {expected}, the env gives ({self.obs_dim},): "
+                             "the scenario's observed_obstacles / observed_robots must match training")
+        self.obs_rms, self.clip_obs, self.epsilon = None, 10.0, 1e-8
+        stats = path.parent / "vecnormalize.pkl"
+        if stats.exists():
+            with open(stats, "rb") as f:
+                vn = pickle.load(f)
+            if getattr(vn, "norm_obs", False):
+                self.obs_rms, self.clip_obs, self.epsilon = vn.obs_rms, vn.clip_obs, vn.epsilon
+        self.deterministic = deterministic
+
+    def act_batch(self, obs):
+        """Unit actions (B, N, 2) float32."""
+        b, n, d = obs.shape
+        x = obs.reshape(b * n, d).astype(np.float32)
+        if self.obs_rms is not None:
+            x = np.clip((x - self.obs_rms.mean) / np.sqrt(self.obs_rms.var + self.epsilon), -self.clip_obs, self.clip_obs)
+        actions, _ = self.model.predict(x.astype(np.float32), deterministic=self.deterministic)
+        actions = np.clip(actions, -1.0, 1.0).reshape(b, n, 2).astype(np.float32)
+        present = obs[..., 2] > 0  # the radius field is zero only for absent slots
+        return np.where(present[..., None], actions, 0.0).astype(np.float32)
+
+
+def _algorithm(path):
+    config = path.parent / "config.json"
+    if config.exists():
+        algo = json.loads(config.read_text()).get("algorithm", "PPO").upper()
+        if algo not in ALGORITHMS:
+            raise ValueError(f"{config}: algorithm must be one of {ALGORITHMS}, got {algo!r}")
+        return algo
+    return "SAC" if "sac" in path.stem.lower() else "PPO"
