@@ -1,4 +1,4 @@
-"""`formation-env` command line: run an episode, list scenarios."""
+"""`formation-env` command line: run, evaluate, reproduce, scenarios, suites."""
 
 from __future__ import annotations
 
@@ -74,6 +74,17 @@ def run_episode(scenario, policy_name, seed, render_mode=None, max_cycles=None, 
     return summary
 
 
+def _parse_param(text):
+    """NAME=VALUE with VALUE read as int, float or bool when it looks like one."""
+    name, _, value = text.partition("=")
+    for cast in (int, float):
+        try:
+            return name, cast(value)
+        except ValueError:
+            pass
+    return name, {"True": True, "False": False, "true": True, "false": False}.get(value, value)
+
+
 def main(argv=None):
     """Entry point of the `formation-env` command."""
     parser = argparse.ArgumentParser(prog="formation-env", description=__doc__)
@@ -85,6 +96,12 @@ def main(argv=None):
     run.add_argument("--max-cycles", type=int, default=None)
     run.add_argument("--render", choices=["human", "rgb_array"], default=None)
     run.add_argument("--frame", default=None, help="write the last frame as PNG here")
+    run.add_argument("--record", default=None, help="write the episode as .mp4 or .gif (imageio)")
+    rep = sub.add_parser("reproduce", help="the paper's two experiments: pass/fail table (and figures)")
+    rep.add_argument("--seeds", type=int, default=20)
+    rep.add_argument("--out", default=None, help="write criteria.json and the paper figures (PNG + CSV) here")
+    rep.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                     help="ReferenceParams override, e.g. paper_strict=True (repeatable)")
     sub.add_parser("scenarios", help="list bundled scenarios")
     sub.add_parser("suites", help="list evaluation suites and their scenarios")
     ev = sub.add_parser("evaluate", help="score policies on a suite and print the comparison table")
@@ -129,8 +146,32 @@ def main(argv=None):
             print(f"{name:16s} {sc.description}")
         return 0
     if args.command == "run":
-        run_episode(args.scenario, args.policy, args.seed, args.render, args.max_cycles, args.frame)
+        if args.render == "human":
+            from formation_env.render import run_viewer
+
+            summary = run_viewer(args.scenario, args.policy, args.seed, args.max_cycles)
+            print(f"viewer closed after {summary['steps']} steps (seeds {summary['seeds']})")
+        elif args.record:
+            from formation_env.render import record_episode
+
+            info = record_episode(args.scenario, args.policy, args.seed, args.record, args.max_cycles)
+            print(f"recorded {info['frames']} frames ({info['width']}x{info['height']}) to {info['path']}")
+        else:
+            run_episode(args.scenario, args.policy, args.seed, args.render, args.max_cycles, args.frame)
         return 0
+    if args.command == "reproduce":
+        from formation_env.reproduce import check, format_check, write_check
+
+        params = dict(_parse_param(p) for p in args.param)
+        rows = check(args.seeds, **params)
+        print(format_check(rows))
+        if args.out:
+            from formation_env.render import paper_figures
+
+            write_check(rows, args.out)
+            for path in paper_figures(args.out, seed=0):
+                print(f"  wrote {path}")
+        return 0 if all(r["pass"] for r in rows) else 1
     return 1
 
 

@@ -1,18 +1,12 @@
 """The reference policy on the paper's two experiments: the pass criteria of paper_spec.md
-section 11, on a few seeds run as one batch of worlds. The full 20-seed check and ablations:
-`PYTHONPATH=. python tests/test_reference.py --seeds 20 [--param paper_strict=True]
-[--scenarios paper_diamond,paper_obstacles,slalom]`.
-
-The policy sees only observations; the scoring below reads the simulator's arrays (poses,
-gaps), which is the privileged view a judge has and the policy does not.
+section 11, on a few seeds run as one batch of worlds (formation_env/reproduce.py). The full
+20-seed table: `formation-env reproduce --seeds 20`.
 """
 
 from __future__ import annotations
 
-import argparse
 import ast
 import inspect
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -20,95 +14,9 @@ import pytest
 
 import formation_env
 from formation_env.policies import ReferencePolicy, make_policy, policy_names
+from formation_env.reproduce import TOL, check, diamond_criteria, obstacles_criteria, rollout
 
 SEEDS = 5
-TOL = 0.02  # m: "reached" (paper_spec section 11)
-
-
-def rollout(scenario, seeds, **params):
-    """Run `len(seeds)` worlds of `scenario` under the reference policy, batched.
-
-    World w uses seed seeds[0] + w (the vector env's rule), so it replays
-    parallel_env(...).reset(seed=seeds[0] + w). Returns a dict of arrays over T steps:
-    t (T,), error (T, B, N) m (nan when absent or without a node), gap_robot, gap_obstacle
-    (T, B, N) m, contacts (T, B, N, 3) events, mode, obstacle_world (T, B, N) index of the
-    avoided scenario obstacle (-1: none, -2: a robot), theta_tilde (T, B, N) rad.
-    """
-    venv = formation_env.vector_env(scenario, num_worlds=len(seeds), seed=int(seeds[0]))
-    policy = ReferencePolicy(venv, **params)
-    obs, info = venv.reset()
-    sim = venv.sim
-    rows = {k: [] for k in ("t", "error", "gap_robot", "gap_obstacle", "contacts", "mode", "obstacle_world", "theta_tilde")}
-    for k in range(venv.scenario.cycles):
-        active = sim.present.copy()
-        actions = policy.act_batch(obs)
-        d = policy.diagnostics_batch
-        # Which world obstacle is being avoided: robot-frame centre -> world -> nearest obstacle.
-        pose = sim.world.pose
-        c, s = np.cos(pose[..., 2]), np.sin(pose[..., 2])
-        loc = np.nan_to_num(d["obstacle_xy"])
-        wx = pose[..., 0] + c * loc[..., 0] - s * loc[..., 1]
-        wy = pose[..., 1] + s * loc[..., 0] + c * loc[..., 1]
-        ob = np.where(sim.world.obstacle_mask[..., None], sim.world.obstacle_pos, np.inf)[:, None]  # (B,1,M,2)
-        near = np.argmin(np.hypot(wx[..., None] - ob[..., 0], wy[..., None] - ob[..., 1]), -1) if ob.shape[2] else 0
-        which = np.where(d["mode"] == 1, np.where(d["obstacle_is_robot"], -2, near), -1)
-        obs, _, _, _, info = venv.step(actions)
-        gap_r, gap_o = sim.world.min_gaps()
-        last = k == venv.scenario.cycles - 1  # the vector env has already reset the worlds then
-        rows["t"].append((k + 1) * venv.dt)
-        rows["error"].append(np.where(active & (info["node"] >= 0), info["distance_error"], np.nan))
-        rows["gap_robot"].append(np.where(active, np.inf if last else gap_r, np.inf))
-        rows["gap_obstacle"].append(np.where(active, np.inf if last else gap_o, np.inf))
-        rows["contacts"].append(info["collisions"])
-        rows["mode"].append(np.where(active, d["mode"], -1))
-        rows["obstacle_world"].append(np.where(active, which, -1))
-        rows["theta_tilde"].append(np.where(active & (d["mode"] >= 0), d["setpoint"], np.nan))
-    return {k: np.asarray(v) for k, v in rows.items()}
-
-
-def episodes(avoiding):
-    """Number of avoidance episodes (rising edges of `avoiding` (T, ...)) per trailing index."""
-    a = avoiding.astype(np.int8)
-    return (np.diff(a, axis=0, prepend=0) == 1).sum(0)
-
-
-def diamond_criteria(r):
-    """paper_spec section 11, scenario A, per world (B,) arrays of the measured quantities."""
-    t, e = r["t"], r["error"]
-    at = lambda s: int(round(s / (t[1] - t[0]))) - 1  # noqa: E731  row of time s
-    join = at(40.0)
-    reached = e[join:, :, 3] < TOL
-    first = np.where(reached.any(0), reached.argmax(0), np.iinfo(np.int64).max)
-    late = (t >= 80.0) & (t <= 90.0)
-    return {
-        "triangle_error_40s": np.nanmax(e[join, :, :3], -1),
-        "robot4_time_to_2cm": np.where(first < len(t), t[join + np.minimum(first, len(t) - join - 1)] - t[join], np.inf),
-        "triangle_error_after_40s": np.nanmax(e[join:, :, :3], axis=(0, 2)),
-        "error_90s": np.nanmax(e[-1], -1),
-        "theta_tilde_p95_80_90s": np.nanpercentile(np.abs(r["theta_tilde"][late]), 95, axis=(0, 2)),
-        "robot_contacts": r["contacts"][..., 0].sum(axis=(0, 2)),
-        "min_gap_robot": r["gap_robot"].min(axis=(0, 2)),
-    }
-
-
-def obstacles_criteria(r):
-    """paper_spec section 11, scenario B, per world. Slots: 0 = R1 (O1 = obstacle 0 on its way),
-    1 = R2, 2 = R3 (O2 = obstacle 1)."""
-    t, e, ow = r["t"], r["error"], r["obstacle_world"]
-    at = lambda s: int(round(s / (t[1] - t[0]))) - 1  # noqa: E731
-    return {
-        "r1_avoids_o1": (ow[:, :, 0] == 0).any(0),
-        "r3_avoids_o2": (ow[:, :, 2] == 1).any(0),
-        "r2_obstacle_avoidance_steps": (ow[:, :, 1] >= 0).sum(0),
-        "r2_robot_yield_steps": (ow[:, :, 1] == -2).sum(0),
-        "r1_episodes": episodes(r["mode"][:, :, 0] == 1),
-        "r3_episodes": episodes(r["mode"][:, :, 2] == 1),
-        "min_gap_obstacle": r["gap_obstacle"].min(axis=(0, 2)),
-        "min_gap_robot": r["gap_robot"].min(axis=(0, 2)),
-        "contacts": r["contacts"].sum(axis=(0, 2, 3)),
-        "error_30s": np.nanmax(e[at(30.0)], -1),
-        "error_60s": np.nanmax(e[-1], -1),
-    }
 
 
 @pytest.fixture(scope="module")
@@ -292,48 +200,8 @@ def test_hot_path_has_no_loop_over_robots_or_obstacles():
     assert found <= allowed, found - allowed
 
 
-# --- full check ----------------------------------------------------------------------------
-def summary(r):
-    """Scenario-independent numbers of a rollout: contact events, final error, gaps."""
-    final = np.nan_to_num(r["error"][-1]).max(-1)
-    return {
-        "worlds_with_contact": r["contacts"].sum(axis=(0, 2, 3)) > 0,
-        "final_error_max": final,
-        "min_gap_robot": r["gap_robot"].min(axis=(0, 2)),
-        "min_gap_obstacle": r["gap_obstacle"].min(axis=(0, 2)),
-        "avoidance_fraction": (r["mode"] == 1).mean(axis=(0, 2)),
-    }
+def test_check_table_has_every_criterion_and_passes():
+    rows = check(seeds=2)
+    assert len(rows) == 15 and all(r["seeds"] == 2 for r in rows)
+    assert all(r["pass"] for r in rows), [r for r in rows if not r["pass"]]
 
-
-def _value(text):
-    for cast in (int, float):
-        try:
-            return cast(text)
-        except ValueError:
-            pass
-    return {"True": True, "False": False}.get(text, text)
-
-
-def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--seeds", type=int, default=20, help="worlds with seeds 0 .. seeds-1")
-    parser.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
-                        help="ReferenceParams override, e.g. paper_strict=True (repeatable)")
-    parser.add_argument("--scenarios", default="paper_diamond,paper_obstacles",
-                        help="comma-separated; paper_* get their pass criteria, others a summary")
-    args = parser.parse_args(argv)
-    params = {k: _value(v) for k, v in (item.split("=", 1) for item in args.param)}
-    seeds = np.arange(args.seeds)
-    criteria = {"paper_diamond": diamond_criteria, "paper_obstacles": obstacles_criteria}
-    for name in args.scenarios.split(","):
-        print(f"{name}, seeds 0..{args.seeds - 1}{', ' + str(params) if params else ''}")
-        for key, val in criteria.get(name, summary)(rollout(name, seeds, **params)).items():
-            val = np.asarray(val)
-            if val.dtype == bool:
-                print(f"  {key:28s} {val.sum()}/{val.size}")
-            else:
-                print(f"  {key:28s} min {val.min():.4g}  median {np.median(val):.4g}  max {val.max():.4g}")
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from .base import BatchPolicy
+from .reference import ReferencePolicy
 
 
 class RandomPolicy(BatchPolicy):
@@ -24,3 +25,15 @@ class RandomPolicy(BatchPolicy):
     def act_batch(self, obs):
         b, n = np.shape(obs)[:2]
         return self.rng.uniform(self.low, self.high, (b, n) + self.low.shape).astype(np.float32)
+
+
+class GoToTargetPolicy(ReferencePolicy):
+    """The paper's attraction controller and control law with obstacle avoidance switched off:
+    the reference policy fed observations whose obstacle and robot blocks are emptied, so it
+    never sees anything to avoid (the baseline that shows what avoidance buys)."""
+
+    def act_batch(self, obs):
+        blind = np.array(obs, dtype=float, copy=True)
+        lay = self.layout
+        blind[..., lay.obstacle_slice.start: lay.robot_slice.stop] = 0.0
+        return super().act_batch(blind)

@@ -6,7 +6,7 @@ Built in: "reference" (the paper's controller), "random", "potential_field", and
 
 from __future__ import annotations
 
-from .baselines import RandomPolicy
+from .baselines import GoToTargetPolicy, RandomPolicy
 from .potential_field import PotentialFieldPolicy
 from .reference import ReferencePolicy
 
@@ -44,3 +44,4 @@ def make_policy(name, env, **kwargs):
 register_policy("reference", ReferencePolicy)
 register_policy("random", RandomPolicy)
 register_policy("potential_field", PotentialFieldPolicy)
+register_policy("go_to_target", GoToTargetPolicy)

@@ -1,0 +1,267 @@
+"""Episode videos: `RecordEpisode` wraps a parallel env like Gymnasium's RecordVideo, and
+`record_episode` runs a policy on a scenario and writes one file.
+
+Formats by file suffix: ".mp4" (H.264 through imageio-ffmpeg, frames streamed to ffmpeg, any
+length) or ".gif" (Pillow; frames are kept in memory, palette-quantized at 1 byte per pixel,
+0.48 MB per 800 x 600 frame, so use `every` > 1 for long episodes). Files are written to a
+temporary file in the target directory and moved into place with os.replace: a reader sees
+either no file or the whole video, never half of one.
+
+The writers' libraries are imported when a video is opened, not at import: imageio and
+imageio-ffmpeg (which ships an ffmpeg binary) for mp4, Pillow for gif.
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+import uuid
+from pathlib import Path
+
+import numpy as np
+from pettingzoo.utils.wrappers import BaseParallelWrapper
+
+from .viewer import make_rollout
+
+FORMATS = (".mp4", ".gif")
+GIF_COLOURS = 256
+# The renderer draws ~220 distinct colours; median cut then gives every colour its own palette
+# entry (exact frames, 20 ms each at 800 x 600), where the faster octree shifts most pixels.
+
+
+def _temp_beside(path):
+    """A fresh temporary Path next to `path` with the same suffix (writers pick the format from
+    it). Not created here, so the writer creates it with the usual permissions (mkstemp would
+    leave the final file readable by its owner only)."""
+    return path.with_name(f".{path.stem}.{os.getpid()}-{uuid.uuid4().hex[:8]}.tmp{path.suffix}")
+
+
+class _Mp4Writer:
+    """Streams (H, W, 3) uint8 frames to ffmpeg (libx264, yuv420p)."""
+
+    def __init__(self, tmp, fps):
+        try:
+            importlib.import_module("imageio_ffmpeg")
+        except ImportError as exc:
+            raise ImportError("writing .mp4 needs imageio-ffmpeg: pip install imageio imageio-ffmpeg "
+                              "(or record a .gif)") from exc
+        imageio = importlib.import_module("imageio.v2")
+        # yuv420p needs even sides; macro_block_size=2 pads odd ones by one pixel instead of
+        # imageio's default of rescaling to multiples of 16 (which changes the frame size).
+        self._writer = imageio.get_writer(str(tmp), format="FFMPEG", mode="I", fps=fps, codec="libx264",
+                                          pixelformat="yuv420p", macro_block_size=2, quality=7)
+
+    def append(self, frame):
+        self._writer.append_data(frame)
+
+    def close(self):
+        self._writer.close()
+
+
+class _GifWriter:
+    """Collects palette-quantized frames and writes an endlessly looping GIF on close."""
+
+    def __init__(self, tmp, fps):
+        self._image = importlib.import_module("PIL.Image")
+        self._tmp = tmp
+        self._duration_ms = 1000.0 / fps
+        self._frames = []
+
+    def append(self, frame):
+        img = self._image.fromarray(frame)
+        self._frames.append(img.quantize(colors=GIF_COLOURS, method=self._image.Quantize.MEDIANCUT))
+
+    def close(self):
+        if not self._frames:
+            return
+        first, *rest = self._frames
+        # Pillow merges a frame identical to the one before into it (longer duration); the
+        # renderer's clock in the HUD changes every step, so episode frames never merge.
+        first.save(self._tmp, format="GIF", save_all=True, append_images=rest, duration=self._duration_ms,
+                   loop=0, disposal=1)
+        self._frames = []
+
+
+class VideoFile:
+    """One video being written to `path` (suffix in FORMATS) at `fps` frames per second.
+
+    `append(frame)` adds an (H, W, 3) uint8 frame (all frames of one file share a size);
+    `close()` finishes the file and moves it into place (returns the Path, None if no frame
+    was added: no file is created then); `abort()` drops it.
+    """
+
+    def __init__(self, path, fps=20):
+        self.path = Path(path)
+        if self.path.suffix.lower() not in FORMATS:
+            raise ValueError(f"video path must end in one of {FORMATS}, got {str(path)!r}")
+        if not fps > 0:
+            raise ValueError(f"fps must be > 0, got {fps!r}")
+        self.fps = fps
+        self.frames = 0
+        self.size = None  # (width, height) px of the frames
+        self._tmp = None
+        self._writer = None
+
+    def append(self, frame):
+        frame = np.ascontiguousarray(frame, dtype=np.uint8)
+        if frame.ndim != 3 or frame.shape[2] != 3:
+            raise ValueError(f"frames must be (H, W, 3) uint8 arrays, got shape {frame.shape}")
+        size = (frame.shape[1], frame.shape[0])
+        if self._writer is None:
+            self._open(size)
+        elif size != self.size:
+            raise ValueError(f"frame size {size} differs from the video's {self.size}")
+        self._writer.append(frame)
+        self.frames += 1
+
+    def close(self):
+        if self._writer is None:
+            return None
+        try:
+            self._writer.close()
+            os.replace(self._tmp, self.path)
+        except BaseException:
+            self.abort()
+            raise
+        self._writer = self._tmp = None
+        return self.path
+
+    def abort(self):
+        """Forget the frames and delete the temporary file."""
+        if self._tmp is not None:
+            self._tmp.unlink(missing_ok=True)
+        self._writer = self._tmp = None
+
+    def _open(self, size):
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._tmp = _temp_beside(self.path)
+        try:
+            cls = _Mp4Writer if self.path.suffix.lower() == ".mp4" else _GifWriter
+            self._writer = cls(self._tmp, self.fps)
+        except BaseException:
+            self.abort()
+            raise
+        self.size = size
+
+
+class RecordEpisode(BaseParallelWrapper):
+    """Records the episodes of a parallel env made with render_mode="rgb_array" (Gymnasium
+    RecordVideo for PettingZoo).
+
+    A frame (`env.render()`, (H, W, 3) uint8) is captured after `reset`, after every `every`-th
+    step and after the step that ends the episode; so an episode of n steps gives
+    1 + n // every frames, plus one when n is not a multiple of `every`. The file is written
+    when the episode ends (no agent left), on the next `reset`, or on `close`.
+
+    path: video file (".mp4" or ".gif"). Episode k (0, 1, ...) goes to path.format(episode=k)
+    when `path` contains "{episode}"; otherwise episode 0 to `path` and episode k >= 1 to
+    "<stem>-<k><suffix>" beside it. fps: playback frames per second; a frame spans
+    every * dt simulated seconds, so fps = 1 / (every * dt) plays in real time (20 with
+    every = 1 at dt = 0.05 s).
+
+    `paths` lists the files written so far; `frames` and `sizes` ((width, height) px) describe
+    each.
+    """
+
+    def __init__(self, env, path, fps=20, every=1):
+        super().__init__(env)
+        if getattr(env, "render_mode", None) != "rgb_array":
+            raise ValueError(f"RecordEpisode needs an env made with render_mode='rgb_array', "
+                             f"got {getattr(env, 'render_mode', None)!r}")
+        if int(every) != every or every < 1:
+            raise ValueError(f"every must be an integer >= 1, got {every!r}")
+        suffix = Path(str(path).replace("{episode}", "0")).suffix.lower()
+        if suffix not in FORMATS:
+            raise ValueError(f"video path must end in one of {FORMATS}, got {str(path)!r}")
+        self.path_template = str(path)
+        self.fps = fps
+        self.every = int(every)
+        self.paths = []
+        self.frames = []
+        self.sizes = []
+        self.episode = -1
+        self._video = None
+        self._steps = 0
+        self._captured_at = -1  # step index of the latest captured frame
+
+    def episode_path(self, k):
+        """Where episode k's video goes (see the class docstring)."""
+        if "{episode}" in self.path_template:
+            return Path(self.path_template.format(episode=k))
+        p = Path(self.path_template)
+        return p if k == 0 else p.with_name(f"{p.stem}-{k}{p.suffix}")
+
+    def reset(self, seed=None, options=None):
+        self._finish()
+        out = self.env.reset(seed=seed, options=options)
+        self.episode += 1
+        self._video = VideoFile(self.episode_path(self.episode), self.fps)
+        self._steps = 0
+        self._capture()
+        return out
+
+    def step(self, actions):
+        out = self.env.step(actions)
+        self._steps += 1
+        over = not self.env.agents
+        if self._video is not None and (self._steps % self.every == 0 or over):
+            self._capture()
+        if over:
+            self._finish()
+        return out
+
+    def close(self):
+        """Write the video of an unfinished episode, then close the env."""
+        try:
+            self._finish()
+        finally:
+            self.env.close()
+
+    def _capture(self):
+        if self._captured_at != self._steps:
+            self._video.append(self.env.render())
+            self._captured_at = self._steps
+
+    def _finish(self):
+        if self._video is None:
+            return
+        video, self._video = self._video, None
+        self._captured_at = -1
+        written = video.close()
+        if written is not None:
+            self.paths.append(written)
+            self.frames.append(video.frames)
+            self.sizes.append(video.size)
+
+
+def record_episode(scenario, policy, seed, path, max_cycles=None, fps=20, every=1):
+    """Run one episode of `policy` on `scenario` with `seed` and write its video to `path`.
+
+    scenario: bundled name, TOML path or Scenario; policy: registered name or factory(env) ->
+    Policy (see `viewer.make_rollout`); path:
+    ".mp4" or ".gif"; max_cycles: episode length in steps (scenario default when None); fps:
+    playback frames per second; every: keep one frame every `every` steps (plus the first and
+    the last, see `RecordEpisode`).
+
+    Returns {"path", "frames", "steps", "t_end" (s simulated), "fps", "width", "height" (px),
+    "format" ("mp4" | "gif"), "scenario", "policy", "seed", "final_error" ({agent: m})}.
+    """
+    import formation_env
+
+    env = RecordEpisode(formation_env.parallel_env(scenario, render_mode="rgb_array", max_cycles=max_cycles),
+                        path, fps=fps, every=every)
+    try:
+        rollout = make_rollout(env, policy).reset(seed)
+        while not rollout.done:
+            rollout.step()
+        final_error = {a: float(info["distance_error"]) for a, info in sorted(rollout.infos.items())}
+    finally:
+        env.close()
+    width, height = env.sizes[-1]
+    return {
+        "path": str(env.paths[-1]), "frames": env.frames[-1], "steps": rollout.steps,
+        "t_end": rollout.steps * env.unwrapped.dt, "fps": fps, "width": width, "height": height,
+        "format": Path(path).suffix.lower().lstrip("."), "scenario": env.unwrapped.scenario.name,
+        "policy": policy if isinstance(policy, str) else type(rollout.policy).__name__, "seed": seed,
+        "final_error": final_error,
+    }

@@ -1,0 +1,160 @@
+"""The paper's two experiments reproduced: batched rollouts of the reference policy and the pass
+criteria of paper_spec.md section 11 (`formation-env reproduce`).
+
+The policy sees only observations; the criteria read the simulator's arrays (poses, gaps), the
+privileged view a judge has and the policy does not.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+import formation_env
+from formation_env.policies import ReferencePolicy
+
+TOL = 0.02  # m: "reached" (paper_spec section 11)
+
+
+def rollout(scenario, seeds, **params):
+    """Run `len(seeds)` worlds of `scenario` under the reference policy, batched.
+
+    World w uses seed seeds[0] + w (the vector env's rule), so it replays
+    parallel_env(...).reset(seed=seeds[0] + w). Returns a dict of arrays over T steps:
+    t (T,), error (T, B, N) m (nan when absent or without a node), gap_robot, gap_obstacle
+    (T, B, N) m, contacts (T, B, N, 3) events, mode, obstacle_world (T, B, N) index of the
+    avoided scenario obstacle (-1: none, -2: a robot), theta_tilde (T, B, N) rad.
+    """
+    venv = formation_env.vector_env(scenario, num_worlds=len(seeds), seed=int(seeds[0]))
+    policy = ReferencePolicy(venv, **params)
+    obs, info = venv.reset()
+    sim = venv.sim
+    rows = {k: [] for k in ("t", "error", "gap_robot", "gap_obstacle", "contacts", "mode", "obstacle_world", "theta_tilde")}
+    for k in range(venv.scenario.cycles):
+        active = sim.present.copy()
+        actions = policy.act_batch(obs)
+        d = policy.diagnostics_batch
+        # Which world obstacle is being avoided: robot-frame centre -> world -> nearest obstacle.
+        pose = sim.world.pose
+        c, s = np.cos(pose[..., 2]), np.sin(pose[..., 2])
+        loc = np.nan_to_num(d["obstacle_xy"])
+        wx = pose[..., 0] + c * loc[..., 0] - s * loc[..., 1]
+        wy = pose[..., 1] + s * loc[..., 0] + c * loc[..., 1]
+        ob = np.where(sim.world.obstacle_mask[..., None], sim.world.obstacle_pos, np.inf)[:, None]  # (B,1,M,2)
+        near = np.argmin(np.hypot(wx[..., None] - ob[..., 0], wy[..., None] - ob[..., 1]), -1) if ob.shape[2] else 0
+        which = np.where(d["mode"] == 1, np.where(d["obstacle_is_robot"], -2, near), -1)
+        obs, _, _, _, info = venv.step(actions)
+        gap_r, gap_o = sim.world.min_gaps()
+        last = k == venv.scenario.cycles - 1  # the vector env has already reset the worlds then
+        rows["t"].append((k + 1) * venv.dt)
+        rows["error"].append(np.where(active & (info["node"] >= 0), info["distance_error"], np.nan))
+        rows["gap_robot"].append(np.where(active, np.inf if last else gap_r, np.inf))
+        rows["gap_obstacle"].append(np.where(active, np.inf if last else gap_o, np.inf))
+        rows["contacts"].append(info["collisions"])
+        rows["mode"].append(np.where(active, d["mode"], -1))
+        rows["obstacle_world"].append(np.where(active, which, -1))
+        rows["theta_tilde"].append(np.where(active & (d["mode"] >= 0), d["setpoint"], np.nan))
+    return {k: np.asarray(v) for k, v in rows.items()}
+
+
+def episodes(avoiding):
+    """Number of avoidance episodes (rising edges of `avoiding` (T, ...)) per trailing index."""
+    a = avoiding.astype(np.int8)
+    return (np.diff(a, axis=0, prepend=0) == 1).sum(0)
+
+
+def diamond_criteria(r):
+    """paper_spec section 11, scenario A, per world (B,) arrays of the measured quantities."""
+    t, e = r["t"], r["error"]
+    at = lambda s: int(round(s / (t[1] - t[0]))) - 1  # noqa: E731  row of time s
+    join = at(40.0)
+    reached = e[join:, :, 3] < TOL
+    first = np.where(reached.any(0), reached.argmax(0), np.iinfo(np.int64).max)
+    late = (t >= 80.0) & (t <= 90.0)
+    return {
+        "triangle_error_40s": np.nanmax(e[join, :, :3], -1),
+        "robot4_time_to_2cm": np.where(first < len(t), t[join + np.minimum(first, len(t) - join - 1)] - t[join], np.inf),
+        "triangle_error_after_40s": np.nanmax(e[join:, :, :3], axis=(0, 2)),
+        "error_90s": np.nanmax(e[-1], -1),
+        "theta_tilde_p95_80_90s": np.nanpercentile(np.abs(r["theta_tilde"][late]), 95, axis=(0, 2)),
+        "robot_contacts": r["contacts"][..., 0].sum(axis=(0, 2)),
+        "min_gap_robot": r["gap_robot"].min(axis=(0, 2)),
+    }
+
+
+def obstacles_criteria(r):
+    """paper_spec section 11, scenario B, per world. Slots: 0 = R1 (O1 = obstacle 0 on its way),
+    1 = R2, 2 = R3 (O2 = obstacle 1)."""
+    t, e, ow = r["t"], r["error"], r["obstacle_world"]
+    at = lambda s: int(round(s / (t[1] - t[0]))) - 1  # noqa: E731
+    return {
+        "r1_avoids_o1": (ow[:, :, 0] == 0).any(0),
+        "r3_avoids_o2": (ow[:, :, 2] == 1).any(0),
+        "r2_obstacle_avoidance_steps": (ow[:, :, 1] >= 0).sum(0),
+        "r2_robot_yield_steps": (ow[:, :, 1] == -2).sum(0),
+        "r1_episodes": episodes(r["mode"][:, :, 0] == 1),
+        "r3_episodes": episodes(r["mode"][:, :, 2] == 1),
+        "min_gap_obstacle": r["gap_obstacle"].min(axis=(0, 2)),
+        "min_gap_robot": r["gap_robot"].min(axis=(0, 2)),
+        "contacts": r["contacts"].sum(axis=(0, 2, 3)),
+        "error_30s": np.nanmax(e[at(30.0)], -1),
+        "error_60s": np.nanmax(e[-1], -1),
+    }
+
+
+# (scenario, measured key, threshold text, per-world check, seeds that must pass: "all" or a fraction)
+CRITERIA = [
+    ("paper_diamond", "triangle_error_40s", "< 0.02 m", lambda v: v < TOL, "all"),
+    ("paper_diamond", "robot4_time_to_2cm", "<= 45 s", lambda v: v <= 45.0, "all"),
+    ("paper_diamond", "triangle_error_after_40s", "< 0.05 m", lambda v: v < 0.05, "all"),
+    ("paper_diamond", "error_90s", "< 0.02 m", lambda v: v < TOL, "all"),
+    ("paper_diamond", "theta_tilde_p95_80_90s", "< 0.2 rad", lambda v: v < 0.2, "all"),
+    ("paper_diamond", "robot_contacts", "0 in >= 95 % of seeds", lambda v: v == 0, 0.95),
+    ("paper_obstacles", "r1_avoids_o1", "true", lambda v: v.astype(bool), "all"),
+    ("paper_obstacles", "r3_avoids_o2", "true", lambda v: v.astype(bool), "all"),
+    ("paper_obstacles", "r2_obstacle_avoidance_steps", "0", lambda v: v == 0, "all"),
+    ("paper_obstacles", "r1_episodes", "exactly 1", lambda v: v == 1, "all"),
+    ("paper_obstacles", "r3_episodes", "exactly 1", lambda v: v == 1, "all"),
+    ("paper_obstacles", "min_gap_obstacle", "> 0.01 m", lambda v: v > 0.01, "all"),
+    ("paper_obstacles", "min_gap_robot", "> 0 m", lambda v: v > 0.0, "all"),
+    ("paper_obstacles", "error_30s", "< 0.02 m", lambda v: v < TOL, "all"),
+    ("paper_obstacles", "error_60s", "< 0.01 m", lambda v: v < 0.01, "all"),
+]
+MEASURE = {"paper_diamond": diamond_criteria, "paper_obstacles": obstacles_criteria}
+
+
+def check(seeds=20, **params):
+    """Run both experiments on seeds 0 .. seeds-1; returns rows (dicts) of the pass/fail table."""
+    measured = {name: fn(rollout(name, np.arange(seeds), **params)) for name, fn in MEASURE.items()}
+    rows = []
+    for scenario, key, threshold, ok, need in CRITERIA:
+        value = np.asarray(measured[scenario][key])
+        passed = np.asarray(ok(value), bool)
+        required = len(passed) if need == "all" else int(np.ceil(need * len(passed)))
+        numeric = value.astype(float)
+        rows.append({"scenario": scenario, "criterion": key, "threshold": threshold,
+                     "min": float(numeric.min()), "median": float(np.median(numeric)), "max": float(numeric.max()),
+                     "seeds_passed": int(passed.sum()), "seeds": int(len(passed)), "pass": bool(passed.sum() >= required)})
+    return rows
+
+
+def format_check(rows):
+    """The pass/fail table as text."""
+    head = f"{'scenario':16s} {'criterion':28s} {'threshold':22s} {'min':>9s} {'median':>9s} {'max':>9s}  seeds   result"
+    lines = [head, "-" * len(head)]
+    for r in rows:
+        lines.append(f"{r['scenario']:16s} {r['criterion']:28s} {r['threshold']:22s} {r['min']:9.4g} {r['median']:9.4g} "
+                     f"{r['max']:9.4g}  {r['seeds_passed']:>2d}/{r['seeds']:<3d} {'PASS' if r['pass'] else 'FAIL'}")
+    return "\n".join(lines)
+
+
+def write_check(rows, out):
+    """out/criteria.json (the table), written atomically."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    tmp = out / "criteria.json.tmp"
+    tmp.write_text(json.dumps(rows, indent=2) + "\n")
+    os.replace(tmp, out / "criteria.json")
