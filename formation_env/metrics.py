@@ -150,9 +150,10 @@ def episode_metrics(trace, epsilon=CONVERGE_EPSILON, hold=CONVERGE_HOLD):
         "collisions_obstacle": n_ro,
         "collisions_wall": n_rw,
         "collision_free": n_rr + n_ro + n_rw == 0,
-        "min_clearance": float(min(np.min(trace.gap_robot), np.min(trace.gap_obstacle))),
-        "min_clearance_robot": float(np.min(trace.gap_robot)),
-        "min_clearance_obstacle": float(np.min(trace.gap_obstacle)),
+        # touching bodies may sit within rounding of each other: report 0, not -1e-12
+        "min_clearance": max(0.0, float(min(np.min(trace.gap_robot), np.min(trace.gap_obstacle)))),
+        "min_clearance_robot": max(0.0, float(np.min(trace.gap_robot))),
+        "min_clearance_obstacle": max(0.0, float(np.min(trace.gap_obstacle))),
         "path_length": float(moved.sum() / present_robots),
         "mean_abs_omega": float(np.abs(trace.omega[trace.present]).mean()),
         "smoothness": float(domega[live].mean()) if live.any() else 0.0,
