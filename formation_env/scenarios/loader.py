@@ -33,7 +33,7 @@ def _convert(tp, value, path):
     tp = tp.strip()
     if tp.endswith("| None"):
         return None if value is None else _convert(tp[: -len("| None")], value, path)
-    options = [t.strip() for t in _split_union(tp)]
+    options = [t.strip() for t in _split(tp, "|")]
     if len(options) > 1:
         for option in options:
             try:
@@ -64,7 +64,7 @@ def _convert(tp, value, path):
             raise ScenarioError(f"{path} must be a string, got {value!r}")
         return value
     if tp.startswith("tuple["):
-        inner = [t.strip() for t in _split_args(tp[6:-1])]
+        inner = [t.strip() for t in _split(tp[6:-1], ",")]
         if not isinstance(value, (list, tuple)):
             raise ScenarioError(f"{path} must be a list, got {value!r}")
         if len(inner) == 2 and inner[1] == "...":
@@ -75,25 +75,13 @@ def _convert(tp, value, path):
     raise TypeError(f"no TOML conversion for annotation {tp!r} at {path}")  # a bug in spec.py
 
 
-def _split_args(s):
+def _split(s, sep):
+    """Split an annotation string at top-level `sep` (not inside brackets)."""
     depth, parts, cur = 0, [], ""
     for ch in s:
         depth += ch == "["
         depth -= ch == "]"
-        if ch == "," and depth == 0:
-            parts.append(cur)
-            cur = ""
-        else:
-            cur += ch
-    return parts + [cur]
-
-
-def _split_union(s):
-    depth, parts, cur = 0, [], ""
-    for ch in s:
-        depth += ch == "["
-        depth -= ch == "]"
-        if ch == "|" and depth == 0:
+        if ch == sep and depth == 0:
             parts.append(cur)
             cur = ""
         else:
