@@ -6,12 +6,16 @@ All functions take distances (B, N, K) m from robot i to node k, masks of presen
 
 from __future__ import annotations
 
+from functools import lru_cache
 from itertools import permutations
 
 import numpy as np
 
 METHODS = ("priority", "optimal", "fixed")
 _BRUTE_FORCE_MAX = 6  # up to 6! = 720 permutations the optimal matching is one numpy pass
+
+
+_NO_RANK = np.iinfo(np.int64).max
 
 
 def priority_assignment(dist, robot_mask, node_mask, priority, previous=None, hysteresis=0.0):
@@ -24,44 +28,131 @@ def priority_assignment(dist, robot_mask, node_mask, priority, previous=None, hy
     Serial dictatorship equals the unique stable matching when every node ranks robots by the
     same priority, so it is computed here by deferred acceptance: all robots propose at once,
     each node keeps its best proposer, rejected robots propose to their next node. The loop is
-    over proposal rounds (at most N), never over robots.
+    over proposal rounds, never over robots.
+
+    Because that stable matching is unique, a `previous` assignment that is still stable under
+    the new distances *is* the answer: worlds where it is (most worlds on most steps) skip
+    deferred acceptance, which then runs only on the others.
     """
-    b, n, k = dist.shape
-    cost = np.where(node_mask[:, None, :], dist, np.inf)
-    if previous is not None and hysteresis > 0.0:
-        keep = (previous >= 0) & robot_mask
-        prev = np.clip(previous, 0, None)
-        bi, ri = np.nonzero(keep)
-        cost = cost.copy()
-        cost[bi, ri, prev[bi, ri]] -= hysteresis
-    # Ties go to the lower node index: argsort is stable.
-    order = np.argsort(cost, axis=-1, kind="stable")
-    n_choices = node_mask.sum(-1)[:, None]
-    rank = np.where(robot_mask, priority, np.iinfo(np.int64).max).astype(np.int64)
-    holder = np.full((b, k), -1, np.int64)
-    assigned = np.full((b, n), -1, np.int64)
-    pointer = np.zeros((b, n), np.int64)
+    if previous is None:
+        b, n, k = dist.shape
+        cost = np.where(node_mask[:, None, :], dist, np.inf)
+        rank = np.where(robot_mask, priority, _NO_RANK).astype(np.int64)
+        return _deferred_acceptance(cost, robot_mask, node_mask, rank)
+    # Batch-last (N, K, B) from here on: numpy's inner loops then run over the B worlds. A
+    # Simulation passes a transposed view of batch-last distances, so this is not a copy.
+    d = np.ascontiguousarray(np.asarray(dist, float).transpose(1, 2, 0))
+    n, k, b = d.shape
+    a = np.asarray(previous).T  # (N, B)
+    present = robot_mask.T
+    world = np.arange(b)
+    node_flat = np.maximum(a, 0) * b + world  # (N, B) index into (K, B) arrays
+    if hysteresis > 0.0:
+        keep = (a >= 0) & present
+        held = (a[:, None, :] == np.arange(k)[:, None]) & keep[:, None, :]
+        cost = d - hysteresis * held  # subtracting 0.0 elsewhere leaves d bit-for-bit unchanged
+    else:
+        cost = d.copy()
+    if not node_mask.all():
+        cost[np.broadcast_to(~node_mask.T[None], cost.shape)] = np.inf
+    rank = np.where(present, np.asarray(priority).T, _NO_RANK).astype(np.int64)  # (N, B)
+    candidate = np.where((a >= 0) & present & node_mask.T.ravel()[node_flat], a, -1)
+    first = _first_blocked(cost, present, rank, candidate, node_flat)
+    unstable = first < _NO_RANK
+    if unstable.any():
+        # Robots ranked better than the first one in a blocking pair already hold their final
+        # node (see _first_blocked): keep them and their nodes, match the others afresh.
+        w = np.flatnonzero(unstable)
+        sub = np.ascontiguousarray(cost[..., w].transpose(2, 0, 1))  # (W, N, K)
+        rank_w, cand_w = rank[:, w].T, candidate[:, w].T
+        keep = robot_mask[w] & (rank_w < first[w, None]) & (cand_w >= 0)
+        taken = np.zeros((len(w), k), bool)
+        kb, kr = np.nonzero(keep)
+        taken[kb, cand_w[kb, kr]] = True
+        sub[np.broadcast_to(taken[:, None, :], sub.shape)] = np.inf
+        redo = _deferred_acceptance(sub, robot_mask[w] & ~keep, node_mask[w] & ~taken, rank_w)
+        candidate[:, w] = np.where(keep, cand_w, redo).T
+    return np.ascontiguousarray(candidate.T)
+
+
+def _first_blocked(cost, present, rank, assigned, node_flat):
+    """Per world (B,): the best rank of a robot in a blocking pair of `assigned`, _NO_RANK when
+    it is stable (then it is the answer), -1 when it is not even a matching. Batch-last inputs:
+    cost (N, K, B), present, rank, assigned (N, B), node_flat (N, B) = node * B + world.
+
+    A pair (robot i, node k) blocks when i is present, prefers k to its node (lower cost, ties
+    to the lower node index, as the stable argsort orders them; any node beats none) and k is
+    free or held by a robot of worse rank. Serial dictatorship gives the robot of rank r its
+    best node among those left by better robots; so every robot ranked better than the first
+    robot whose node differs from the answer keeps its node, and that robot itself blocks with
+    its answer node (which it prefers, and which no better robot holds). The returned rank is
+    therefore where the answer can first differ.
+    """
+    n, k, b = cost.shape
+    on = assigned >= 0
+    held = node_flat[on]  # flat (node, world) of every assigned robot
+    matching = np.bincount(held, minlength=k * b).reshape(k, b).max(axis=0) <= 1
+    holder = np.full(k * b, _NO_RANK)
+    holder[held] = rank[on]  # the rank of each node's holder (a matching: one per node)
+    holder = holder.reshape(k, b)
+    flat = _robot_base(n, k, b) + np.maximum(assigned, 0) * b
+    # cost of the robot's own node: +inf without one; -inf for absent robots (they never block)
+    own = np.where(on, cost.ravel()[flat], np.inf)
+    own = np.where(present, own, -np.inf)[:, None, :]
+    # Comparisons and bool ops only on the (N, K, B) arrays: a float np.where is 10x slower.
+    prefers = (cost < own) | ((cost == own) & (np.arange(k)[:, None] < assigned[:, None, :]))
+    blocked = (prefers & (holder[None] > rank[:, None, :])).any(axis=1)  # (N, B)
+    first = np.where(blocked, rank, _NO_RANK).min(axis=0)
+    return np.where(matching, first, -1)
+
+
+@lru_cache(maxsize=16)
+def _robot_base(n, k, b):
+    """(N, B) int: flat index of (robot i, node 0, world b) in an (N, K, B) array."""
+    base = np.arange(n)[:, None] * (k * b) + np.arange(b)
+    base.flags.writeable = False
+    return base
+
+
+def _deferred_acceptance(cost, robot_mask, node_mask, rank):
+    """Robot-proposing deferred acceptance on cost (B, N, K) (inf = no node); returns (B, N).
+
+    Each round every free robot proposes to its most preferred node that would take it now:
+    an existing node that is free or held by a robot of worse rank. A node held by a better
+    robot only ever trades up, so proposing there would be rejected anyway; skipping those
+    proposals is one valid order of the same algorithm, whose result does not depend on the
+    order of proposals. Each node keeps its best proposer; the robots it drops propose again.
+    Rounds work on the rows of the free robots only, over flat (world, node) indices.
+    """
+    b, n, k = cost.shape
+    # Preference lists, ties to the lower node index (stable sort), as flat (world, node).
+    order = np.argsort(cost, axis=-1, kind="stable").reshape(b * n, k)
+    exists = np.take_along_axis(np.broadcast_to(node_mask[:, None, :], (b, n, k)).reshape(b * n, k), order, 1)
+    order += np.repeat(np.arange(b) * k, n)[:, None]
+    rank = rank.reshape(-1)
+    holder = np.full(b * k, -1, np.int64)  # flat robot (world * N + i) holding each node
+    holder_rank = np.full(b * k, _NO_RANK)
+    assigned = np.full(b * n, -1, np.int64)
+    free = np.flatnonzero(robot_mask.reshape(-1))  # flat robots still proposing
     for _ in range(n * max(k, 1) + 1):
-        free = robot_mask & (assigned < 0) & (pointer < n_choices)
-        if not free.any():
+        # the nodes, in order of preference, that would take each free robot now
+        takes = exists[free] & (holder_rank[order[free]] > rank[free, None])
+        can = takes.any(axis=1)
+        free, takes = free[can], takes[can]  # no node would take the others: nodes only trade up
+        if not len(free):
             break
-        choice = np.take_along_axis(order, np.minimum(pointer, k - 1)[..., None], axis=-1)
-        proposal = free[..., None] & (choice == np.arange(k))  # (B,N,K)
-        best_rank = np.where(proposal, rank[..., None], np.iinfo(np.int64).max).min(axis=1)
-        holder_rank = np.where(holder >= 0, np.take_along_axis(rank, np.clip(holder, 0, None), 1), np.iinfo(np.int64).max)
-        wins_node = best_rank < holder_rank  # (B,K)
-        # Evict the holders that lost their node, seat the winners.
-        evicted = wins_node & (holder >= 0)
-        eb, ek = np.nonzero(evicted)
-        assigned[eb, holder[eb, ek]] = -1
-        pointer[eb, holder[eb, ek]] += 1
-        winner = proposal & (rank[..., None] == best_rank[:, None, :]) & wins_node[:, None, :]
-        wb, wr, wk = np.nonzero(winner)
-        holder[wb, wk] = wr
-        assigned[wb, wr] = wk
-        lost = free & ~winner.any(-1)
-        pointer += lost
-    return assigned
+        target = order[free, takes.argmax(axis=1)]
+        best = np.full(b * k, _NO_RANK)
+        np.minimum.at(best, target, rank[free])  # each node keeps its best proposer...
+        wins = rank[free] == best[target]
+        wins &= rank[free] < holder_rank[target]  # ...if it beats the holder
+        won, robot = target[wins], free[wins]
+        dropped = holder[won]
+        dropped = dropped[dropped >= 0]
+        assigned[dropped] = -1
+        holder[won], holder_rank[won], assigned[robot] = robot, rank[robot], won % k
+        free = np.concatenate([free[~wins], dropped])
+    return assigned.reshape(b, n)
 
 
 def optimal_assignment(dist, robot_mask, node_mask):
@@ -81,7 +172,7 @@ def optimal_assignment(dist, robot_mask, node_mask):
         padded[:, :n, :k] = cost
         padded[:, n:, :] = 0.0  # dummy robots
         padded[:, :n, k:] = big / 2  # dummy nodes: unassigned, cheaper than a forbidden pair
-        perms = np.array(list(permutations(range(size))))  # (P, size): robot i -> node perm[i]
+        perms = _permutations(size)  # (P, size): robot i -> node perm[i]
         totals = padded[:, np.arange(size), perms].sum(-1)  # (B, P)
         best = perms[np.argmin(totals, axis=1)][:, :n]
     else:
@@ -95,6 +186,14 @@ def optimal_assignment(dist, robot_mask, node_mask):
     valid = ok & robot_mask & np.take_along_axis(node_mask, np.clip(best, 0, k - 1), 1)
     out[valid] = best[valid]
     return out
+
+
+@lru_cache(maxsize=None)
+def _permutations(size):
+    """Every permutation of range(size) as a read-only (size!, size) array (built once)."""
+    perms = np.array(list(permutations(range(size))))
+    perms.flags.writeable = False
+    return perms
 
 
 def fixed_assignment(robot_mask, node_mask):

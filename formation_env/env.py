@@ -75,6 +75,7 @@ class FormationParallelEnv(ParallelEnv):
         self._act_spaces = {a: spaces.Box(-1.0, 1.0, (2,), np.float32) for a in self.possible_agents}
         self.state_space = spaces.Box(-np.inf, np.inf, (state_size(self.scenario.dims()),), np.float32)
         self.agents = []
+        self._agent_set = set()
         self._rng = np.random.default_rng()
         self._renderer = None
 
@@ -127,16 +128,22 @@ class FormationParallelEnv(ParallelEnv):
         """Apply {agent: action} for every agent in `agents`; returns the five PettingZoo dicts."""
         if not self.agents:
             raise RuntimeError("step() called with no agents: call reset() first (the episode is over)")
-        self.sim.step(self._action_array(actions))
-        was = list(self.agents)
-        left = [a for a in was if self.sim.terminated[0, self._slot[a]]]
-        trunc = bool(self.sim.truncated[0])
+        sim = self.sim
+        sim.step(self._action_array(actions))
+        was = self.agents
+        # One tolist() per array, then plain Python lookups: cheaper than numpy scalar indexing.
+        gone = sim.terminated[0].tolist()
+        slot = self._slot
+        left = {a for a in was if gone[slot[a]]}
+        trunc = bool(sim.truncated[0])
         self._sync_agents()
-        reported = was + [a for a in self.agents if a not in was]
+        reported = was if len(self.agents) <= len(was) and set(self.agents) <= set(was) else \
+            was + [a for a in self.agents if a not in was]
         obs = self._observations(reported)
-        rewards = {a: float(self.sim.reward[0, self._slot[a]]) for a in reported}
+        rew = sim.reward[0].tolist()
+        rewards = {a: rew[slot[a]] for a in reported}
         terminations = {a: a in left for a in reported}
-        truncations = {a: trunc for a in reported}
+        truncations = dict.fromkeys(reported, trunc)
         infos = self._infos(reported)
         if trunc:
             self.agents = []
@@ -145,9 +152,21 @@ class FormationParallelEnv(ParallelEnv):
         return obs, rewards, terminations, truncations, infos
 
     def _action_array(self, actions):
-        """Validate the action dict (nothing changes on error) into a (1, N, 2) array."""
+        """Validate the action dict (nothing changes on error) into a (1, N, 2) array.
+
+        Fast path: every action a float/int ndarray of shape (2,), all checked at once; any
+        other input, or any failed check, goes through the per-agent checks for their errors.
+        """
         if not isinstance(actions, dict):
             raise TypeError(f"actions must be a dict {{agent: action}}, got {type(actions).__name__}")
+        if actions.keys() == self._agent_set:
+            acts = list(actions.values())
+            if all(type(v) is np.ndarray and v.shape == (2,) and v.dtype.kind in "fiu" for v in acts):
+                arr = np.array(acts, dtype=float)
+                if np.isfinite(arr).all() and (np.abs(arr) <= 1.0 + 1e-6).all():
+                    out = np.zeros((1, len(self.possible_agents), 2))
+                    out[0, [self._slot[a] for a in actions]] = np.clip(arr, -1.0, 1.0)
+                    return out
         unknown = [a for a in actions if a not in self.agents]
         if unknown:
             raise ValueError(f"actions for agents not in env.agents: {unknown}; present agents: {self.agents}")
@@ -169,7 +188,9 @@ class FormationParallelEnv(ParallelEnv):
         return out
 
     def _sync_agents(self):
-        self.agents = [a for a in self.possible_agents if self.sim.present[0, self._slot[a]]]
+        present = self.sim.present[0].tolist()
+        self.agents = [a for a, p in zip(self.possible_agents, present) if p]
+        self._agent_set = set(self.agents)
 
     def _observations(self, agents):
         obs = self.sim.observations()[0]
@@ -178,21 +199,14 @@ class FormationParallelEnv(ParallelEnv):
     def _infos(self, agents):
         sim = self.sim
         t = float(sim.time[0])
-        out = {}
-        for a in agents:
-            i = self._slot[a]
-            out[a] = {
-                "t": t,
-                "node": int(sim.assigned[0, i]),
-                "distance_error": float(sim.distance_error[0, i]),
-                "collisions": {
-                    "robot": int(sim.contacts_robot[0, i]),
-                    "obstacle": int(sim.contacts_obstacle[0, i]),
-                    "wall": int(sim.contacts_wall[0, i]),
-                },
-                "pose": tuple(float(v) for v in sim.world.pose[0, i]),
-            }
-        return out
+        node = sim.assigned[0].tolist()
+        err = sim.distance_error[0].tolist()
+        robot, obstacle, wall = (c[0].tolist() for c in (sim.contacts_robot, sim.contacts_obstacle, sim.contacts_wall))
+        pose = sim.world.pose[0].tolist()
+        return {a: {"t": t, "node": node[i], "distance_error": err[i],
+                    "collisions": {"robot": robot[i], "obstacle": obstacle[i], "wall": wall[i]},
+                    "pose": tuple(pose[i])}
+                for a, i in zip(agents, map(self._slot.__getitem__, agents))}
 
     def state(self):
         """Global state vector (world frame) for centralized critics; see `state_vector`."""

@@ -7,10 +7,11 @@ The robot frame has its origin at the robot centre and its x axis along the robo
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
-from .world import wrap_angle
+from .world import as_complex
 
 # (name, unit, description) of the fixed head of the vector.
 HEAD = (
@@ -76,62 +77,150 @@ class ObservationLayout:
         return [n for n, _, _ in HEAD].index(name)
 
     def build(self, sim):
-        """Observations (B, N, size) float32 of `sim` (a Simulation); zero rows for absent slots."""
+        """Observations (B, N, size) float32 of `sim` (a Simulation); zero rows for absent slots.
+
+        Reuses the world's pairwise geometry of this step (batch-last, complex positions: a
+        rotation into a robot's frame is one complex multiplication by exp(-i theta)). Values
+        are computed in float64 and rounded once, when written into the float32 output.
+        """
         wd = sim.world
+        g = wd.geometry()
         b, n = wd.active.shape
-        x, y, th = wd.pose[..., 0], wd.pose[..., 1], wd.pose[..., 2]
-        c, s = np.cos(th), np.sin(th)
+        th = np.ascontiguousarray(wd.pose[..., 2].T)  # (N, B)
+        rot = np.empty(th.shape, complex)  # exp(-i theta): world vector * rot = it in the robot frame
+        rot.real, rot.imag = np.cos(th), -np.sin(th)
 
-        def to_frame(vx, vy):  # world vectors (B, N, ...) into each robot's frame
-            cc, ss = c.reshape(b, n, *([1] * (vx.ndim - 2))), s.reshape(b, n, *([1] * (vx.ndim - 2)))
-            return cc * vx + ss * vy, -ss * vx + cc * vy
-
-        out = np.zeros((b, n, self.size))
+        out = np.zeros((b, n, self.size), np.float32)
         out[..., 0] = wd.velocity[..., 0]
         out[..., 1] = wd.velocity[..., 1]
         out[..., 2] = wd.radius
         out[..., 3] = np.minimum(sim.step_count / sim.max_cycles, 1.0)[:, None]
-        has = sim.assigned >= 0
-        node = np.clip(sim.assigned, 0, None)
-        bi = np.arange(b)[:, None]
-        npos, nvel, nhead = sim.node_pos[bi, node], sim.node_vel[bi, node], sim.node_heading[bi, node]
-        px, py = to_frame(npos[..., 0] - x, npos[..., 1] - y)
-        vx, vy = to_frame(nvel[..., 0], nvel[..., 1])
-        rel = wrap_angle(nhead - th)
-        head = np.stack([has, np.where(has, sim.assigned, -1), px, py, np.cos(rel), np.sin(rel), vx, vy], -1)
-        head[..., 2:] *= has[..., None]
-        out[..., 4:12] = head
-        self._neighbours(out[..., self.obstacle_slice], self.obstacles, to_frame, x, y,
-                         wd.obstacle_pos, wd.obstacle_vel, wd.obstacle_radius,
-                         np.broadcast_to(wd.obstacle_mask[:, None, :], (b, n, wd.obstacle_mask.shape[1])), wd.radius)
-        others = wd.active[:, None, :] & ~np.eye(n, dtype=bool)[None]
-        vel_world = np.stack([wd.velocity[..., 0] * c, wd.velocity[..., 0] * s], -1)
-        self._neighbours(out[..., self.robot_slice], self.robots, to_frame, x, y,
-                         wd.pose[..., :2], vel_world, wd.radius, others, wd.radius)
+        # Assigned node of every robot, gathered from the (B, K) node arrays (node 0 when none).
+        a = sim.assigned.T  # (N, B)
+        has = a >= 0
+        k = sim.node_pos.shape[1]
+        node = np.maximum(a, 0) + np.arange(b) * k
+        p = (as_complex(sim.node_pos).ravel()[node] - g.z) * rot
+        v = as_complex(sim.node_vel).ravel()[node] * rot
+        rel = sim.node_heading.ravel()[node] - th  # cos and sin are 2 pi periodic: no wrap needed
+        out[..., 4] = has.T
+        out[..., 5] = sim.assigned  # -1 without a node
+        everyone = has.all()
+        for col, val in ((6, p.real), (7, p.imag), (8, np.cos(rel)), (9, np.sin(rel)), (10, v.real), (11, v.imag)):
+            out[..., col] = (val if everyone else val * has).T
+
+        sums = wd.masked_sums()
+        if self.obstacles and wd.obstacle_mask.shape[1]:
+            ovel = as_complex(wd.obstacle_vel).T  # (M, B)
+            self._neighbours(out[..., self.obstacle_slice], self.obstacles, rot, g.ro_dist - sums["seen_ro"],
+                             g.ro, ovel, wd.obstacle_radius.T, sums["seen_ro_mask"], sim.__dict__, "_order_obstacles")
+        if self.robots and n > 1:
+            # a robot's world velocity is v (cos theta, sin theta) = v * conj(rot)
+            vel = wd.velocity[..., 0].T * np.conj(rot)  # (N, B)
+            self._neighbours(out[..., self.robot_slice], self.robots, rot, g.rr_dist - sums["seen_rr"],
+                             g.rr, vel, wd.radius.T, sums["seen_rr_mask"], sim.__dict__, "_order_robots")
         observed = sim.present | sim.terminated
-        out *= observed[..., None]
-        return out.astype(np.float32)
+        if not observed.all():
+            out *= observed[..., None]
+        return out
 
     @staticmethod
-    def _neighbours(dest, count, to_frame, x, y, pos, vel, radius, mask, own_radius):
-        """Fill dest (B, N, count*6) with the `count` nearest bodies (pos (B, M, 2)) per robot."""
-        if count == 0 or pos.shape[1] == 0:
-            return
-        b, n = x.shape
-        dx = pos[:, None, :, 0] - x[..., None]
-        dy = pos[:, None, :, 1] - y[..., None]
-        gap = np.where(mask, np.hypot(dx, dy) - radius[:, None, :] - own_radius[..., None], np.inf)
-        k = min(count, pos.shape[1])
-        order = np.argsort(gap, axis=-1, kind="stable")[..., :k]
-        take = lambda a: np.take_along_axis(a, order, -1)  # noqa: E731
-        valid = take(mask)
-        rx, ry = to_frame(take(dx), take(dy))
-        vx = np.broadcast_to(vel[:, None, :, 0], dx.shape)
-        vy = np.broadcast_to(vel[:, None, :, 1], dx.shape)
-        wx, wy = to_frame(take(vx), take(vy))
-        rad = take(np.broadcast_to(radius[:, None, :], dx.shape))
-        block = np.stack([valid, rx, ry, rad, wx, wy], -1) * valid[..., None]
-        dest[..., : k * len(NEIGHBOUR)] = block.reshape(b, n, k * len(NEIGHBOUR))
+    def _neighbours(dest, count, rot, gap, offset, vel, radius, mask, memo=None, key=None):
+        """Fill dest (B, N, count*6) with the `count` nearest bodies per robot.
+
+        Batch-last inputs, robot i, body j, world b: rot (N, B) complex exp(-i theta_i); gap
+        (N, J, B) m surface gap (+inf for bodies i does not see); offset (N, J, B) complex
+        robot - body position; vel (J, B) complex body velocity and radius (J, B) m, both in
+        the world frame; mask (1 or N, J, B) bool, what robot i sees.
+
+        Only the chosen (i, j, b) are gathered (flat indices), then rotated into robot i's frame
+        with the same flat-gathered rotation, so no operation broadcasts over a short axis.
+        `memo[key]` keeps the last order between steps (see `_nearest_first`).
+        """
+        n, m, b = gap.shape
+        k = min(count, m)
+        order = _nearest_first(gap, k, memo, key)
+        world, robot = _bases(n, m, b, k)
+        body = order * b + world  # (B, N, k) flat index into (J, B) arrays
+        pair = body + robot * m  # flat index into (N, J, B) arrays
+        valid = (mask.ravel()[pair] if mask.shape[0] > 1 else mask.ravel()[body])
+        # -exp(-i theta_i) of the observing robot: offsets are robot - body, and the velocities
+        # are negated on the small (J, B) array, so (-v)(-r) = v r exactly and no gathered
+        # array needs negating.
+        turn = (-rot).ravel()[robot + world]
+        rel = offset.ravel()[pair] * turn  # body - robot, in robot i's frame
+        w = (-np.ascontiguousarray(vel)).ravel()[body] * turn
+        rad = np.ascontiguousarray(radius).ravel()[body]
+        if not valid.all():  # slots past the last body seen are zero padding
+            rel *= valid
+            w *= valid
+            rad = rad * valid
+        block = dest[..., : k * len(NEIGHBOUR)].reshape(b, n, k, len(NEIGHBOUR))
+        block[..., 0] = valid
+        for col, val in ((1, rel.real), (2, rel.imag), (3, rad)):
+            block[..., col] = val
+        block.view(np.complex64)[..., 2] = w  # (vx, vy) is an aligned float32 pair: one store
+
+
+_REUSE_ORDER_FROM = 3  # bodies per row from which checking the last order beats sorting again
+
+
+def _nearest_first(gap, k, memo=None, key=None):
+    """Indices (B, N, k) of the k smallest gaps over bodies j of gap (N, J, B) (robot i, body
+    j, world b), nearest first, ties to the lower index: exactly
+    np.argsort(gap.transpose(2, 0, 1), kind="stable")[..., :k].
+
+    Neighbours change order rarely from one step to the next, so with a `memo` dict the last
+    answer is kept under `key` and checked instead: it is still the answer for a row when its
+    k gaps still increase in that order (equal gaps with increasing index) and every other
+    body's gap is larger than the k-th one's (no more than k gaps are <= the k-th). Only the
+    rows that fail (ties at the k-th included, to stay on the safe side) are sorted again.
+    Used from _REUSE_ORDER_FROM bodies per row, below which sorting is as cheap as checking.
+    """
+    n, j, b = gap.shape
+    last = None if memo is None else memo.get(key)
+    if j < _REUSE_ORDER_FROM or last is None or last.shape != (b, n, k):
+        order = np.argsort(np.ascontiguousarray(gap.transpose(2, 0, 1)), axis=-1, kind="stable")[..., :k]
+        order = np.ascontiguousarray(order)
+        if memo is not None and j >= _REUSE_ORDER_FROM:
+            memo[key] = order
+        return order
+    world, robot = _bases(n, j, b, k)
+    where = last * b + world + robot * j  # (B, N, k) flat index of the kept (i, j, b)
+    seen = gap.ravel()[where]  # the kept gaps, in the kept order
+    # Flat 1-D passes (long inner loops): position p is row p // k, slot p % k.
+    s, kept = seen.reshape(-1), last.reshape(-1)
+    later, earlier = s[1:], s[:-1]
+    ok = (later > earlier) | ((later == earlier) & (kept[1:] > kept[:-1]))
+    bad = np.zeros(b * n, bool)
+    bad[np.flatnonzero(~ok & _same_row(b * n, k)) // k] = True
+    if j > k:
+        # Every body left out comes strictly after the k-th kept one: with the kept k in order,
+        # exactly k gaps are <= the k-th (a tie makes more, and the row is sorted again).
+        kth = np.ascontiguousarray(seen[..., -1].T)[:, None, :]  # (N, 1, B)
+        bad |= (np.count_nonzero(gap <= kth, axis=1) != k).T.ravel()
+    if bad.any():
+        redo = np.flatnonzero(bad)
+        w, i = np.divmod(redo, n)
+        last.reshape(-1, k)[redo] = np.argsort(gap[i, :, w], axis=-1, kind="stable")[:, :k]
+    return last
+
+
+@lru_cache(maxsize=16)
+def _same_row(rows, k):
+    """For rows of k values laid flat: whether each neighbouring pair is in the same row."""
+    inner = (np.arange(rows * k - 1) % k) != k - 1
+    inner.flags.writeable = False
+    return inner
+
+
+@lru_cache(maxsize=16)
+def _bases(n, m, b, k):
+    """(B, N, k) int constants: the world index b, and i * B (so i * B + b indexes (N, B))."""
+    world = np.ascontiguousarray(np.broadcast_to(np.arange(b)[:, None, None], (b, n, k)))
+    robot = np.ascontiguousarray(np.broadcast_to(np.arange(n)[None, :, None] * b, (b, n, k)))
+    world.flags.writeable = robot.flags.writeable = False
+    return world, robot
 
 
 def state_vector(sim):

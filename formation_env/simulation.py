@@ -3,6 +3,11 @@
 `Simulation` owns B worlds of one scenario as arrays and runs one step as:
 scaled controls -> world physics -> main target -> events (leave, join, reshape) -> nodes ->
 assignment -> observations, rewards. Adapters only validate input and reshape output.
+
+Per-step costs are kept to what changes (benchmarks/README.md): events run only on the steps
+where some world has one due (`_next_event`), the formation arrays are re-gathered only when the
+formation changes, and robot-to-node distances are computed once, batch-last, and shared by the
+assignment and the distance error.
 """
 
 from __future__ import annotations
@@ -13,7 +18,7 @@ from .assignment import assign
 from .observations import ObservationLayout
 from .rewards import reward
 from .structure import advance_target, node_states
-from .world import World
+from .world import World, as_complex
 
 _EPS_T = 1e-9
 NEVER = 2**62  # step index of an event that never happens
@@ -42,6 +47,7 @@ class Simulation:
         else:
             self._fill(layouts, np.asarray(worlds))
         w = np.asarray(worlds)
+        self.world.invalidate()  # new radii, obstacles, arena: drop the world's cached sums
         self.step_count[w] = 0
         self.present[w] = False
         self.departed[w] = False
@@ -49,6 +55,7 @@ class Simulation:
         self.world.velocity[w] = 0.0
         self._events(w)
         self.world.refresh_contacts()
+        self._update_formation()
         self._update_nodes()
         self._assign(w)
         self.contacts_robot[w] = 0
@@ -127,22 +134,40 @@ class Simulation:
         return np.where(np.isfinite(steps), steps, NEVER).astype(np.int64)
 
     # --- one step ------------------------------------------------------------------------
-    def controls(self, unit_actions):
-        """Scale actions in [-1, 1] (B, N, 2) to (v m/s, omega rad/s)."""
+    def controls(self, unit_actions, present=None):
+        """Scale actions in [-1, 1] (B, N, 2) to (v m/s, omega rad/s); zero where `present`
+        (B, N) is False, if given.
+
+        v = a0 v_max with allow_reverse, else (a0 + 1) / 2 v_max; omega = a1 omega_max. The
+        forward-only v is computed as (a0 + 1) * (v_max / 2): halving is exact, so this is
+        bit-for-bit 0.5 * (a0 + 1) * v_max. Each column is done on its own (no broadcast over
+        the size-2 axis, which numpy runs slowly).
+        """
         sc = self.scenario
         a = np.asarray(unit_actions, dtype=float)
-        v = a[..., 0] * sc.v_max if sc.allow_reverse else 0.5 * (a[..., 0] + 1.0) * sc.v_max
-        return np.stack([v, a[..., 1] * sc.omega_max], axis=-1)
+        v = a[..., 0] * sc.v_max if sc.allow_reverse else (a[..., 0] + 1.0) * (0.5 * sc.v_max)
+        w = a[..., 1] * sc.omega_max
+        if present is not None:
+            v, w = np.where(present, v, 0.0), np.where(present, w, 0.0)
+        out = np.empty(a.shape)
+        out[..., 0], out[..., 1] = v, w
+        return out
 
     def step(self, unit_actions, worlds_mask=None):
         """Advance every world one dt under actions (B, N, 2) in [-1, 1]; absent slots ignore
         theirs. Updates observations-to-be, rewards, contacts and events in place."""
-        controls = np.where(self.present[..., None], self.controls(unit_actions), 0.0)
+        controls = self.controls(unit_actions, self.present)
         contacts = self.world.step(controls, self.dt)
         advance_target(self.target, self.waypoints, self.waypoint_index, self.is_waypoints, self.max_turn_rate, self.dt)
         self.step_count += 1
         all_worlds = np.arange(self.num_worlds)
-        self.terminated = self._events(all_worlds)
+        if (self.step_count >= self._next_event).any():
+            formation = self.formation_index
+            self.terminated = self._events(all_worlds)
+            if not np.array_equal(formation, self.formation_index):
+                self._update_formation()
+        else:  # nothing is due anywhere: _events would change nothing
+            self.terminated = np.zeros_like(self.present)
         self._update_nodes()
         self._assign(all_worlds)
         self.contacts_robot, self.contacts_obstacle, self.contacts_wall = contacts.robot, contacts.obstacle, contacts.wall
@@ -167,13 +192,26 @@ class Simulation:
             self._spawn(due)
         self.world.active[:] = self.present
         self.formation_index = np.maximum((self.formation_step <= k).sum(-1) - 1, 0)
+        self._schedule()
         return leaving
+
+    def _schedule(self):
+        """Step count (B,) at which each world next has something for `_events` to do: a present
+        robot leaves, a waiting robot may join (a blocked join retries every step), or the
+        formation changes."""
+        k = self.step_count[:, None]
+        waiting = ~self.present & ~self.departed & (self.join_step < self.leave_step) & (k < self.leave_step)
+        nxt = np.minimum(np.where(self.present, self.leave_step, NEVER),
+                         np.where(waiting, self.join_step, NEVER)).min(-1)
+        later = np.where(self.formation_step > k, self.formation_step, NEVER).min(-1)
+        self._next_event = np.minimum(nxt, later)
 
     def _spawn(self, due):
         """Robots whose join time has come appear at their spawn pose if it is free; otherwise
         they wait for the next step (a spawn never creates an overlap)."""
         wd = self.world
         saved = wd.pose.copy(), wd.active.copy()
+        wd.invalidate_geometry()
         wd.pose[due] = self.spawn_pose[due]
         wd.active[:] = self.present | due
         blocked = due & wd.overlaps()
@@ -186,33 +224,47 @@ class Simulation:
             wd.active[:] = self.present
             wd.refresh_contacts()
 
-    def _update_nodes(self):
+    def _update_formation(self):
+        """Node shape (B, K) of the current formation of every world (after a reshape or reset)."""
         b = np.arange(self.num_worlds)
         f = self.formation_index
         self.node_distance = self.formation_distance[b, f]
         self.node_angle = self.formation_angle[b, f]
         self.node_mask = self.formation_mask[b, f]
+
+    def _update_nodes(self):
         self.node_pos, self.node_vel, self.node_heading = node_states(self.target, self.node_distance, self.node_angle)
+        self._node_dist = None
+
+    def _robot_node_dist(self):
+        """Distances (N, K, B) m from every robot to every node, batch-last (cached per step)."""
+        if self._node_dist is None:
+            nz = np.ascontiguousarray(as_complex(self.node_pos).T)  # (K, B)
+            self._node_dist = np.abs(self.world.geometry().z[:, None, :] - nz[None, :, :])
+        return self._node_dist
 
     def robot_node_distances(self):
         """Distances (B, N, K) m from every robot to every node."""
-        d = self.world.pose[:, :, None, :2] - self.node_pos[:, None, :, :]
-        return np.hypot(d[..., 0], d[..., 1])
+        return self._robot_node_dist().transpose(2, 0, 1)
 
     def _assign(self, worlds):
         sc = self.scenario
         new = assign(sc.assignment, self.robot_node_distances(), self.present, self.node_mask,
                      self.priority, self.assigned, sc.hysteresis)
-        sel = np.zeros(self.num_worlds, bool)
-        sel[worlds] = True
-        self.assigned = np.where(sel[:, None], new, self.assigned)
+        if len(worlds) == self.num_worlds:
+            self.assigned = new
+        else:
+            sel = np.zeros(self.num_worlds, bool)
+            sel[worlds] = True
+            self.assigned = np.where(sel[:, None], new, self.assigned)
 
     def _distance_error(self):
         """Distance (B, N) m of each robot to its assigned node; 0 without a node."""
-        b = np.arange(self.num_worlds)[:, None]
-        node = np.clip(self.assigned, 0, None)
-        d = self.world.pose[..., :2] - self.node_pos[b, node]
-        return np.where(self.assigned >= 0, np.hypot(d[..., 0], d[..., 1]), 0.0)
+        d = self._robot_node_dist()  # (N, K, B)
+        n, k, b = d.shape
+        a = self.assigned.T  # (N, B)
+        flat = (np.arange(n)[:, None] * k + np.maximum(a, 0)) * b + np.arange(b)
+        return np.where(a >= 0, d.ravel()[flat], 0.0).T
 
     @property
     def time(self):

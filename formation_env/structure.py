@@ -65,10 +65,17 @@ def node_states(target, distance, angle):
     x, y, th, v, om = (target[:, i, None] for i in range(5))
     a = th + angle
     c, s = np.cos(a), np.sin(a)
-    pos = np.stack([x + distance * c, y + distance * s], axis=-1)
-    vel = np.stack([v * np.cos(th) - om * distance * s, v * np.sin(th) + om * distance * c], axis=-1)
-    speed = np.hypot(vel[..., 0], vel[..., 1])
-    heading = np.where(speed > 1e-12, np.arctan2(vel[..., 1], vel[..., 0]), np.broadcast_to(th, speed.shape))
+    b, k = a.shape
+    pos = np.empty((b, k, 2))
+    pos[..., 0] = x + distance * c
+    pos[..., 1] = y + distance * s
+    w = om * distance  # m/s: speed of the node around the turning target
+    vel = np.empty((b, k, 2))
+    vel[..., 0] = v * np.cos(th) - w * s
+    vel[..., 1] = v * np.sin(th) + w * c
+    # |vel| > 1e-12 compared squared (no sqrt): only the boundary rounding can differ.
+    moving = vel[..., 0] ** 2 + vel[..., 1] ** 2 > 1e-24
+    heading = np.where(moving, np.arctan2(vel[..., 1], vel[..., 0]), th)
     return pos, vel, heading
 
 
@@ -93,9 +100,11 @@ def advance_target(target, waypoints, waypoint_index, is_waypoints, max_turn_rat
     re-chosen at the start of each step (see `target_turn_rate`) and after the last waypoint
     the target carries straight on.
     """
-    target[:, 4] = target_turn_rate(target, waypoints, waypoint_index, is_waypoints, max_turn_rate)
+    follow = is_waypoints.any()
+    if follow:  # otherwise every world keeps its constant rate target[:, 4]
+        target[:, 4] = target_turn_rate(target, waypoints, waypoint_index, is_waypoints, max_turn_rate)
     target[:, :3] = integrate_unicycle(target[:, :3], target[:, 3], target[:, 4], dt)
-    if is_waypoints.any():
+    if follow:
         b = np.arange(len(target))
         goal = waypoints[b, np.minimum(waypoint_index, waypoints.shape[1] - 1)]
         reached = np.hypot(*(goal - target[:, :2]).T) < WAYPOINT_REACHED

@@ -62,16 +62,18 @@ class FormationVectorEnv:
             raise ValueError(f"actions must have shape {shape} (worlds, robot slots, 2), got {a.shape}")
         if a.dtype.kind not in "fiu":
             raise ValueError(f"actions must be real numbers, got dtype {a.dtype}")
-        live = np.broadcast_to(sim.present[..., None], shape)
-        bad = live & ~np.isfinite(a)
-        if bad.any():
-            w, i, _ = np.argwhere(bad)[0]
-            raise ValueError(f"actions[{w}, {i}] contains NaN or inf: {a[w, i]}")
-        out = live & (np.abs(np.where(live, a, 0.0)) > 1.0 + 1e-6)
-        if out.any():
-            w, i, _ = np.argwhere(out)[0]
+        live = sim.present[..., None]
+        x = np.where(live, a, 0.0)  # absent slots' actions are ignored, whatever they hold
+        # One pass for the common case: |x| <= 1 (+ rounding) fails for NaN and inf as well.
+        if not (np.abs(x) <= 1.0 + 1e-6).all():
+            live = np.broadcast_to(live, shape)
+            bad = live & ~np.isfinite(a)
+            if bad.any():
+                w, i, _ = np.argwhere(bad)[0]
+                raise ValueError(f"actions[{w}, {i}] contains NaN or inf: {a[w, i]}")
+            w, i, _ = np.argwhere(live & (np.abs(x) > 1.0 + 1e-6))[0]
             raise ValueError(f"actions[{w}, {i}] must lie in [-1, 1], got {a[w, i]}")
-        sim.step(np.clip(np.where(live, a, 0.0), -1.0, 1.0))
+        sim.step(np.clip(x, -1.0, 1.0))
         observed = sim.present | sim.terminated
         obs = sim.observations()
         rewards = sim.reward.astype(np.float32)

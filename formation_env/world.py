@@ -10,6 +10,15 @@ Jacobi passes; any robot still overlapping something is then put back to where i
 step, which was overlap-free. Static bodies therefore never interpenetrate; a moving obstacle
 pushes robots out of its way. A *contact* is an attempted overlap or a gap below
 ``CONTACT_GAP``; a contact *event* is a contact that was not there the step before.
+
+Performance notes (see benchmarks/README.md). The pairwise geometry of a step is computed once,
+at the attempted positions, in a batch-last layout (N, N, B) / (N, M, B): numpy's inner loops
+then run over the B worlds instead of over a handful of robots, which is 2-5x faster for large B.
+Positions are complex numbers x + iy there, so an offset is one subtraction and a distance one
+``abs``. A world in which nothing overlaps (the common case) skips the projection entirely:
+every projection pass would leave it bit-for-bit unchanged. Only the worlds with an overlap run
+the projection and the fallback, on a sub-world of just those worlds. All geometry stays float64:
+the no-interpenetration guarantee is checked to 1e-9 m, far below float32 resolution at 1 m.
 """
 
 from __future__ import annotations
@@ -32,16 +41,78 @@ def integrate_unicycle(pose, v, omega, dt):
     """Exact unicycle motion over dt (s) at constant v (m/s), omega (rad/s).
 
     pose (..., 3) = (x, y, theta); v, omega broadcast to pose[..., 0]. The chord of the arc is
-    v dt sinc(omega dt / 2) along theta + omega dt / 2, which is exact and has no 0/0 at omega = 0.
+    v dt sin(h) / h along theta + h, h = omega dt / 2, which is exact; sin(h) / h is taken as 1
+    at h = 0 (no 0/0 for straight motion).
     """
     half = 0.5 * omega * dt
-    chord = v * dt * np.sinc(half / np.pi)
-    heading = pose[..., 2] + half
+    # sin(h)/h without a 0/0: h == 0 divides 0 by 1 and then adds the limit 1.
+    zero = half == 0.0
+    sinc = np.sin(half) / (half + zero) + zero
+    chord = v * dt * sinc
+    theta = pose[..., 2]
+    heading = theta + half
     out = np.empty_like(pose)
     out[..., 0] = pose[..., 0] + chord * np.cos(heading)
     out[..., 1] = pose[..., 1] + chord * np.sin(heading)
-    out[..., 2] = wrap_angle(pose[..., 2] + 2.0 * half)
+    out[..., 2] = wrap_angle(theta + 2.0 * half)
     return out
+
+
+def as_complex(xy):
+    """Points (..., 2) m as complex x + iy (...); a zero-copy view when xy is contiguous."""
+    if xy.dtype == np.float64 and xy.flags.c_contiguous:
+        return xy.view(np.complex128)[..., 0]
+    return xy[..., 0] + 1j * xy[..., 1]
+
+
+def _pushes(offset, sums):
+    """Summed push (N, W) complex on each robot, and which worlds (W,) had any: for offsets
+    z_i - body_j (N, J, W) complex and radius sums (N, J, W) m (-inf: pair does not count),
+    each overlap depth along the unit offset. Coincident centres get a fixed +x normal, so the
+    push is deterministic.
+
+    Few pairs overlap, so only the depth test runs on every pair; the pushes are computed for
+    the overlapping ones and summed per robot (bincount adds them in order of j, like a sum
+    over the j axis would).
+    """
+    n, j, w = offset.shape
+    dist = np.abs(offset)
+    hit = np.flatnonzero(sums - dist > 0.0)  # flat (i, j, w) of the overlapping pairs
+    if not len(hit):
+        return np.zeros(w, bool), np.zeros((n, w), complex)
+    d = dist.ravel()[hit]
+    push = sums.ravel()[hit] - d
+    apart = d > 0.0
+    step = np.where(apart, offset.ravel()[hit] * (push / np.where(apart, d, 1.0)), push)  # +x if coincident
+    robot, world = np.divmod(hit, j * w)[0], hit % w
+    at = robot * w + world  # flat (i, w)
+    move = np.bincount(at, step.real, minlength=n * w) + 1j * np.bincount(at, step.imag, minlength=n * w)
+    busy = np.zeros(w, bool)
+    busy[world] = True
+    return busy, move.reshape(n, w)
+
+
+def _columns(sub, todo, width):
+    """The batch-last arrays of `sub` (last axis: worlds) restricted to columns `todo`."""
+    if len(todo) == width:
+        return sub
+    return {"rr": sub["rr"][..., todo], "ro": sub["ro"][..., todo], "oz": sub["oz"][:, todo],
+            "bounds": None if sub["bounds"] is None else tuple(b[:, todo] for b in sub["bounds"]),
+            "active": sub["active"][:, todo]}
+
+
+def _overlapping(sub, z):
+    """(N, W) bool: robot overlaps a robot, an obstacle or a wall beyond rounding, for robot
+    centres z (N, W) complex and the batch-last radius sums, obstacles and bounds `sub` of
+    the same worlds (see World._resolve)."""
+    hit = ((sub["rr"] - np.abs(z[:, None, :] - z[None, :, :])) > _OVERLAP_TOL).any(axis=1)
+    if len(sub["oz"]):
+        hit |= ((sub["ro"] - np.abs(z[:, None, :] - sub["oz"][None, :, :])) > _OVERLAP_TOL).any(axis=1)
+    if sub["bounds"] is not None:
+        x_lo, x_hi, y_lo, y_hi = sub["bounds"]
+        wall = np.maximum(np.maximum(x_lo - z.real, z.real - x_hi), np.maximum(y_lo - z.imag, z.imag - y_hi))
+        hit |= sub["active"] & (wall > _OVERLAP_TOL)
+    return hit
 
 
 @dataclass
@@ -54,13 +125,44 @@ class StepContacts:
 
 
 @dataclass
+class Geometry:
+    """Pairwise geometry of the robots at one set of positions, batch-last (see module notes).
+
+    z (N, B) complex robot centres x + iy m; rr (N, N, B) complex offsets z_i - z_j, rr_dist its
+    length m; ro (N, M, B) complex offsets z_i - obstacle_j, ro_dist m; rr_depth, ro_depth overlap
+    depths r_i + r_j - dist m (-inf for pairs that do not count: inactive robot, padding
+    obstacle, i == j); wall (N, B) deepest wall overlap m (-inf inactive or no arena).
+    """
+
+    z: np.ndarray
+    rr: np.ndarray
+    rr_dist: np.ndarray
+    rr_depth: np.ndarray
+    ro: np.ndarray
+    ro_dist: np.ndarray
+    ro_depth: np.ndarray
+    wall: np.ndarray
+
+    def put(self, worlds, other):
+        """Overwrite worlds (indices) with `other`, the geometry of just those worlds."""
+        for name in self.__dataclass_fields__:
+            getattr(self, name)[..., worlds] = getattr(other, name)
+
+
+@dataclass
 class World:
     """The physical state of B worlds (arrays are mutated in place by `step`).
 
     pose (B, N, 3) m, m, rad; velocity (B, N, 2) commanded (v m/s, omega rad/s); radius (B, N) m;
     active (B, N) bool; obstacle_pos/vel (B, M, 2) m, m/s; obstacle_radius (B, M) m;
     obstacle_mask (B, M) bool; arena (B, 4) = (x_min, x_max, y_min, y_max) m, +-inf if unbounded;
-    t (B,) s.
+    t (B,) s. touching_robot (B, N, N), touching_obstacle (B, N, M), touching_wall (B, N) bool:
+    who touches whom now; touching (B, N) bool: touches anything.
+
+    Sums of radii and wall bounds are cached: code that writes radius, obstacle_radius,
+    obstacle_mask or arena outside `step` calls `invalidate()` (Simulation does on reset), and
+    code that writes pose calls it too (the geometry of the current pose is cached for the
+    observations). `active` may be written freely: its masks are re-derived when it changes.
     """
 
     pose: np.ndarray
@@ -80,21 +182,105 @@ class World:
     def __post_init__(self):
         b, n = self.active.shape
         m = self.obstacle_mask.shape[1]
-        self.touching_robot = np.zeros((b, n, n), bool)
-        self.touching_obstacle = np.zeros((b, n, m), bool)
-        self.touching_wall = np.zeros((b, n), bool)
+        # Batch-last contact state (the public touching_* arrays are transposed views of it).
+        self._set_touching(np.zeros((n, n, b), bool), np.zeros((n, m, b), bool), np.zeros((n, b), bool))
         self._eye = np.eye(n, dtype=bool)[None]
+        self.invalidate()
 
     @property
     def shape(self):
         """(B, N, M): worlds, robot slots, obstacle slots."""
         return (*self.active.shape, self.obstacle_mask.shape[1])
 
+    # --- cached constants ----------------------------------------------------------------
+    def invalidate(self):
+        """Forget cached radius sums, wall bounds, masks and geometry (after writing arrays)."""
+        self._static = None
+        self._masks_for = None
+        self._geometry = None
+
+    def invalidate_geometry(self):
+        """Forget the cached geometry of the current pose (after writing pose)."""
+        self._geometry = None
+
+    def _constants(self):
+        """Per-episode constants: radius sums (N, N, B) and (N, M, B), wall bounds (B, N, 2)."""
+        if self._static is None:
+            r = self.radius.T
+            walls = bool(np.isfinite(self.arena).any())
+            lo = self.arena[:, None, [0, 2]] + self.radius[..., None]
+            hi = self.arena[:, None, [1, 3]] - self.radius[..., None]
+            self._static = {
+                "rr": r[:, None, :] + r[None, :, :],
+                "ro": r[:, None, :] + self.obstacle_radius.T[None, :, :],
+                "walls": walls, "lo": lo, "hi": hi,
+                # the same bounds batch-last (N, B): x_min + r, x_max - r, y_min + r, y_max - r
+                "bounds": tuple(np.ascontiguousarray(a.T) for a in (lo[..., 0], hi[..., 0], lo[..., 1], hi[..., 1])),
+                "moving": bool(self.obstacle_vel.any()),
+            }
+        return self._static
+
+    def masked_sums(self):
+        """Radius sums with the pairs that do not count set to -inf, so depth = sums - dist.
+
+        Returns a dict of batch-last arrays: "rr" (N, N, B) both robots active, i != j; "ro"
+        (N, M, B) robot active, obstacle real; "seen_rr" (N, N, B) robot j active, j != i and
+        "seen_ro" (N, M, B) obstacle real (what robot i observes, whether or not it is active);
+        "seen_rr_mask" (N, N, B) and "seen_ro_mask" (1, M, B) the bool masks of those two.
+        Recomputed only when `active` changed.
+        """
+        if self._masks_for is None or not np.array_equal(self._masks_for, self.active):
+            c = self._constants()
+            act = self.active.T  # (N, B)
+            others = act[None, :, :] & ~self._eye[0][:, :, None]
+            real = self.obstacle_mask.T[None, :, :]
+            self._masks = {
+                "rr": np.where(others & act[:, None, :], c["rr"], -np.inf),
+                "ro": np.where(real & act[:, None, :], c["ro"], -np.inf),
+                "seen_rr": np.where(others, c["rr"], -np.inf),
+                "seen_ro": np.where(real, c["ro"], -np.inf),
+                "seen_rr_mask": others,
+                "seen_ro_mask": real,
+            }
+            self._masks_for = self.active.copy()
+        return self._masks
+
     # --- geometry ------------------------------------------------------------------------
+    def _geometry_at(self, xy, worlds=None):
+        """`Geometry` of robot centres xy (B, N, 2) m, or (W, N, 2) of just `worlds` (indices)."""
+        z = np.ascontiguousarray(as_complex(xy).T)  # (N, B)
+        obstacles = self.obstacle_pos if worlds is None else self.obstacle_pos[worlds]
+        oz = np.ascontiguousarray(as_complex(obstacles).T)  # (M, B)
+        rr = z[:, None, :] - z[None, :, :]
+        ro = z[:, None, :] - oz[None, :, :]
+        rr_dist, ro_dist = np.abs(rr), np.abs(ro)
+        sums = self.masked_sums()
+        rr_sum, ro_sum = (sums["rr"], sums["ro"]) if worlds is None else (sums["rr"][..., worlds], sums["ro"][..., worlds])
+        return Geometry(z=z, rr=rr, rr_dist=rr_dist, rr_depth=rr_sum - rr_dist,
+                        ro=ro, ro_dist=ro_dist, ro_depth=ro_sum - ro_dist,
+                        wall=self._wall_depth(xy, worlds).T)
+
+    def geometry(self):
+        """`Geometry` of the current pose (cached from the last step until `invalidate()`)."""
+        if self._geometry is None:
+            self._geometry = self._geometry_at(self.pose[..., :2])
+        return self._geometry
+
+    def _wall_depth(self, xy, worlds=None):
+        """Deepest wall overlap per robot (B, N) m (negative = clear, -inf without an arena);
+        xy (B, N, 2), or (W, N, 2) of just `worlds` (indices)."""
+        c = self._constants()
+        active = self.active if worlds is None else self.active[worlds]
+        if not c["walls"]:
+            return np.full(active.shape, -np.inf)
+        lo, hi = (c["lo"], c["hi"]) if worlds is None else (c["lo"][worlds], c["hi"][worlds])
+        depth = np.maximum(lo - xy, xy - hi).max(axis=-1)
+        return np.where(active, depth, -np.inf)
+
     def _robot_robot(self, xy):
         """Offsets (B,N,N,2) from j to i, centre distances (B,N,N), overlap depth (B,N,N)."""
         diff = xy[:, :, None, :] - xy[:, None, :, :]
-        dist = np.sqrt(np.einsum("bijk,bijk->bij", diff, diff))
+        dist = np.abs(as_complex(np.ascontiguousarray(diff)))
         pair = self.active[:, :, None] & self.active[:, None, :] & ~self._eye
         depth = np.where(pair, self.radius[:, :, None] + self.radius[:, None, :] - dist, -np.inf)
         return diff, dist, depth
@@ -102,26 +288,10 @@ class World:
     def _robot_obstacle(self, xy):
         """Offsets (B,N,M,2) from obstacle to robot, distances (B,N,M), overlap depth (B,N,M)."""
         diff = xy[:, :, None, :] - self.obstacle_pos[:, None, :, :]
-        dist = np.sqrt(np.einsum("bijk,bijk->bij", diff, diff))
+        dist = np.abs(as_complex(np.ascontiguousarray(diff)))
         pair = self.active[:, :, None] & self.obstacle_mask[:, None, :]
         depth = np.where(pair, self.radius[:, :, None] + self.obstacle_radius[:, None, :] - dist, -np.inf)
         return diff, dist, depth
-
-    def _wall_depth(self, xy):
-        """Deepest wall overlap per robot (B, N) m (negative = clear)."""
-        r = self.radius
-        lo = self.arena[:, None, [0, 2]] + r[..., None] - xy
-        hi = xy - (self.arena[:, None, [1, 3]] - r[..., None])
-        depth = np.maximum(lo, hi).max(axis=-1)
-        return np.where(self.active, depth, -np.inf)
-
-    @staticmethod
-    def _unit(diff, dist):
-        # Coincident centres get a fixed +x normal so the push is deterministic.
-        safe = dist > 0.0
-        u = diff / np.where(safe, dist, 1.0)[..., None]
-        u[..., 0] = np.where(safe, u[..., 0], 1.0)
-        return u
 
     def overlaps(self, xy=None):
         """Per-robot flag (B, N): overlaps a robot, an obstacle or a wall beyond rounding."""
@@ -144,64 +314,129 @@ class World:
         return np.where(self.active, gap_rr, np.inf), np.where(self.active, gap_ro, np.inf)
 
     # --- dynamics ------------------------------------------------------------------------
-    def _project(self, xy):
-        """Jacobi passes that push overlapping bodies apart (robots only move)."""
+    def _resolve(self, worlds, z, start):
+        """Projection, then the put-back fallback, for `worlds` (indices) only, batch-last.
+
+        z, start (N, W) complex: attempted and start centres of those worlds; returns the final
+        centres (N, W). Jacobi passes push overlapping bodies apart (obstacles and walls do not
+        move; two robots share the correction), then robots still overlapping go back to their
+        start, as the module notes say; complex positions like the step's geometry.
+
+        A world drops out of the passes as soon as a pass finds nothing overlapping in it: every
+        later pass would leave it bit-for-bit unchanged (zero pushes, clipping inside the walls).
+        """
+        sums = self.masked_sums()
+        const = self._constants()
+        # The arrays of just these worlds, gathered once; `todo` then indexes their columns.
+        sub = {"rr": sums["rr"][..., worlds], "ro": sums["ro"][..., worlds],
+               "oz": np.ascontiguousarray(as_complex(self.obstacle_pos[worlds]).T),  # (M, W)
+               "bounds": tuple(b[:, worlds] for b in const["bounds"]) if const["walls"] else None,
+               "active": self.active[worlds].T}
+        z = z.copy()
+        todo = np.arange(len(worlds))  # columns of z still being projected
         for _ in range(_PROJECTION_PASSES):
-            diff, dist, depth = self._robot_obstacle(xy)
-            push = np.maximum(depth, 0.0)
-            xy = xy + np.einsum("bnm,bnmk->bnk", push, self._unit(diff, dist))
-            diff, dist, depth = self._robot_robot(xy)
-            push = 0.5 * np.maximum(depth, 0.0)
-            xy = xy + np.einsum("bij,bijk->bik", push, self._unit(diff, dist))
-            r = self.radius[..., None]
-            xy = np.clip(xy, self.arena[:, None, [0, 2]] + r, self.arena[:, None, [1, 3]] - r)
-        return xy
+            part = _columns(sub, todo, len(worlds))
+            zt = z if len(todo) == len(worlds) else z[:, todo]
+            busy = np.zeros(zt.shape[1], bool)
+            if len(part["oz"]):  # obstacles are immovable: the robot takes the whole correction
+                pushed, move = _pushes(zt[:, None, :] - part["oz"][None, :, :], part["ro"])
+                zt = zt + move
+                busy |= pushed
+            # two robots share it equally
+            pushed, move = _pushes(zt[:, None, :] - zt[None, :, :], part["rr"])
+            zt = zt + 0.5 * move
+            busy |= pushed
+            if part["bounds"] is not None:
+                x_lo, x_hi, y_lo, y_hi = part["bounds"]
+                clipped = np.clip(zt.real, x_lo, x_hi) + 1j * np.clip(zt.imag, y_lo, y_hi)
+                busy |= (clipped != zt).any(axis=0)
+                zt = clipped
+            if len(todo) == len(worlds):
+                z = zt
+            else:
+                z[:, todo] = zt
+            todo = todo[busy]
+            if not len(todo):
+                return z
+        # Robots of the worlds still busy that overlap beyond rounding go back to their start;
+        # each round puts back at least one more robot, so this ends within N rounds. Only the
+        # worlds where a robot was put back need looking at again.
+        stuck = _overlapping(_columns(sub, todo, len(worlds)), z[:, todo])
+        while True:
+            hit = stuck.any(axis=0)
+            todo, stuck = todo[hit], stuck[:, hit]
+            if not len(todo):
+                return z
+            st = start[:, todo]
+            zt = np.where(stuck, st, z[:, todo])
+            z[:, todo] = zt
+            stuck = _overlapping(_columns(sub, todo, len(worlds)), zt) & (zt != st)
 
     def step(self, controls, dt):
         """Advance every world by dt (s) under controls (B, N, 2) = (v m/s, omega rad/s).
 
         Inactive slots do not move. Returns the `StepContacts` that started this step.
         """
-        active = self.active
-        self.obstacle_pos += self.obstacle_vel * dt
+        const = self._constants()
+        if const["moving"]:  # adding 0 * dt would change nothing: skip it for static obstacles
+            self.obstacle_pos += self.obstacle_vel * dt
+        live = self.active[..., None]
         start_xy = self.pose[..., :2].copy()
         moved = integrate_unicycle(self.pose, controls[..., 0], controls[..., 1], dt)
-        self.pose[active] = moved[active]
-        self.velocity[active] = controls[active]
-        attempted = self.pose[..., :2].copy()
+        np.copyto(self.pose, moved, where=live)
+        np.copyto(self.velocity, controls, where=live)
+        attempted = self._geometry_at(self.pose[..., :2])
 
-        xy = self._project(attempted)
-        stuck = self.overlaps(xy)
-        while stuck.any():
-            # Fallback: a robot the projection could not free goes back to its overlap-free start.
-            # Each pass puts back at least one more robot, so this ends within N passes.
-            xy[stuck] = start_xy[stuck]
-            again = self.overlaps(xy) & ~np.all(xy == start_xy, axis=-1)
-            if not again.any():
-                break
-            stuck = again
-        self.pose[..., :2] = xy
+        # A world with no overlap at all is final as is; the others are resolved on their own.
+        clash = (attempted.rr_depth > 0.0).any(axis=(0, 1)) | (attempted.ro_depth > 0.0).any(axis=(0, 1))
+        if const["walls"]:
+            clash |= (attempted.wall > 0.0).any(axis=0)
+        final = attempted
+        hit = None
+        if clash.any():
+            worlds = np.flatnonzero(clash)
+            start = np.ascontiguousarray(as_complex(start_xy[worlds]).T)
+            z = self._resolve(worlds, attempted.z[:, worlds], start)
+            self.pose[worlds, :, 0] = z.real.T
+            self.pose[worlds, :, 1] = z.imag.T
+            # Attempted overlaps count as contacts even when the projection removed them (worlds
+            # without a clash have none, so the flags can be taken everywhere).
+            hit = attempted.rr_depth > 0.0, attempted.ro_depth > 0.0, attempted.wall > 0.0
+            if len(worlds) > len(clash) // 8:  # cheaper than scattering many worlds back
+                final = self._geometry_at(self.pose[..., :2])
+            else:  # the other worlds did not move: keep their geometry
+                final.put(worlds, self._geometry_at(self.pose[worlds, :, :2], worlds))
+        self._geometry = final
         self.t += dt
-        return self._contact_events(attempted)
+        return self._contact_events(final, hit)
 
-    def _contact_events(self, attempted_xy):
-        xy = self.pose[..., :2]
-        rr = (self._robot_robot(xy)[2] > -CONTACT_GAP) | (self._robot_robot(attempted_xy)[2] > 0.0)
-        ro = (self._robot_obstacle(xy)[2] > -CONTACT_GAP) | (
-            self._robot_obstacle(attempted_xy)[2] > 0.0
-        )
-        rw = (self._wall_depth(xy) > -CONTACT_GAP) | (self._wall_depth(attempted_xy) > 0.0)
+    def _set_touching(self, rr, ro, rw):
+        """Store the batch-last contact state (N,N,B), (N,M,B), (N,B) and its (B, ...) views."""
+        self._touch = rr, ro, rw
+        self.touching_robot = rr.transpose(2, 0, 1)
+        self.touching_obstacle = ro.transpose(2, 0, 1)
+        self.touching_wall = rw.T
+        self.touching = (rr.any(axis=1) | ro.any(axis=1) | rw).T
+
+    def _contact_events(self, g, hit=None):
+        rr = g.rr_depth > -CONTACT_GAP
+        ro = g.ro_depth > -CONTACT_GAP
+        rw = g.wall > -CONTACT_GAP
+        if hit is not None:
+            rr |= hit[0]
+            ro |= hit[1]
+            rw |= hit[2]
+        prev_rr, prev_ro, prev_rw = self._touch
         events = StepContacts(
-            robot=(rr & ~self.touching_robot).sum(-1),
-            obstacle=(ro & ~self.touching_obstacle).sum(-1),
-            wall=(rw & ~self.touching_wall).astype(np.int64),
+            robot=(rr & ~prev_rr).sum(axis=1).T,
+            obstacle=(ro & ~prev_ro).sum(axis=1).T,
+            wall=(rw & ~prev_rw).T.astype(np.int64),
         )
-        self.touching_robot, self.touching_obstacle, self.touching_wall = rr, ro, rw
+        self._set_touching(rr, ro, rw)
         return events
 
     def refresh_contacts(self):
         """Re-read who touches whom (after robots appear or vanish) without counting events."""
-        xy = self.pose[..., :2]
-        self.touching_robot = self._robot_robot(xy)[2] > -CONTACT_GAP
-        self.touching_obstacle = self._robot_obstacle(xy)[2] > -CONTACT_GAP
-        self.touching_wall = self._wall_depth(xy) > -CONTACT_GAP
+        self._geometry = None
+        g = self.geometry()
+        self._set_touching(g.rr_depth > -CONTACT_GAP, g.ro_depth > -CONTACT_GAP, g.wall > -CONTACT_GAP)

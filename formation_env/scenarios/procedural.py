@@ -8,8 +8,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..structure import TRAJECTORIES, advance_target
+from .layout import Layout
 from .spec import (
     KHEPERA_RADIUS,
+    PLACEMENT_TRIES,
     FormationSpec,
     ObstacleSpec,
     RobotSpec,
@@ -116,14 +118,161 @@ class RandomScenario(ScenarioBase):
         return [ObstacleSpec(x=float(c[0]), y=float(c[1]), radius=float(r)) for c, r in chosen]
 
     def sample(self, rng, dims=None):
-        """Draw an explicit scenario, then its `Layout`, both from rng."""
+        """Draw one `Layout` from rng: a trajectory, obstacles near its path, then the robots.
+
+        These are the same draws, in the same order and with the same checks, as building the
+        explicit `Scenario` of `_explicit(rng)` and sampling it, so the layouts are the same;
+        this path skips building and re-validating that dataclass for every episode. Whether a
+        trajectory kind passes the scenario checks does not depend on the draw, so it is found
+        once per kind (`_kind_error`); the main target's path is cached for every kind but
+        waypoints (`_cached_path`). An impossible draw is redrawn as before.
+        """
+        n, m, k, f, w = dims or self.dims()
         last = None
         for _ in range(LAYOUT_TRIES):
+            kind = self.trajectory if self.trajectory != "any" else str(rng.choice(["line", "arc", "waypoints"]))
+            trajectory = self._trajectory(kind, rng)
             try:
-                return self._explicit(rng).sample(rng, dims or self.dims())
+                centres, radii = self._obstacle_arrays(trajectory, rng)
+                error = self._kind_error(kind)
+                if error is not None:
+                    raise error
+                pose = self._place_robots(centres, radii, rng)
             except ScenarioError as err:  # a draw that cannot be placed: draw again
                 last = err
+                continue
+            return self._layout(trajectory, centres, radii, pose, (n, m, k, f, w))
         raise ScenarioError(f"scenario {self.name!r}: no valid layout in {LAYOUT_TRIES} draws; last error: {last}")
+
+    # --- the fast sampling path ----------------------------------------------------------
+    def _cache(self):
+        """Per-instance memo (the dataclass is frozen, so it lives in __dict__ directly)."""
+        memo = self.__dict__.get("_memo")
+        if memo is None:
+            memo = {"kind_error": {}}
+            object.__setattr__(self, "_memo", memo)
+        return memo
+
+    def _kind_error(self, kind):
+        """The ScenarioError an explicit scenario with this trajectory kind raises, or None."""
+        errors = self._cache()["kind_error"]
+        if kind not in errors:
+            rng = np.random.default_rng(0)  # the check does not depend on the drawn values
+            try:
+                trajectory = self._trajectory(kind, rng)
+                self._explicit_with(trajectory, obstacles=())
+                errors[kind] = None
+            except ScenarioError as err:
+                errors[kind] = err
+        return errors[kind]
+
+    def _explicit_with(self, trajectory, obstacles):
+        """The explicit `Scenario` that `_explicit` builds, for a given trajectory and obstacles."""
+        formation = FormationSpec(shape=self.shape, spacing=self.spacing,
+                                  num_nodes=None if self.shape in _FIXED_SIZE else self.num_robots)
+        structure = StructureSpec(start=(0.0, 0.0, 0.0), trajectory=trajectory, formation=formation)
+        robots = [RobotSpec(x=(-1.0, -0.1), y=(-0.7, 0.7), radius=self.robot_radius) for _ in range(self.num_robots)]
+        common = {f: getattr(self, f) for f in ScenarioBase.__dataclass_fields__ if f not in ("name", "min_separation")}
+        return Scenario(name=self.name, robots=robots, obstacles=obstacles, structure=structure,
+                        min_separation=self.min_separation, **common)
+
+    def _cached_path(self, trajectory):
+        """Main-target poses (T, 3) of `_path`; memoized unless the trajectory is random."""
+        structure = StructureSpec(start=(0.0, 0.0, 0.0), trajectory=trajectory)
+        if trajectory.kind == "waypoints":
+            return _path(structure, self.duration)
+        paths = self._cache().setdefault("paths", {})
+        if trajectory not in paths:
+            paths[trajectory] = _path(structure, self.duration)
+        return paths[trajectory]
+
+    def _obstacle_arrays(self, trajectory, rng):
+        """`_obstacles` as arrays: centres (M, 2) m and radii (M,) m, same draws and checks."""
+        path = self._cached_path(trajectory)
+        centres, radii = np.zeros((self.num_obstacles, 2)), np.zeros(self.num_obstacles)
+        for j in range(self.num_obstacles):
+            for _ in range(LAYOUT_TRIES):
+                i = rng.integers(len(path) // 8, len(path))
+                px, py, th = path[i]
+                off = rng.uniform(-self.corridor, self.corridor)
+                r = rng.uniform(*self.obstacle_radius)
+                c = np.array([px - off * math.sin(th), py + off * math.cos(th)])
+                if c[0] < 0.2 + r and abs(c[1]) < 0.9 + r:  # keep the start region free
+                    continue
+                d = np.hypot(c[0] - centres[:j, 0], c[1] - centres[:j, 1])
+                if (d < r + radii[:j] + self.min_gap).any():
+                    continue
+                centres[j], radii[j] = c, r
+                break
+            else:
+                raise ScenarioError(f"scenario {self.name!r}: cannot place {self.num_obstacles} obstacles with min_gap {self.min_gap} m")
+        return centres, radii
+
+    def _place_robots(self, centres, radii, rng):
+        """Start poses (N, 3) as `Scenario._place` draws them for the random robot slots: each
+        clear of the obstacles and, by max(r_i + r_j, min_separation), of the robots before it."""
+        r = self.robot_radius
+        pose = np.zeros((self.num_robots, 3))
+        clear_obstacle = r + radii
+        arena = self.arena
+        for i in range(self.num_robots):
+            clear_robot = np.maximum(r + r, self.min_separation)
+            for _ in range(PLACEMENT_TRIES):
+                x, y = rng.uniform(-1.0, -0.1), rng.uniform(-0.7, 0.7)
+                heading = rng.uniform(-math.pi, math.pi)
+                if (np.hypot(x - centres[:, 0], y - centres[:, 1]) < clear_obstacle).any():
+                    continue
+                if (np.hypot(x - pose[:i, 0], y - pose[:i, 1]) < clear_robot).any():
+                    continue
+                if arena is not None and not (arena[0] + r <= x <= arena[1] - r and arena[2] + r <= y <= arena[3] - r):
+                    continue
+                pose[i] = (x, y, heading)
+                break
+            else:
+                raise ScenarioError(
+                    f"scenario.robots[{i}] cannot be placed in x={(-1.0, -0.1)}, y={(-0.7, 0.7)} clear of obstacles, walls and "
+                    f"the other robots (min_separation {self.min_separation} m) after {PLACEMENT_TRIES} draws"
+                )
+        return pose
+
+    def _layout(self, trajectory, centres, radii, pose, dims):
+        """The `Layout` that `Scenario.sample` fills for these draws, padded to dims."""
+        n, m, k, f, w = dims
+        lay = Layout.empty(n, m, k, f, w)
+        no = len(radii)
+        lay.obstacle_pos[:no] = centres
+        lay.obstacle_radius[:no] = radii
+        lay.obstacle_mask[:no] = True
+        nr = self.num_robots
+        lay.robot_pose[:nr] = pose
+        lay.robot_radius[:nr] = self.robot_radius
+        lay.join_time[:nr] = 0.0
+        lay.leave_time[:nr] = math.inf
+        lay.priority[:nr] = np.arange(1, nr + 1)
+        lay.target[:] = (0.0, 0.0, 0.0, 0.0 if trajectory.kind == "stationary" else trajectory.speed,
+                         trajectory.turn_rate if trajectory.kind == "arc" else 0.0)
+        lay.is_waypoints = trajectory.kind == "waypoints"
+        lay.max_turn_rate = trajectory.max_turn_rate
+        if lay.is_waypoints:
+            wp = np.asarray(trajectory.waypoints, float)
+            lay.waypoints[:] = wp[-1]
+            lay.waypoints[: len(wp)] = wp
+        d, phi = self._nodes()
+        lay.formation_time[0] = 0.0
+        lay.formation_distance[0, : len(d)] = d
+        lay.formation_angle[0, : len(d)] = phi
+        lay.formation_mask[0, : len(d)] = True
+        lay.arena[:] = self.arena if self.arena is not None else (-np.inf, np.inf, -np.inf, np.inf)
+        return lay
+
+    def _nodes(self):
+        """(D, Phi) of the formation (the same for every draw)."""
+        memo = self._cache()
+        if "nodes" not in memo:
+            formation = FormationSpec(shape=self.shape, spacing=self.spacing,
+                                      num_nodes=None if self.shape in _FIXED_SIZE else self.num_robots)
+            memo["nodes"] = formation.node_arrays()
+        return memo["nodes"]
 
 
 def _path(structure, duration):

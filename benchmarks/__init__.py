@@ -1,0 +1,499 @@
+"""Throughput benchmarks of formation_env (issue 5): `python -m benchmarks [--quick]`.
+
+Every number is the median over `repeats` timed runs of `steps` steps each. Random actions are
+drawn before timing; resets happen before each run and are not timed (except in the reset
+case itself). One agent-step is one robot advanced by one step; one env-step is one call to
+`step`. The results go to a table on stdout, a JSON file and a scaling plot; see README.md.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import os
+import platform
+import statistics
+import sys
+import time
+import warnings
+
+import numpy as np
+
+import formation_env
+from formation_env.scenarios import FormationSpec, RobotSpec, Scenario, StructureSpec, TrajectorySpec
+
+PARALLEL_N = (3, 4, 8, 16)
+PARALLEL_M = (0, 4, 16)
+VECTOR_B = (1, 32, 1024, 8192)
+VECTOR_NM = ((4, 4), (4, 10), (10, 4), (10, 10))
+SCALING_B = (1, 8, 32, 128, 512, 1024, 2048, 4096, 8192)
+
+# Goals of issue 5, as (key, description, how to get the measured value, target, kind).
+PEER_MPE2 = 13.6e3  # MPE2 simple_formation_v1, agent-steps/s on this machine (issue 5)
+PEER_VMAS_NAV = 0.49e6  # VMAS navigation 4 agents, 1024 envs
+PEER_VMAS_NAV10 = 0.17e6  # VMAS navigation 10 agents, 1024 envs
+
+
+# --- timing helpers ----------------------------------------------------------------------
+def _median_time(run, repeats, setup=None):
+    """Median wall time (s) of `run()` over `repeats` calls, `setup()` untimed before each."""
+    times = []
+    for _ in range(repeats):
+        if setup is not None:
+            setup()
+        t0 = time.perf_counter()
+        run()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times), times
+
+
+def _rate(count, seconds):
+    return count / seconds if seconds > 0 else float("inf")
+
+
+# --- formation_env -----------------------------------------------------------------------
+def grid_scenario(num_robots, spacing=0.3):
+    """An explicit scenario with `num_robots` robots on a square grid behind a polygon formation
+    (the random scenario's start box cannot hold 64 robots with its min_separation)."""
+    side = int(np.ceil(np.sqrt(num_robots)))
+    robots = [RobotSpec(x=-1.0 - spacing * (i % side), y=spacing * (i // side - (side - 1) / 2), heading=0.0)
+              for i in range(num_robots)]
+    formation = FormationSpec(shape="polygon", num_nodes=num_robots, spacing=0.25)
+    structure = StructureSpec(trajectory=TrajectorySpec(kind="line", speed=0.042), formation=formation)
+    return Scenario(name=f"grid{num_robots}", robots=robots, structure=structure, observed_robots=4, observed_obstacles=4)
+
+
+def _windows(step, steps, repeats, warmup):
+    """Median seconds per step over `repeats` consecutive windows of `steps` calls of
+    step(k), after `warmup` untimed calls; k counts calls from the start of the episode."""
+    for k in range(warmup):
+        step(k)
+    per = []
+    for r in range(repeats):
+        start = warmup + r * steps
+        t0 = time.perf_counter()
+        for k in range(start, start + steps):
+            step(k)
+        per.append((time.perf_counter() - t0) / steps)
+    return statistics.median(per)
+
+
+def bench_parallel(n, m, steps, repeats, scenario=None, warmup=10):
+    """parallel_env full step (dict in, five dicts out) for N robots, M obstacles, one world.
+
+    One episode: reset (untimed), `warmup` steps, then `repeats` windows of `steps` steps."""
+    env = formation_env.parallel_env(scenario or "random", **({} if scenario else {"num_robots": n, "num_obstacles": m}))
+    total = warmup + steps * repeats
+    if total >= env.max_cycles:
+        raise ValueError(f"{total} steps do not fit in one episode of {env.max_cycles}")
+    env.reset(seed=0)
+    agents = list(env.possible_agents)
+    acts = np.random.default_rng(0).uniform(-1, 1, (total, len(agents), 2)).astype(np.float32)
+    batches = [{a: acts[k, i] for i, a in enumerate(agents)} for k in range(total)]
+    per = _windows(lambda k: env.step(batches[k]), steps, repeats, warmup)
+    return {"N": n, "M": m, "us_per_step": per * 1e6, "env_steps_per_s": 1 / per, "agent_steps_per_s": n / per,
+            "warmup_steps": warmup}
+
+
+def bench_vector(b, n, m, steps, repeats, warmup=10):
+    """Vector env step (validation, physics, observations, info) for B worlds of N x M.
+
+    One episode per world: reset (timed separately), `warmup` steps, then `repeats` windows of
+    `steps` steps (no world reaches its end inside, so no auto-reset is timed)."""
+    env = formation_env.vector_env("random", num_worlds=b, seed=0, num_robots=n, num_obstacles=m)
+    t0 = time.perf_counter()
+    env.reset()
+    reset_s = time.perf_counter() - t0
+    total = warmup + steps * repeats
+    acts = np.random.default_rng(0).uniform(-1, 1, (min(total, 64), b, n, 2)).astype(np.float32)
+    per = _windows(lambda k: env.step(acts[k % len(acts)]), steps, repeats, warmup)
+    return {"B": b, "N": n, "M": m, "ms_per_step": per * 1e3, "agent_steps_per_s": b * n / per,
+            "env_steps_per_s": b / per, "reset_s": reset_s, "warmup_steps": warmup}
+
+
+def bench_reset(b, n, m, repeats):
+    """Vector env reset: B random layouts drawn, validated-by-construction and stacked."""
+    env = formation_env.vector_env("random", num_worlds=b, seed=0, num_robots=n, num_obstacles=m)
+    t, _ = _median_time(env.reset, repeats)
+    return {"B": b, "N": n, "M": m, "reset_s": t, "us_per_world": t / b * 1e6}
+
+
+def memory_per_world(b, n, m):
+    """Bytes per world held by the Simulation and its World arrays after a reset and a step."""
+    env = formation_env.vector_env("random", num_worlds=b, seed=0, num_robots=n, num_obstacles=m)
+    env.reset()
+    env.step(np.zeros((b, n, 2), np.float32))
+    sim = env.sim
+    by_array = {}
+
+    def add(name, value):
+        if isinstance(value, dict):  # caches kept in dicts (radius sums, masks)
+            for key, item in value.items():
+                add(f"{name}[{key!r}]", item)
+        elif isinstance(value, (tuple, list)):
+            for i, item in enumerate(value):
+                add(f"{name}[{i}]", item)
+        elif isinstance(value, np.ndarray) and value.ndim and b in (value.shape[0], value.shape[-1]):
+            by_array[name] = value.nbytes  # per-world arrays, batch-first or batch-last
+
+    for owner, prefix in ((sim, "sim."), (sim.world, "world.")):
+        for name, value in vars(owner).items():
+            add(prefix + name, value)
+    if hasattr(sim.world, "geometry"):  # the per-step geometry cache (absent in older versions)
+        geometry = sim.world.geometry()
+        for name in geometry.__dataclass_fields__:
+            by_array["world.geometry." + name] = getattr(geometry, name).nbytes
+    total = sum(by_array.values())
+    return {"B": b, "N": n, "M": m, "bytes_per_world": total / b, "total_bytes": total,
+            "by_array": dict(sorted(by_array.items(), key=lambda kv: -kv[1]))}
+
+
+# --- bare numpy floor --------------------------------------------------------------------
+def _floor_step(pose, act, dt, obstacles, r, r_obs):
+    """Unicycle step (Euler) plus robot-robot and robot-obstacle overlap masks: the least any
+    batched simulator of these bodies must do per step. pose (B, N, 3), act (B, N, 2)."""
+    v = 0.5 * (act[..., 0] + 1.0) * 0.15
+    w = act[..., 1] * 4.0
+    th = pose[..., 2]
+    pose[..., 0] += v * np.cos(th) * dt
+    pose[..., 1] += v * np.sin(th) * dt
+    pose[..., 2] = th + w * dt
+    x, y = pose[..., 0], pose[..., 1]
+    dx = x[:, :, None] - x[:, None, :]
+    dy = y[:, :, None] - y[:, None, :]
+    hit_rr = dx * dx + dy * dy < (2 * r) ** 2
+    ox = x[:, :, None] - obstacles[:, None, :, 0]
+    oy = y[:, :, None] - obstacles[:, None, :, 1]
+    hit_ro = ox * ox + oy * oy < (r + r_obs) ** 2
+    return hit_rr, hit_ro
+
+
+def bench_floor_vector(b, n, m, steps, repeats):
+    rng = np.random.default_rng(0)
+    pose = rng.uniform(-1, 1, (b, n, 3))
+    obstacles = rng.uniform(-1, 1, (b, m, 2))
+    acts = rng.uniform(-1, 1, (steps, b, n, 2)).astype(np.float32)
+
+    def run():
+        for k in range(steps):
+            _floor_step(pose, acts[k], 0.05, obstacles, 0.065, 0.07)
+
+    t, _ = _median_time(run, repeats)
+    per = t / steps
+    return {"B": b, "N": n, "M": m, "ms_per_step": per * 1e3, "agent_steps_per_s": b * n / per}
+
+
+def bench_floor_parallel(n, m, steps, repeats):
+    """The floor with PettingZoo-style plumbing: an action dict in, five dicts out."""
+    rng = np.random.default_rng(0)
+    pose = rng.uniform(-1, 1, (1, n, 3))
+    obstacles = rng.uniform(-1, 1, (1, m, 2))
+    agents = [f"robot_{i}" for i in range(n)]
+    acts = rng.uniform(-1, 1, (steps, n, 2)).astype(np.float32)
+    batches = [{a: acts[k, i] for i, a in enumerate(agents)} for k in range(steps)]
+
+    def run():
+        for k in range(steps):
+            act = np.array([batches[k][a] for a in agents])[None]
+            hit_rr, hit_ro = _floor_step(pose, act, 0.05, obstacles, 0.065, 0.07)
+            obs = pose[0].astype(np.float32)
+            rew = (-(hit_rr.sum(-1) + hit_ro.sum(-1))[0]).tolist()
+            _ = ({a: obs[i] for i, a in enumerate(agents)}, {a: rew[i] for i, a in enumerate(agents)},
+                 dict.fromkeys(agents, False), dict.fromkeys(agents, False), {a: {} for a in agents})
+
+    t, _ = _median_time(run, repeats)
+    per = t / steps
+    return {"N": n, "M": m, "us_per_step": per * 1e6, "agent_steps_per_s": n / per}
+
+
+# --- peers -------------------------------------------------------------------------------
+def _quiet():
+    return contextlib.redirect_stdout(io.StringIO())
+
+
+def bench_mpe2(name, steps, repeats):
+    """An MPE2 parallel env (PettingZoo, one world), random actions, agent-steps/s."""
+    try:
+        with _quiet(), warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            module = __import__(f"mpe2.{name}", fromlist=["parallel_env"])
+    except Exception as err:  # noqa: BLE001 - any import failure means "not available"
+        return {"skipped": f"mpe2 not importable ({type(err).__name__}: {err}); pip install mpe2 (see README)"}
+    env = module.parallel_env(max_cycles=steps + 5, continuous_actions=True)
+    env.reset(seed=0)
+    agents = list(env.agents)
+    spaces = {a: env.action_space(a) for a in agents}
+    rng = np.random.default_rng(0)
+    batches = [{a: rng.uniform(spaces[a].low, spaces[a].high).astype(np.float32) for a in agents} for _ in range(steps)]
+
+    def run():
+        for k in range(steps):
+            env.step(batches[k])
+
+    t, _ = _median_time(run, repeats, setup=lambda: env.reset(seed=0))
+    per = t / steps
+    return {"agents": len(agents), "us_per_step": per * 1e6, "agent_steps_per_s": len(agents) / per}
+
+
+def bench_vmas(name, num_envs, steps, repeats, **kwargs):
+    """A VMAS scenario on CPU with `num_envs` worlds, random actions, agent-steps/s."""
+    try:
+        with _quiet(), warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            import torch
+            import vmas
+    except Exception as err:  # noqa: BLE001
+        return {"skipped": f"vmas not importable ({type(err).__name__}: {err}); pip install vmas (needs torch)"}
+    with _quiet(), warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        env = vmas.make_env(name, num_envs=num_envs, device="cpu", continuous_actions=True, seed=0, **kwargs)
+        env.reset()
+    n = len(env.agents)
+    g = torch.Generator().manual_seed(0)
+    acts = [[torch.rand(num_envs, env.get_agent_action_size(a), generator=g) * 2 - 1 for a in env.agents] for _ in range(steps)]
+
+    def run():
+        with torch.no_grad():
+            for k in range(steps):
+                env.step(acts[k])
+
+    t, _ = _median_time(run, repeats, setup=env.reset)
+    per = t / steps
+    return {"agents": n, "num_envs": num_envs, "torch_threads": torch.get_num_threads(), "ms_per_step": per * 1e3,
+            "agent_steps_per_s": n * num_envs / per}
+
+
+def bench_reference_policy(b, steps, repeats):
+    """The reference controller's act_batch on vector-env observations (robot-steps/s)."""
+    try:
+        from formation_env.policies import make_policy
+    except Exception as err:  # noqa: BLE001
+        return {"skipped": f"formation_env.policies.make_policy not available ({type(err).__name__}: {err})"}
+    env = formation_env.vector_env("random", num_worlds=b, seed=0)
+    try:
+        policy = make_policy("reference", env)
+    except Exception as err:  # noqa: BLE001
+        return {"skipped": f"make_policy('reference', env) failed ({type(err).__name__}: {err})"}
+    obs, _ = env.reset()
+    frames = []
+    for _ in range(steps):  # real observations, recorded first so that only act_batch is timed
+        frames.append(obs)
+        obs, *_ = env.step(policy.act_batch(obs))
+    n = env.num_slots
+
+    def run():
+        policy.reset()
+        for o in frames:
+            policy.act_batch(o)
+
+    t, _ = _median_time(run, repeats)
+    per = t / steps
+    return {"B": b, "N": n, "ms_per_call": per * 1e3, "robot_steps_per_s": b * n / per}
+
+
+# --- the whole run -----------------------------------------------------------------------
+def _plan(quick, tiny):
+    if tiny:  # the smoke test: seconds, not minutes
+        return dict(par_n=(3,), par_m=(0, 4), vec_b=(1, 8), vec_nm=((4, 4),), scaling_b=(1, 8), par_steps=20,
+                    vec_steps=5, repeats=2, reset_b=8, mem_b=8, big_n=8, peer_envs=8, mid_b=8, mid_warmup=20, floor_b=8)
+    if quick:
+        return dict(par_n=(3, 4, 8), par_m=(0, 4), vec_b=(1, 32, 1024), vec_nm=((4, 4), (10, 10)),
+                    scaling_b=(1, 32, 256, 1024), par_steps=100, vec_steps=10, repeats=3, reset_b=256, mem_b=1024,
+                    big_n=64, peer_envs=1024, mid_b=1024, mid_warmup=200, floor_b=1024)
+    return dict(par_n=PARALLEL_N, par_m=PARALLEL_M, vec_b=VECTOR_B, vec_nm=VECTOR_NM, scaling_b=SCALING_B,
+                par_steps=150, vec_steps=20, repeats=7, reset_b=1024, mem_b=8192, big_n=64, peer_envs=1024,
+                mid_b=1024, mid_warmup=200, floor_b=1024)
+
+
+def run(quick=False, tiny=False, peers=True, log=print):
+    """Run every benchmark and return the results dict (see README.md for the fields)."""
+    p = _plan(quick, tiny)
+    reps = p["repeats"]
+    res = {"meta": {"python": sys.version.split()[0], "numpy": np.__version__, "platform": platform.platform(),
+                    "processor": platform.processor() or platform.machine(), "cpus": os.cpu_count(),
+                    "load_avg_start": os.getloadavg(), "quick": quick, "tiny": tiny, "repeats": reps,
+                    "parallel_steps": p["par_steps"], "vector_steps": p["vec_steps"],
+                    "started": time.strftime("%Y-%m-%d %H:%M:%S")}}
+    log(f"formation_env benchmarks ({'tiny' if tiny else 'quick' if quick else 'full'}), median of {reps} runs")
+
+    res["parallel"] = []
+    for n in p["par_n"]:
+        for m in p["par_m"]:
+            r = bench_parallel(n, m, p["par_steps"], reps)
+            res["parallel"].append(r)
+            log(f"  parallel N={n:2d} M={m:2d}: {r['us_per_step']:8.1f} us/step {r['agent_steps_per_s'] / 1e3:8.1f} k agent-steps/s")
+    big = bench_parallel(p["big_n"], 0, max(p["par_steps"] // 2, 10), reps, scenario=grid_scenario(p["big_n"]))
+    res["parallel_big"] = big
+    log(f"  parallel N={big['N']} (grid, one world): {big['env_steps_per_s']:8.0f} env-steps/s")
+
+    res["vector"] = []
+    for b in p["vec_b"]:
+        for n, m in p["vec_nm"]:
+            steps = max(3, p["vec_steps"] if b <= 1024 else p["vec_steps"] // 4)
+            r = bench_vector(b, n, m, steps if b > 1 else p["par_steps"], reps)
+            res["vector"].append(r)
+            log(f"  vector B={b:5d} N={n:2d} M={m:2d}: {r['ms_per_step']:9.3f} ms/step {r['agent_steps_per_s'] / 1e6:7.3f} M agent-steps/s")
+    # The same later in the episode: robots then touch far more often (more overlap resolving).
+    res["vector_mid_episode"] = []
+    for n, m in p["vec_nm"]:
+        r = bench_vector(p["mid_b"], n, m, p["vec_steps"], reps, warmup=p["mid_warmup"])
+        res["vector_mid_episode"].append(r)
+        log(f"  vector B={r['B']:5d} N={n:2d} M={m:2d} after {r['warmup_steps']} steps: {r['ms_per_step']:9.3f} ms/step "
+            f"{r['agent_steps_per_s'] / 1e6:7.3f} M agent-steps/s")
+    res["scaling"] = []
+    for b in p["scaling_b"]:
+        steps = max(3, min(100, 20000 // (b * 4)))
+        r = bench_vector(b, 4, 4, steps, reps)
+        res["scaling"].append(r)
+    log("  scaling 4x4: " + ", ".join(f"B={r['B']}: {r['agent_steps_per_s'] / 1e6:.3f}M" for r in res["scaling"]))
+
+    res["reset"] = [bench_reset(p["reset_b"], 4, 4, max(2, reps // 2)), bench_reset(p["reset_b"], 10, 10, max(2, reps // 2))]
+    for r in res["reset"]:
+        log(f"  reset B={r['B']} N={r['N']} M={r['M']}: {r['reset_s']:.3f} s ({r['us_per_world']:.0f} us/world)")
+    res["memory"] = memory_per_world(p["mem_b"], 4, 4)
+    log(f"  memory B={p['mem_b']} 4x4: {res['memory']['bytes_per_world']:.0f} bytes/world")
+
+    res["floor"] = {"parallel": bench_floor_parallel(4, 4, p["par_steps"], reps),
+                    "vector": [bench_floor_vector(p["floor_b"], n, m, p["vec_steps"], reps) for n, m in p["vec_nm"]]}
+    log(f"  floor parallel 4x4 (dict plumbing): {res['floor']['parallel']['agent_steps_per_s'] / 1e3:.1f} k agent-steps/s")
+    for r in res["floor"]["vector"]:
+        log(f"  floor vector B={r['B']} N={r['N']} M={r['M']}: {r['agent_steps_per_s'] / 1e6:.3f} M agent-steps/s")
+
+    res["peers"] = {}
+    if peers:
+        ne = p["peer_envs"]
+        for key, fn in (("mpe2_simple_formation_v1", lambda: bench_mpe2("simple_formation_v1", p["par_steps"], reps)),
+                        ("mpe2_simple_spread_v3", lambda: bench_mpe2("simple_spread_v3", p["par_steps"], reps)),
+                        (f"vmas_navigation_4_agents_{ne}_envs", lambda: bench_vmas("navigation", ne, p["vec_steps"], reps, n_agents=4)),
+                        (f"vmas_navigation_10_agents_{ne}_envs", lambda: bench_vmas("navigation", ne, p["vec_steps"], reps, n_agents=10)),
+                        (f"vmas_flocking_{ne}_envs", lambda: bench_vmas("flocking", ne, p["vec_steps"], reps))):
+            try:
+                r = fn()
+            except Exception as err:  # noqa: BLE001 - a peer failing must not stop the run
+                r = {"skipped": f"failed: {type(err).__name__}: {err}"}
+            res["peers"][key] = r
+            log(f"  peer {key}: " + (r["skipped"] if "skipped" in r else f"{r['agent_steps_per_s'] / 1e3:.1f} k agent-steps/s"))
+    else:
+        res["peers"]["skipped"] = "peers disabled (--no-peers)"
+    res["reference_policy"] = bench_reference_policy(p["vec_b"][-1] if not tiny else 8, max(5, p["vec_steps"]), reps)
+    rp = res["reference_policy"]
+    log("  reference policy act_batch: " + (rp["skipped"] if "skipped" in rp else f"{rp['robot_steps_per_s'] / 1e6:.3f} M robot-steps/s"))
+    res["goals"] = goals(res)
+    res["meta"]["load_avg_end"] = os.getloadavg()
+    log(format_goals(res["goals"]))
+    return res
+
+
+def _find(rows, **key):
+    for r in rows:
+        if all(r.get(k) == v for k, v in key.items()):
+            return r
+    return None
+
+
+def goals(res):
+    """The issue-5 goals as rows {goal, measured, target, ratio, met} (ratio = measured/target)."""
+    out = []
+
+    def add(goal, measured, target, higher_is_better=True):
+        if measured is None or target is None:
+            out.append({"goal": goal, "measured": None, "target": target, "ratio": None, "met": None})
+            return
+        ratio = measured / target if higher_is_better else target / measured
+        out.append({"goal": goal, "measured": measured, "target": target, "ratio": ratio, "met": ratio >= 1.0})
+
+    par = _find(res["parallel"], N=4, M=4)
+    peers = res.get("peers", {})
+    mpe = peers.get("mpe2_simple_formation_v1", {}).get("agent_steps_per_s") or PEER_MPE2
+    floor_p = res["floor"]["parallel"]["agent_steps_per_s"]
+    add("parallel 4x4 >= 4x MPE2 simple_formation_v1 (agent-steps/s)", par and par["agent_steps_per_s"], 4 * mpe)
+    add("parallel 4x4 within 3x of bare numpy + dict plumbing", par and par["agent_steps_per_s"], floor_p / 3)
+    vec4 = _find(res["vector"], B=1024, N=4, M=4)
+    # A VMAS number counts only when measured at the same 1024 worlds; else the issue's figure.
+    nav = peers.get("vmas_navigation_4_agents_1024_envs", {}).get("agent_steps_per_s") or PEER_VMAS_NAV
+    nav10 = peers.get("vmas_navigation_10_agents_1024_envs", {}).get("agent_steps_per_s") or PEER_VMAS_NAV10
+    floor4 = _find(res["floor"]["vector"], N=4, M=4)
+    add("vector 1024x4x4 >= 5x VMAS navigation", vec4 and vec4["agent_steps_per_s"], 5 * nav)
+    add("vector 1024x4x4 within 3x of bare numpy floor", vec4 and vec4["agent_steps_per_s"], floor4 and floor4["agent_steps_per_s"] / 3)
+    vec10 = _find(res["vector"], B=1024, N=10, M=10)
+    add("vector 1024x10x10 >= 5x VMAS navigation 10 agents", vec10 and vec10["agent_steps_per_s"], 5 * nav10)
+    sc = [r for r in res["scaling"] if 32 <= r["B"] <= 8192]
+    if len(sc) >= 2:
+        rates = [r["agent_steps_per_s"] for r in sc]
+        add(f"per-world throughput within 2x from B={sc[0]['B']} to B={sc[-1]['B']} (min/max rate)", min(rates) / max(rates), 0.5)
+    big = res.get("parallel_big")
+    add(f"{big['N']} robots in one world >= 1000 env-steps/s", big["env_steps_per_s"], 1000.0)
+    return out
+
+
+def format_goals(rows):
+    lines = ["", f"{'goal':70s} {'measured':>12s} {'target':>12s} {'ratio':>7s}  met"]
+    for g in rows:
+        m = "-" if g["measured"] is None else f"{g['measured']:12.4g}"
+        t = "-" if g["target"] is None else f"{g['target']:12.4g}"
+        r = "-" if g["ratio"] is None else f"{g['ratio']:7.2f}"
+        lines.append(f"{g['goal'][:70]:70s} {m:>12s} {t:>12s} {r:>7s}  {'yes' if g['met'] else 'no' if g['met'] is not None else '-'}")
+    return "\n".join(lines)
+
+
+def plot(res, path, before=None):
+    """Scaling PNG: agent-steps/s vs B (vector env), vs N and vs M (parallel env); `before`, an
+    older results dict (benchmarks/results_before.json), is drawn dashed for comparison."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except Exception as err:  # noqa: BLE001
+        return f"matplotlib not importable ({err}); no plot written"
+    fig, ax = plt.subplots(1, 3, figsize=(15, 4.5))
+    sc = res["scaling"]
+    ax[0].loglog([r["B"] for r in sc], [r["agent_steps_per_s"] for r in sc], "o-", label="vector env 4x4")
+    ten = [r for r in res["vector"] if r["N"] == 10 and r["M"] == 10]
+    if ten:
+        ax[0].loglog([r["B"] for r in ten], [r["agent_steps_per_s"] for r in ten], "s-", label="vector env 10x10")
+    for r in res["floor"]["vector"]:
+        ax[0].axhline(r["agent_steps_per_s"], ls=":", color="gray")
+    if before:
+        old = before.get("scaling", [])
+        ax[0].loglog([r["B"] for r in old], [r["agent_steps_per_s"] for r in old], "o--", color="C0", alpha=0.5,
+                     label="4x4 before")
+        old = [r for r in before.get("vector", []) if r["N"] == 10 and r["M"] == 10]
+        ax[0].loglog([r["B"] for r in old], [r["agent_steps_per_s"] for r in old], "s--", color="C1", alpha=0.5,
+                     label="10x10 before")
+    ax[0].set(xlabel="worlds B", ylabel="agent-steps/s", title="vector env vs worlds (dotted: bare numpy floor)")
+    ax[0].legend()
+    for c, m in enumerate(sorted({r["M"] for r in res["parallel"]})):
+        rows = [r for r in res["parallel"] if r["M"] == m]
+        ax[1].plot([r["N"] for r in rows], [r["agent_steps_per_s"] for r in rows], "o-", color=f"C{c}", label=f"M={m}")
+        old = [r for r in (before or {}).get("parallel", []) if r["M"] == m]
+        if old:
+            ax[1].plot([r["N"] for r in old], [r["agent_steps_per_s"] for r in old], "o--", color=f"C{c}", alpha=0.5,
+                       label=f"M={m} before")
+    ax[1].set(xlabel="robots N", ylabel="agent-steps/s", title="parallel_env, one world, vs robots")
+    ax[1].legend()
+    for n in sorted({r["N"] for r in res["parallel"]}):
+        rows = [r for r in res["parallel"] if r["N"] == n]
+        ax[2].plot([r["M"] for r in rows], [r["agent_steps_per_s"] for r in rows], "o-", label=f"N={n}")
+    ax[2].set(xlabel="obstacles M", ylabel="agent-steps/s", title="parallel_env, one world, vs obstacles")
+    ax[2].legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return None
+
+
+def save(res, path):
+    """Write the results as JSON (numpy scalars as plain numbers)."""
+    def plain(x):
+        if isinstance(x, dict):
+            return {str(k): plain(v) for k, v in x.items()}
+        if isinstance(x, (list, tuple)):
+            return [plain(v) for v in x]
+        if isinstance(x, (np.floating, np.integer, np.bool_)):
+            return x.item()
+        return x
+
+    with open(path, "w") as f:
+        json.dump(plain(res), f, indent=1)

@@ -1,0 +1,35 @@
+"""The benchmark runner works end to end (tiny sizes; no timing is asserted)."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_quick_benchmark_writes_well_formed_json(tmp_path):
+    if not (ROOT / "benchmarks" / "__main__.py").exists():
+        pytest.skip("benchmarks/ is not part of this checkout")
+    out, png = tmp_path / "results.json", tmp_path / "scaling.png"
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    subprocess.run([sys.executable, "-m", "benchmarks", "--quick", "--tiny", "--no-peers", "--out", str(out), "--png", str(png)],
+                   cwd=ROOT, env=env, check=True, capture_output=True, timeout=300)
+    res = json.loads(out.read_text())
+    assert {"meta", "parallel", "parallel_big", "vector", "scaling", "reset", "memory", "floor", "peers", "goals"} <= set(res)
+    for row in res["parallel"]:
+        assert {"N", "M", "us_per_step", "agent_steps_per_s"} <= set(row) and row["agent_steps_per_s"] > 0
+    for row in res["vector"] + res["scaling"]:
+        assert {"B", "N", "M", "ms_per_step", "agent_steps_per_s"} <= set(row) and row["agent_steps_per_s"] > 0
+    assert res["memory"]["bytes_per_world"] > 0
+    assert res["peers"] == {"skipped": "peers disabled (--no-peers)"}
+    for goal in res["goals"]:
+        assert {"goal", "measured", "target", "ratio", "met"} <= set(goal)
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        return
+    assert png.exists() and png.stat().st_size > 0
