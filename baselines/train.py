@@ -39,6 +39,10 @@ def make_env(env_cfg, seed, curriculum_obstacles=None):
     from formation_env.sb3_vec import FormationSB3VecEnv
 
     kwargs = dict(env_cfg)
+    if "reward" in kwargs:  # a [env.reward] table of RewardWeights fields
+        from formation_env.scenarios import RewardWeights
+
+        kwargs["reward"] = RewardWeights(**kwargs["reward"])
     if curriculum_obstacles is not None:
         kwargs["num_obstacles"] = curriculum_obstacles
     return VecMonitor(FormationSB3VecEnv(seed=seed, **kwargs))

@@ -78,6 +78,8 @@ FIELD_DOCS = {
         "collision": ("1/event", "weight of each contact event that started this step", ""),
         "contact": ("1/step", "weight of touching a robot, an obstacle or a wall", ""),
         "turning": ("1", "weight of abs(omega_i) / omega_max", ""),
+        "precision": ("1", "weight of the bonus exp(-e_i / precision_scale), peaked on the node (0: off)", "our choice, for RL"),
+        "precision_scale": ("m", "length scale of the precision bonus", "the 2 cm convergence threshold"),
         "per_second": ("", "multiply the reward by dt, so a return integrates over time", ""),
     },
     "RobotSpec": {

@@ -12,19 +12,22 @@ def reward(sim, controls):
           - w_collision * (contact events of i that started this step)
           - w_contact * [i touches a robot, an obstacle or a wall]
           - w_turning * |omega_i| / omega_max
+          + w_precision * exp(-e_i / precision_scale)   (a bonus peaked on the node, for RL)
     multiplied by dt when `per_second` (a return then integrates over time). Robots without a
     node get no distance term; absent robots get 0.
     """
     w = sim.scenario.reward
-    wd = sim.world
-    events = sim.contacts_robot + sim.contacts_obstacle + sim.contacts_wall
-    touching = wd.touching_robot.any(-1) | wd.touching_obstacle.any(-1) | wd.touching_wall
-    r = (
-        -w.distance * sim.distance_error
-        - w.collision * events
-        - w.contact * touching
-        - w.turning * np.abs(controls[..., 1]) / sim.scenario.omega_max
-    )
+    r = -w.distance * sim.distance_error
+    # A term with weight 0 is skipped: subtracting 0 * x would leave r bit-for-bit unchanged.
+    if w.collision:
+        r = r - w.collision * (sim.contacts_robot + sim.contacts_obstacle + sim.contacts_wall)
+    if w.contact:
+        r = r - w.contact * sim.world.touching
+    if w.turning:
+        r = r - w.turning * np.abs(controls[..., 1]) / sim.scenario.omega_max
+    if w.precision:
+        has_node = sim.assigned >= 0
+        r = r + w.precision * np.where(has_node, np.exp(-sim.distance_error / w.precision_scale), 0.0)
     if w.per_second:
         r = r * sim.dt
     return np.where(sim.present | sim.terminated, r, 0.0)

@@ -134,12 +134,15 @@ class StructureSpec:
 @dataclass(frozen=True)
 class RewardWeights:
     """Per-robot reward weights (docs/rewards.md): r = -distance * e - collision * events
-    - contact * [touching] - turning * |omega| / omega_max, then times dt if `per_second`."""
+    - contact * [touching] - turning * |omega| / omega_max + precision * exp(-e / precision_scale),
+    then times dt if `per_second`."""
 
     distance: float = 1.0
     collision: float = 5.0
     contact: float = 0.5
     turning: float = 0.0
+    precision: float = 0.0
+    precision_scale: float = 0.02
     per_second: bool = False
 
 
