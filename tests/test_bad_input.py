@@ -134,3 +134,9 @@ def test_unplaceable_region():
 def test_scenario_file_fields(data, match):
     with pytest.raises(ScenarioError, match=match):
         scenario_from_dict(data)
+
+
+def test_random_scenario_that_can_never_be_placed_fails_on_construction():
+    with pytest.raises(ScenarioError, match="cannot place 4 obstacles"):
+        formation_env.parallel_env("random", trajectory="stationary", num_obstacles=4)
+    formation_env.parallel_env("random", trajectory="stationary", num_obstacles=0).reset(seed=0)

@@ -60,8 +60,13 @@ class RandomScenario(ScenarioBase):
         _require(fixed in (None, self.num_robots), f"{p}.shape", f"has {fixed} nodes but num_robots = {self.num_robots}", self.shape)
         lo, hi = self.obstacle_radius
         _require(0 < lo <= hi, f"{p}.obstacle_radius", "must be a range 0 < low <= high (m)", self.obstacle_radius)
-        # Build one explicit scenario now so shape/speed/feasibility errors surface on construction.
-        self._explicit(np.random.default_rng(0), validate_only=True)
+        # Surface shape/speed/feasibility errors, and layouts that can never be placed (obstacles
+        # around a stationary target, say), on construction rather than at the first reset.
+        for kind in (("line", "arc", "waypoints") if self.trajectory == "any" else (self.trajectory,)):
+            error = self._kind_error(kind)
+            if error is not None:
+                raise error
+        self.sample(np.random.default_rng(0))
 
     def dims(self):
         """Array sizes (N, M, K, F, W): fixed for every draw, so spaces never change."""
@@ -81,48 +86,11 @@ class RandomScenario(ScenarioBase):
             return TrajectorySpec(kind="waypoints", speed=self.speed, waypoints=tuple(pts), max_turn_rate=self.turn_rate)
         return TrajectorySpec(kind=kind, speed=self.speed)
 
-    def _explicit(self, rng, validate_only=False):
-        """One explicit `Scenario` drawn from rng."""
-        kind = self.trajectory if self.trajectory != "any" else str(rng.choice(["line", "arc", "waypoints"]))
-        shape = self.shape
-        formation = FormationSpec(shape=shape, spacing=self.spacing,
-                                  num_nodes=None if shape in _FIXED_SIZE else self.num_robots)
-        structure = StructureSpec(start=(0.0, 0.0, 0.0), trajectory=self._trajectory(kind, rng), formation=formation)
-        robots = [RobotSpec(x=(-1.0, -0.1), y=(-0.7, 0.7), radius=self.robot_radius) for _ in range(self.num_robots)]
-        common = {f: getattr(self, f) for f in ScenarioBase.__dataclass_fields__ if f not in ("name", "min_separation")}
-        if validate_only:
-            return Scenario(name=self.name, robots=robots, structure=structure, min_separation=self.min_separation, **common)
-        obstacles = self._obstacles(structure, rng)
-        return Scenario(name=self.name, robots=robots, obstacles=obstacles, structure=structure,
-                        min_separation=self.min_separation, **common)
-
-    def _obstacles(self, structure, rng):
-        """Obstacles near the main target's path, clear of the start region and of each other."""
-        path = _path(structure, self.duration)
-        chosen = []
-        for _ in range(self.num_obstacles):
-            for _ in range(LAYOUT_TRIES):
-                i = rng.integers(len(path) // 8, len(path))
-                px, py, th = path[i]
-                off = rng.uniform(-self.corridor, self.corridor)
-                r = rng.uniform(*self.obstacle_radius)
-                c = np.array([px - off * math.sin(th), py + off * math.cos(th)])
-                if c[0] < 0.2 + r and abs(c[1]) < 0.9 + r:  # keep the start region free
-                    continue
-                if any(np.hypot(*(c - q)) < r + qr + self.min_gap for q, qr in chosen):
-                    continue
-                chosen.append((c, r))
-                break
-            else:
-                raise ScenarioError(f"scenario {self.name!r}: cannot place {self.num_obstacles} obstacles with min_gap {self.min_gap} m")
-        return [ObstacleSpec(x=float(c[0]), y=float(c[1]), radius=float(r)) for c, r in chosen]
-
     def sample(self, rng, dims=None):
         """Draw one `Layout` from rng: a trajectory, obstacles near its path, then the robots.
 
-        These are the same draws, in the same order and with the same checks, as building the
-        explicit `Scenario` of `_explicit(rng)` and sampling it, so the layouts are the same;
-        this path skips building and re-validating that dataclass for every episode. Whether a
+        The checks are those of an explicit `Scenario` (`_explicit_with`) with these draws; this
+        path skips building and re-validating that dataclass for every episode. Whether a
         trajectory kind passes the scenario checks does not depend on the draw, so it is found
         once per kind (`_kind_error`); the main target's path is cached for every kind but
         waypoints (`_cached_path`). An impossible draw is redrawn as before.
@@ -167,7 +135,7 @@ class RandomScenario(ScenarioBase):
         return errors[kind]
 
     def _explicit_with(self, trajectory, obstacles):
-        """The explicit `Scenario` that `_explicit` builds, for a given trajectory and obstacles."""
+        """The explicit `Scenario` of a draw, for a given trajectory and obstacles."""
         formation = FormationSpec(shape=self.shape, spacing=self.spacing,
                                   num_nodes=None if self.shape in _FIXED_SIZE else self.num_robots)
         structure = StructureSpec(start=(0.0, 0.0, 0.0), trajectory=trajectory, formation=formation)
@@ -187,12 +155,14 @@ class RandomScenario(ScenarioBase):
         return paths[trajectory]
 
     def _obstacle_arrays(self, trajectory, rng):
-        """`_obstacles` as arrays: centres (M, 2) m and radii (M,) m, same draws and checks."""
+        """Obstacles near the main target's path, clear of the start region and of each other:
+        centres (M, 2) m and radii (M,) m. They lie along the first 75 % of the path, so the
+        last part of an episode measures holding the formation, not avoiding."""
         path = self._cached_path(trajectory)
         centres, radii = np.zeros((self.num_obstacles, 2)), np.zeros(self.num_obstacles)
         for j in range(self.num_obstacles):
             for _ in range(LAYOUT_TRIES):
-                i = rng.integers(len(path) // 8, len(path))
+                i = rng.integers(len(path) // 8, max(len(path) * 3 // 4, len(path) // 8 + 1))
                 px, py, th = path[i]
                 off = rng.uniform(-self.corridor, self.corridor)
                 r = rng.uniform(*self.obstacle_radius)
