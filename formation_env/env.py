@@ -40,8 +40,9 @@ class FormationParallelEnv(ParallelEnv):
     radius, velocity), padded with zeros.
 
     ## Rewards
-    Per robot: minus the distance to its node, minus penalties for contact events and ongoing
-    contacts (weights in `scenario.reward`, see docs/rewards.md).
+    Per robot: minus the distance to its node, minus penalties for contact events, ongoing
+    contacts and turning, plus an optional precision bonus near the node (weights in
+    `scenario.reward`, see docs/rewards.md).
 
     ## Episode end
     Truncation of every agent after `max_cycles` steps (default duration / dt); termination of a

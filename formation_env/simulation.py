@@ -153,7 +153,7 @@ class Simulation:
         out[..., 0], out[..., 1] = v, w
         return out
 
-    def step(self, unit_actions, worlds_mask=None):
+    def step(self, unit_actions):
         """Advance every world one dt under actions (B, N, 2) in [-1, 1]; absent slots ignore
         theirs. Updates observations-to-be, rewards, contacts and events in place."""
         controls = self.controls(unit_actions, self.present)

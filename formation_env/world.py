@@ -7,8 +7,10 @@ obstacle slot used only as padding) is masked out by ``active`` / ``obstacle_mas
 Collision rule (documented in docs/architecture.md): after integrating, overlaps are projected
 out (obstacles and walls are immovable, two robots share the correction equally) for a few
 Jacobi passes; any robot still overlapping something is then put back to where it started the
-step, which was overlap-free. Static bodies therefore never interpenetrate; a moving obstacle
-pushes robots out of its way. A *contact* is an attempted overlap or a gap below
+step, which was overlap-free. Static bodies therefore never interpenetrate. A moving obstacle
+pushes robots out of its way, but a robot pinned between a moving obstacle and another body
+(a wall, a static obstacle) can be left overlapping it: that overlap is a contact, counted as
+such. A *contact* is an attempted overlap or a gap below
 ``CONTACT_GAP``; a contact *event* is a contact that was not there the step before.
 
 Performance notes (see benchmarks/README.md). The pairwise geometry of a step is computed once,
