@@ -205,3 +205,13 @@ def test_check_table_has_every_criterion_and_passes():
     assert len(rows) == 15 and all(r["seeds"] == 2 for r in rows)
     assert all(r["pass"] for r in rows), [r for r in rows if not r["pass"]]
 
+
+
+def test_random_scenarios_have_no_obstacle_collision():
+    """The random generator across sizes (3-6 robots, 2-8 obstacles), 2 seeds each here; the
+    100-episode run is in docs/reference_controller.md."""
+    from formation_env.evaluation import evaluate
+
+    rows, _ = evaluate(["reference"], "random_mix", episodes=2, seed=100, progress=False)
+    assert sum(r["collisions_obstacle"] for r in rows) == 0
+    assert sum(r["collisions_robot"] for r in rows) == 0
