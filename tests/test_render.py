@@ -136,6 +136,125 @@ def test_overlay_and_contact_outline_do_not_crash(sim, renderer):
     assert frame.shape == (480, 640, 3)
 
 
+# --- limit cycles and HUD ------------------------------------------------------------------------
+CYCLE_R = 0.25  # m: clear of the influence circles (R_I = 0.165 m) and of every robot
+
+
+def cycle_overlay(sim, slot=0, obstacle=0, radius=CYCLE_R, direction=1, phase="attractive"):
+    return {f"robot_{slot}": {"mode": "avoidance", "obstacle": obstacle, "body_kind": "obstacle",
+                              "body_xy": sim.world.obstacle_pos[0, obstacle].copy(), "cycle_radius": radius,
+                              "direction": direction, "phase": phase}}
+
+
+def colour_near(frame, xy, colour, tol=1):
+    """Whether `colour` is in the (2 tol + 1)^2 pixel square around xy."""
+    x, y = xy
+    patch = frame[max(0, y - tol):y + tol + 1, max(0, x - tol):x + tol + 1].reshape(-1, 3)
+    return bool((patch == np.array(colour)).all(-1).any())
+
+
+def cycle_hits(frame, renderer, centre, radius, colour, n=24):
+    angles = 2 * np.pi * np.arange(n) / n
+    points = centre + radius * np.stack([np.cos(angles), np.sin(angles)], -1)
+    return sum(colour_near(frame, renderer.world_to_pixel(p), colour) for p in points)
+
+
+def test_limit_cycle_is_drawn_in_the_robots_colour(sim, renderer):
+    centre = sim.world.obstacle_pos[0, 0]
+    plain = renderer.render(sim)
+    assert cycle_hits(plain, renderer, centre, CYCLE_R, ROBOT_COLOURS[0]) == 0
+    frame = renderer.render(sim, overlay=cycle_overlay(sim))
+    assert cycle_hits(frame, renderer, centre, CYCLE_R, ROBOT_COLOURS[0]) >= 8  # dashed: gaps allowed
+    # Only on that circle: not on one 3 cm smaller or larger, and not in another robot's colour.
+    for other in (CYCLE_R - 0.03, CYCLE_R + 0.03):
+        assert cycle_hits(frame, renderer, centre, other, ROBOT_COLOURS[0]) <= 2  # the arrowhead, at most
+    assert cycle_hits(frame, renderer, centre, CYCLE_R, ROBOT_COLOURS[1]) == 0
+
+
+def test_limit_cycle_keeps_robot_and_obstacle_colours(sim, renderer):
+    # A cycle through robot 0's centre (and robot 1's, in robot 1's colour): robots stay on top.
+    centre = sim.world.obstacle_pos[0, 0]
+    overlay = cycle_overlay(sim, radius=float(np.hypot(*(sim.world.pose[0, 0, :2] - centre))))
+    overlay.update(cycle_overlay(sim, slot=1, obstacle=1, direction=-1, phase="repulsive",
+                                 radius=float(np.hypot(*(sim.world.pose[0, 1, :2] - sim.world.obstacle_pos[0, 1])))))
+    frame = renderer.render(sim, overlay=overlay)
+    for i in range(sim.dims[0]):
+        assert pixel(frame, renderer.world_to_pixel(sim.world.pose[0, i, :2])) == ROBOT_COLOURS[i]
+    for j in np.flatnonzero(sim.world.obstacle_mask[0]):
+        assert pixel(frame, renderer.world_to_pixel(sim.world.obstacle_pos[0, j])) == OBSTACLE_COLOUR
+
+
+def cross(a, b):
+    return a[0] * b[1] - a[1] * b[0]
+
+
+def test_cycle_arrow_points_the_way_the_robot_turns():
+    from formation_env.render.pygame_renderer import cycle_arrow
+
+    centre, robot = np.array([1.0, 2.0]), np.array([1.3, 2.0])  # robot east of the body
+    for direction, sign in ((1, -1), (-1, 1)):  # +1 clockwise: negative cross product
+        tip, left, right = cycle_arrow(centre, robot, 0.3, direction, lead=0.5, length=0.05)
+        assert np.hypot(*(tip - centre)) == pytest.approx(0.3)
+        rel_robot, rel_tip = robot - centre, tip - centre
+        assert np.sign(cross(rel_robot, rel_tip)) == sign  # the tip is ahead of the robot
+        heading = tip - (left + right) / 2  # base to tip: along the orbit
+        assert np.sign(cross(rel_tip, heading)) == sign
+        assert np.linalg.norm(heading) == pytest.approx(0.05)
+
+
+def arrow_centroid_px(renderer, sim, overlay_entry):
+    from formation_env.render.pygame_renderer import ARROW_MAX_LEAD, ARROW_PX, cycle_arrow
+
+    c, rc = overlay_entry["body_xy"], overlay_entry["cycle_radius"]
+    r_px = renderer._px_len(rc)
+    lead = min((renderer._px_len(sim.world.radius[0, 0]) + 2 * ARROW_PX) / r_px, ARROW_MAX_LEAD)
+    pts = cycle_arrow(c, sim.world.pose[0, 0, :2], rc, overlay_entry["direction"], lead, ARROW_PX / renderer.scale)
+    return renderer.world_to_pixel(np.mean(pts, axis=0))
+
+
+@pytest.mark.parametrize("direction", [1, -1])
+def test_arrowhead_is_filled_when_attractive_hollow_when_repulsive(sim, renderer, direction):
+    att = cycle_overlay(sim, direction=direction)
+    rep = cycle_overlay(sim, direction=direction, phase="repulsive")
+    frame_att = renderer.render(sim, overlay=att)
+    frame_rep = renderer.render(sim, overlay=rep)
+    xy = arrow_centroid_px(renderer, sim, att["robot_0"])
+    assert pixel(frame_att, xy) == ROBOT_COLOURS[0]
+    assert pixel(frame_rep, xy) != ROBOT_COLOURS[0]
+    assert colour_near(frame_rep, xy, ROBOT_COLOURS[0], tol=4)  # its outline is around
+
+
+def test_bad_cycle_entries_are_skipped(sim, renderer):
+    plain = renderer.render(sim)
+    c = sim.world.obstacle_pos[0, 0]
+    overlay = {"robot_0": {"mode": "avoidance", "body_xy": None, "cycle_radius": 0.2},
+               "robot_1": {"mode": "avoidance", "body_xy": c, "cycle_radius": float("nan")},
+               "robot_2": {"mode": "avoidance", "body_xy": c, "cycle_radius": -1.0},
+               "robot_7": {"mode": "attraction", "body_xy": c, "cycle_radius": 0.2},
+               "junk": {"mode": "avoidance", "body_xy": c, "cycle_radius": 0.2}}
+    assert np.array_equal(renderer.render(sim, overlay=overlay), plain)
+    # A cycle without a direction, or of an absent robot slot, is still drawn.
+    frame = renderer.render(sim, overlay={"robot_9": {"mode": "avoidance", "body_xy": c, "cycle_radius": CYCLE_R,
+                                                      "direction": 0, "phase": "none"}})
+    assert cycle_hits(frame, renderer, c, CYCLE_R, ROBOT_COLOURS[9 % len(ROBOT_COLOURS)]) >= 8
+
+
+def test_hud_shows_the_policy_name(sim, renderer):
+    plain = renderer.render(sim)
+    named = renderer.render(sim, policy_name="reference")
+    top_left = (slice(0, 90), slice(0, 260))
+    assert not np.array_equal(named[top_left], plain[top_left])
+    rest = np.ones(plain.shape[:2], bool)
+    rest[top_left] = False
+    assert np.array_equal(named[rest], plain[rest])  # only the HUD changed
+    # The attribute works too, and the argument overrides it.
+    renderer.policy_name = "reference"
+    assert np.array_equal(renderer.render(sim), named)
+    assert not np.array_equal(renderer.render(sim, policy_name="random"), named)
+    renderer.reset()
+    assert renderer.policy_name == "reference"
+
+
 def test_human_mode_returns_none():
     sim = make_sim()
     r = PygameRenderer("human", width=320, height=240, fps=1000)

@@ -171,3 +171,63 @@ def test_make_rollout_accepts_a_name_or_a_factory():
         rollout.step()
     assert rollout.steps == 3 and rollout.actions == {}
     assert {info["mode"] for info in rollout.overlay.values()} <= {"attraction", "avoidance"}
+
+
+# --- the policy's name in the HUD ----------------------------------------------------------------
+def test_policy_label_names_registered_policies_and_factories():
+    from formation_env.policies import ReferencePolicy
+    from formation_env.render.viewer import policy_label
+
+    env = formation_env.parallel_env("paper_obstacles", max_cycles=3)
+    assert policy_label("reference") == "reference"
+    assert policy_label(ReferencePolicy) == "ReferencePolicy"
+    built = make_rollout(env, lambda e: ReferencePolicy(e, k1=3.0)).policy
+    assert policy_label(lambda e: ReferencePolicy(e), built) == "ReferencePolicy"
+    assert policy_label(built) == "ReferencePolicy"
+
+
+def test_viewer_draws_cycles_and_names_the_policy_in_its_frames():
+    viewer = Viewer("paper_obstacles", fps=1000, width=320, height=240)
+    try:
+        assert viewer.policy_name == "reference" and viewer.renderer.policy_name == "reference"
+        viewer._open_window()
+        for _ in range(40):  # until a robot avoids an obstacle (R1 does within ~20 steps)
+            viewer.rollout.step()
+            if any(info["mode"] == "avoidance" for info in viewer.rollout.overlay.values()):
+                break
+        viewer._draw()
+        shown = pygame.surfarray.array3d(viewer.window).swapaxes(0, 1)
+        bare = viewer.renderer.render(viewer.rollout.sim)  # no overlay, no name
+        assert not np.array_equal(shown[:70, :200], bare[:70, :200])  # the HUD's policy line
+        agent, info = next((a, i) for a, i in viewer.rollout.overlay.items() if i["mode"] == "avoidance")
+        colour = np.array(formation_env.render.robot_colour(int(agent[-1])))
+        a = np.linspace(0.0, 2 * np.pi, 24, endpoint=False)
+        ring = info["body_xy"] + info["cycle_radius"] * np.stack([np.cos(a), np.sin(a)], -1)
+        pts = [viewer.renderer.world_to_pixel(p) for p in ring]
+        hits = sum((shown[max(0, y - 1):y + 2, max(0, x - 1):x + 2] == colour).all(-1).any()
+                   for x, y in pts if 0 <= x < 320 and 0 <= y < 240)
+        assert hits >= 6
+    finally:
+        viewer.close()
+
+
+def test_recorded_frames_name_the_policy(tmp_path):
+    from formation_env.render import PygameRenderer, RecordEpisode, record_episode
+
+    PIL = pytest.importorskip("PIL.Image")
+    env = RecordEpisode(formation_env.parallel_env("paper_obstacles", render_mode="rgb_array", max_cycles=1),
+                        tmp_path / "e.gif", policy_name="reference")
+    env.reset(seed=0)
+    renderer = env.unwrapped._renderer
+    assert renderer.policy_name == "reference"
+    named = env.unwrapped.render()  # the reset state again, as captured
+    unnamed = PygameRenderer("rgb_array", renderer.width, renderer.height).render(env.unwrapped.sim)
+    assert not np.array_equal(named, unnamed)
+    env.close()
+    with PIL.open(tmp_path / "e.gif") as gif:
+        first = np.asarray(gif.convert("RGB"))
+    # GIF quantization may shift a few pixels; the HUD line is where the two frames differ.
+    assert (first == named).all(-1).mean() > 0.99
+    assert (first[:80, :250] == named[:80, :250]).all(-1).mean() > (first[:80, :250] == unnamed[:80, :250]).all(-1).mean()
+    s = record_episode("paper_obstacles", "reference", 0, tmp_path / "ep.gif", max_cycles=2)
+    assert s["policy"] == "reference" and s["frames"] == 3

@@ -41,6 +41,10 @@ TEXT_COLOUR = (0, 0, 0)
 
 GRID_SPACING = 0.5  # m
 INFLUENCE_MARGIN = 0.04  # m: influence radius of an obstacle = R_O + R_R + this margin
+CYCLE_DASH_PX = 8  # dash (and gap) length of a limit-cycle circle, pixels
+ARROW_PX = 12  # length of the direction arrowhead on a limit cycle, pixels
+ARROW_MAX_LEAD = math.pi / 2  # rad: the arrowhead sits at most this far ahead of its robot
+PHASE_LABELS = {"attractive": "att", "repulsive": "rep"}
 ARENA_FILL = 0.95  # camera="arena" leaves 5 % of the window free around the arena
 _MAX_PX = 10**6  # pygame draws with C ints: far-off points are clamped, not overflowed
 RENDER_MODES = ("human", "rgb_array")
@@ -55,6 +59,25 @@ def robot_colour(slot):
 def _lighter(colour, amount=0.6):
     """`colour` blended towards white by `amount` in [0, 1]."""
     return tuple(int(round(c + (255 - c) * amount)) for c in colour)
+
+
+def cycle_arrow(centre, robot_xy, radius, direction, lead, length):
+    """Arrowhead on a limit cycle, world frame: (tip, left, right), each a (2,) array in m.
+
+    centre: (2,) m, the avoided body's centre; robot_xy: (2,) m, where the robot is (its angle
+    around `centre` places the arrow); radius: R_c m; direction: +1 clockwise, -1
+    counter-clockwise (world frame, y up); lead: rad, how far ahead of the robot along the
+    orbit the tip sits; length: m, from the tip back to the base of the arrowhead. The tip
+    points along the orbit, so the arrow shows which way the robot turns around the body.
+    """
+    c = np.asarray(centre, float)[:2]
+    rel = np.asarray(robot_xy, float)[:2] - c
+    a = math.atan2(rel[1], rel[0]) - direction * lead  # clockwise: the angle decreases
+    tip = c + radius * np.array([math.cos(a), math.sin(a)])
+    tangent = -direction * np.array([-math.sin(a), math.cos(a)])  # unit velocity of the orbit at the tip
+    back = tip - length * tangent
+    half = np.array([-tangent[1], tangent[0]]) * (length / 2)
+    return tip, back + half, back - half
 
 
 def _slot_of(key):
@@ -73,6 +96,8 @@ class PygameRenderer:
     "arena" when the arena is unbounded). camera: "follow" centres on the main target; "arena"
     fits a finite arena in the window. fps: frame rate the "human" window is held to.
     trail_length: positions kept per robot for its trail (one per simulated step rendered).
+    policy_name: shown in the HUD ("policy: NAME") when not None; `render(policy_name=...)`
+    overrides it for one frame. The attribute can be set at any time; `reset` keeps it.
 
     Trails and the collision counts in the HUD accumulate over successive `render` calls of
     the same episode: render after every step to see every position and every contact event
@@ -85,7 +110,7 @@ class PygameRenderer:
     metadata = {"render_modes": RENDER_MODES}
 
     def __init__(self, render_mode, width=800, height=600, pixels_per_metre=200.0, camera="follow",
-                 fps=20, trail_length=400):
+                 fps=20, trail_length=400, policy_name=None):
         if render_mode not in RENDER_MODES:
             raise ValueError(f"render_mode must be one of {RENDER_MODES}, got {render_mode!r}")
         if camera not in CAMERAS:
@@ -100,6 +125,7 @@ class PygameRenderer:
         self.camera = camera
         self.fps = fps
         self.trail_length = int(trail_length)
+        self.policy_name = policy_name
         # Camera of the latest frame: world point (m) at the window centre, and pixels per metre.
         self.centre = np.zeros(2)
         self.scale = self.pixels_per_metre
@@ -130,13 +156,22 @@ class PygameRenderer:
         x, y = self._to_px(np.asarray(xy, float)[None, :2])[0]
         return int(x), int(y)
 
-    def render(self, sim, world_index=0, overlay=None):
+    def render(self, sim, world_index=0, overlay=None, policy_name=None):
         """Draw world `world_index` of `sim` (a Simulation).
 
-        overlay: optional {robot slot or agent name: {"mode": "avoidance" | "attraction",
-        "obstacle": obstacle slot or None, ...}} from a policy; the influence circle of each
-        obstacle a robot is avoiding is highlighted. Returns the frame as a uint8 array
-        (height, width, 3) in "rgb_array" mode, None in "human" mode.
+        overlay: optional {robot slot or agent name: {"mode": "avoidance" | "attraction" |
+        "idle", "obstacle": obstacle slot or None, "body_xy": (2,) world m or None,
+        "cycle_radius": R_c m or None, "direction": +1 CW | -1 CCW | 0, "phase": "attractive" |
+        "repulsive" | "none", ...}} from a policy (`viewer.world_overlay` gives one; missing
+        keys are allowed). For each robot in "avoidance" mode the influence circle of the
+        obstacle it avoids is highlighted and, when body_xy and cycle_radius are given, its limit
+        cycle is drawn: a dashed circle of radius R_c around body_xy in the robot's colour, with
+        an arrowhead on it just ahead of the robot pointing the way the robot turns (none when
+        direction is 0), filled in the attractive phase, hollow in the repulsive one, and
+        labelled "att" / "rep" beside it.
+        policy_name: shown in the HUD as "policy: NAME" (default: the `policy_name` attribute).
+        Returns the frame as a uint8 array (height, width, 3) in "rgb_array" mode, None in
+        "human" mode.
         """
         pg = self._pg
         w = int(world_index)
@@ -147,7 +182,8 @@ class PygameRenderer:
             pg.event.pump()  # keeps the window responsive (and closable) between frames
         else:
             surface = pg.Surface((self.width, self.height))
-        self._draw(surface, sim, w, overlay or {})
+        name = self.policy_name if policy_name is None else policy_name
+        self._draw(surface, sim, w, overlay or {}, name)
         if self.render_mode == "human":
             pg.display.flip()
             self._clock.tick(self.fps)
@@ -215,17 +251,20 @@ class PygameRenderer:
         return self._font
 
     # --- drawing -------------------------------------------------------------------------
-    def _draw(self, surface, sim, w, overlay):
+    def _draw(self, surface, sim, w, overlay, policy_name):
         # Painter's order: references first, obstacles over them, robots over everything, so
-        # a robot's (and an obstacle's) centre pixel always shows its own colour.
+        # a robot's (and an obstacle's) centre pixel always shows its own colour. Limit cycles
+        # lie outside the bodies they circle (R_c > R_O), so drawing them after the obstacles
+        # hides no obstacle centre.
         surface.fill(BACKGROUND_COLOUR)
         self._draw_grid(surface)
         self._draw_arena(surface, sim.world.arena[w])
         self._draw_trails(surface)
         self._draw_structure(surface, sim, w)
         self._draw_obstacles(surface, sim, w, overlay)
+        self._draw_cycles(surface, sim, w, overlay)
         self._draw_labels(surface, sim, w)
-        self._draw_hud(surface, sim, w)
+        self._draw_hud(surface, sim, w, policy_name)
         self._draw_robots(surface, sim, w)
 
     def _visible_bounds(self):
@@ -318,9 +357,69 @@ class PygameRenderer:
         for j in live:
             self._pg.draw.circle(surface, OBSTACLE_COLOUR, tuple(centres[j]), self._px_len(wd.obstacle_radius[w, j]))
 
+    def _draw_cycles(self, surface, sim, w, overlay):
+        """The limit cycle of every avoiding robot (see `render`)."""
+        pg = self._pg
+        present = sim.present[w]
+        for key, info in overlay.items():
+            if not isinstance(info, dict) or info.get("mode") != "avoidance":
+                continue
+            slot = _slot_of(key)
+            body, r_c = info.get("body_xy"), info.get("cycle_radius")
+            if slot is None or slot < 0 or body is None or r_c is None:
+                continue
+            try:
+                centre, r_c = np.asarray(body, float).reshape(-1)[:2], float(r_c)
+            except (TypeError, ValueError):
+                continue
+            if centre.shape != (2,) or not np.all(np.isfinite(centre)) or not (math.isfinite(r_c) and r_c > 0):
+                continue
+            colour = robot_colour(slot)
+            c_px = self.world_to_pixel(centre)
+            r_px = min(self._px_len(r_c), _MAX_PX)
+            self._dashed_circle(surface, colour, c_px, r_px, dash_px=CYCLE_DASH_PX)
+            try:
+                direction = int(np.sign(float(info.get("direction") or 0)))
+            except (TypeError, ValueError):
+                direction = 0
+            if direction == 0:
+                continue
+            if slot < len(present) and present[slot]:
+                # Just ahead of the robot, clear of its disk (drawn over everything afterwards).
+                robot_xy = sim.world.pose[w, slot, :2]
+                gap_px = self._px_len(sim.world.radius[w, slot]) + 2 * ARROW_PX
+                lead = min(gap_px / r_px, ARROW_MAX_LEAD)
+            else:  # no robot to place it by: the top of the circle
+                robot_xy, lead = centre + np.array([0.0, r_c]), 0.0
+            points = cycle_arrow(centre, robot_xy, r_c, direction, lead, ARROW_PX / self.scale)
+            arrow = [tuple(p) for p in self._to_px(np.asarray(points))]
+            phase = info.get("phase")
+            # Phase: a filled arrowhead while attracted to the cycle, a hollow one (background
+            # inside, so the circle does not run through it) while repelled.
+            if phase == "attractive":
+                pg.draw.polygon(surface, colour, arrow)
+            else:
+                pg.draw.polygon(surface, BACKGROUND_COLOUR, arrow)
+                pg.draw.polygon(surface, colour, arrow, 1)
+            self._draw_phase_label(surface, colour, c_px, arrow[0], PHASE_LABELS.get(phase))
+
+    def _draw_phase_label(self, surface, colour, centre_px, tip_px, text):
+        """`text` centred just outside the cycle, radially beyond the arrow's tip."""
+        font = self._get_font()
+        if font is None or text is None:
+            return
+        label = font.render(text, True, colour)
+        out = np.subtract(tip_px, centre_px).astype(float)
+        norm = float(np.hypot(*out))
+        out = out / norm if norm > 0 else np.array([0.0, -1.0])
+        offset = 0.5 * max(label.get_width(), label.get_height()) + 3
+        x, y = np.asarray(tip_px, float) + offset * out
+        surface.blit(label, (int(round(x - label.get_width() / 2)), int(round(y - label.get_height() / 2))))
+
     def _dashed_circle(self, surface, colour, centre, radius, dash_px=6):
         """A circle of `radius` px drawn as dashes about `dash_px` long with equal gaps."""
-        n = max(8, int(2 * math.pi * radius / dash_px) // 2 * 2)
+        # At most 4096 segments: circles far larger than the window get longer dashes instead.
+        n = min(4096, max(8, int(2 * math.pi * radius / dash_px) // 2 * 2))
         a = np.linspace(0.0, 2 * math.pi, n + 1)
         pts = np.stack([centre[0] + radius * np.cos(a), centre[1] + radius * np.sin(a)], -1)
         for k in range(0, n, 2):
@@ -337,18 +436,20 @@ class PygameRenderer:
             # Up-right of the disk; the disks are drawn afterwards, so a label never hides one.
             surface.blit(text, (x + r + 1, y - r - text.get_height() + 2))
 
-    def _draw_hud(self, surface, sim, w):
+    def _draw_hud(self, surface, sim, w, policy_name=None):
         font = self._get_font()
         if font is None:
             return
         has_node = sim.present[w] & (sim.assigned[w] >= 0)
         error = f"{100.0 * float(np.mean(sim.distance_error[w][has_node])):.1f} cm" if has_node.any() else "-"
         c = self.collisions
-        lines = (
+        lines = [
             f"t = {float(sim.time[w]):.2f} s",
             f"mean formation error = {error}",
             f"contact events: robot {c['robot']}  obstacle {c['obstacle']}  wall {c['wall']}",
-        )
+        ]
+        if policy_name is not None:
+            lines.append(f"policy: {policy_name}")
         for row, line in enumerate(lines):
             # An opaque background keeps the text legible over walls and trails.
             surface.blit(font.render(line, True, TEXT_COLOUR, BACKGROUND_COLOUR), (6, 6 + 16 * row))

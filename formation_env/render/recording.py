@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 from pettingzoo.utils.wrappers import BaseParallelWrapper
 
-from .viewer import make_rollout
+from .viewer import make_rollout, policy_label
 
 FORMATS = (".mp4", ".gif")
 GIF_COLOURS = 256
@@ -159,11 +159,14 @@ class RecordEpisode(BaseParallelWrapper):
     every * dt simulated seconds, so fps = 1 / (every * dt) plays in real time (20 with
     every = 1 at dt = 0.05 s).
 
+    policy_name: shown in the frames' HUD ("policy: NAME") when not None; it is handed to the
+    env's renderer (`env.unwrapped._renderer`, a PygameRenderer made on the first render).
+
     `paths` lists the files written so far; `frames` and `sizes` ((width, height) px) describe
     each.
     """
 
-    def __init__(self, env, path, fps=20, every=1):
+    def __init__(self, env, path, fps=20, every=1, policy_name=None):
         super().__init__(env)
         if getattr(env, "render_mode", None) != "rgb_array":
             raise ValueError(f"RecordEpisode needs an env made with render_mode='rgb_array', "
@@ -176,6 +179,7 @@ class RecordEpisode(BaseParallelWrapper):
         self.path_template = str(path)
         self.fps = fps
         self.every = int(every)
+        self.policy_name = policy_name
         self.paths = []
         self.frames = []
         self.sizes = []
@@ -219,8 +223,24 @@ class RecordEpisode(BaseParallelWrapper):
 
     def _capture(self):
         if self._captured_at != self._steps:
-            self._video.append(self.env.render())
+            frame = self.env.render()
+            if self._name_renderer():
+                # Re-rendering the same step draws the same state and leaves trails and
+                # contact counts alone: only the HUD gains the policy's name.
+                frame = self.env.render()
+            self._video.append(frame)
             self._captured_at = self._steps
+
+    def _name_renderer(self):
+        """Give the env's renderer (made lazily by its first render) `policy_name`; returns
+        whether it did not have it yet."""
+        if self.policy_name is None:
+            return False
+        renderer = getattr(self.env.unwrapped, "_renderer", None)
+        if renderer is None or not hasattr(renderer, "policy_name") or renderer.policy_name == self.policy_name:
+            return False
+        renderer.policy_name = self.policy_name
+        return True
 
     def _finish(self):
         if self._video is None:
@@ -243,6 +263,9 @@ def record_episode(scenario, policy, seed, path, max_cycles=None, fps=20, every=
     playback frames per second; every: keep one frame every `every` steps (plus the first and
     the last, see `RecordEpisode`).
 
+    The frames' HUD names the policy (`viewer.policy_label`: the registered name, or the class
+    name of the policy a factory built).
+
     Returns {"path", "frames", "steps", "t_end" (s simulated), "fps", "width", "height" (px),
     "format" ("mp4" | "gif"), "scenario", "policy", "seed", "final_error" ({agent: m})}.
     """
@@ -251,7 +274,9 @@ def record_episode(scenario, policy, seed, path, max_cycles=None, fps=20, every=
     env = RecordEpisode(formation_env.parallel_env(scenario, render_mode="rgb_array", max_cycles=max_cycles),
                         path, fps=fps, every=every)
     try:
-        rollout = make_rollout(env, policy).reset(seed)
+        rollout = make_rollout(env, policy)
+        env.policy_name = policy_label(policy, rollout.policy)  # before reset: its frame is the first
+        rollout.reset(seed)
         while not rollout.done:
             rollout.step()
         final_error = {a: float(info["distance_error"]) for a, info in sorted(rollout.infos.items())}
@@ -262,6 +287,6 @@ def record_episode(scenario, policy, seed, path, max_cycles=None, fps=20, every=
         "path": str(env.paths[-1]), "frames": env.frames[-1], "steps": rollout.steps,
         "t_end": rollout.steps * env.unwrapped.dt, "fps": fps, "width": width, "height": height,
         "format": Path(path).suffix.lower().lstrip("."), "scenario": env.unwrapped.scenario.name,
-        "policy": policy if isinstance(policy, str) else type(rollout.policy).__name__, "seed": seed,
+        "policy": env.policy_name, "seed": seed,
         "final_error": final_error,
     }

@@ -25,8 +25,6 @@ from .pygame_renderer import INFLUENCE_MARGIN, PygameRenderer, robot_colour
 
 SPEEDS = (1, 2, 4, 8, 16, 32, 64)  # steps simulated per frame, chosen with + / -
 HELP = "space pause  n step  +/- speed  o overlays  r new seed  q quit"
-ARROW_LEAD = 0.9  # rad: the direction arrow sits this far ahead of the robot on its cycle
-ARROW_LENGTH = 0.04  # m
 _MATCH_TOLERANCE = 1e-3  # m: an avoided body within this of a world obstacle centre is that obstacle
 
 
@@ -267,6 +265,19 @@ class Rollout:
         self.overlay = world_overlay(self.sim, self.policy)
 
 
+def policy_label(policy, built=None):
+    """The name the HUD shows for `policy` as passed to `make_rollout`: a registered name as
+    is, else the class name of the policy it built (`built`), of a policy class, or of a Policy
+    instance."""
+    if isinstance(policy, str):
+        return policy
+    if built is not None:
+        return type(built).__name__
+    if isinstance(policy, type):
+        return policy.__name__
+    return type(policy).__name__ if hasattr(policy, "act") else getattr(policy, "__name__", type(policy).__name__)
+
+
 def make_rollout(env, policy):
     """A `Rollout` of `policy` in `env`. policy: a registered name, a factory(env) -> Policy
     (a policy class, or e.g. `lambda env: ReferencePolicy(env, k1=3.0)`), or a Policy already
@@ -299,8 +310,10 @@ class Viewer:
         # The env renders nothing itself: the viewer draws the frame and its overlays.
         self.env = formation_env.parallel_env(scenario, max_cycles=max_cycles)
         self.rollout = make_rollout(self.env, policy).reset(seed)
+        self.policy_name = policy_label(policy, self.rollout.policy)
         self.seeds = [seed]
-        self.renderer = PygameRenderer("rgb_array", width, height, pixels_per_metre, fps=fps)
+        self.renderer = PygameRenderer("rgb_array", width, height, pixels_per_metre, fps=fps,
+                                       policy_name=self.policy_name)
         self.controls = ViewerControls()
         self.window = None
         self.font = None
@@ -375,42 +388,21 @@ class Viewer:
 
     # --- drawing -----------------------------------------------------------------------------
     def _draw(self):
+        # The renderer draws the limit cycles (circle, direction arrow, phase) and the HUD with
+        # the policy's name; the viewer adds each robot's mode label and its own status lines.
         overlays = self.controls.state.overlays
         overlay = self.rollout.overlay if overlays else None
-        frame = self.renderer.render(self.rollout.sim, overlay=overlay)
+        frame = self.renderer.render(self.rollout.sim, overlay=overlay, policy_name=self.policy_name)
         self.pg.surfarray.blit_array(self.window, frame.swapaxes(0, 1))
         if overlays:
-            self._draw_cycles(self.rollout.overlay)
+            self._draw_mode_labels(self.rollout.overlay)
         self._draw_status()
 
-    def _draw_cycles(self, overlay):
-        """Each avoiding robot's limit cycle (circle of radius R_c around the avoided centre, in
-        the robot's colour) with an arrow for its direction, and a mode label under the robot."""
-        pg, r = self.pg, self.renderer
-        sim = self.rollout.sim
+    def _draw_mode_labels(self, overlay):
+        """A mode label beside each robot, in its colour."""
         for agent, info in overlay.items():
             slot = int(agent.rsplit("_", 1)[-1])
-            colour = robot_colour(slot)
-            if info["mode"] == "avoidance":
-                centre = r.world_to_pixel(info["body_xy"])
-                radius = max(1, int(round(info["cycle_radius"] * r.scale)))
-                pg.draw.circle(self.window, colour, centre, radius, 1)
-                self._draw_direction(info, sim.world.pose[0, slot, :2], colour)
-            self._label(slot, info, colour)
-
-    def _draw_direction(self, info, robot_xy, colour):
-        """Arrowhead on the cycle ahead of the robot (clear of its disk), pointing along the orbit."""
-        c = np.asarray(info["body_xy"])
-        rel = np.asarray(robot_xy) - c
-        a = math.atan2(rel[1], rel[0])
-        rc = info["cycle_radius"]
-        tip_angle = a - info["direction"] * ARROW_LEAD  # s = +1 is clockwise: angle decreasing
-        tip = c + rc * np.array([math.cos(tip_angle), math.sin(tip_angle)])
-        tangent = -info["direction"] * np.array([-math.sin(tip_angle), math.cos(tip_angle)])
-        back = tip - ARROW_LENGTH * tangent
-        normal = np.array([-tangent[1], tangent[0]]) * (ARROW_LENGTH / 2)
-        pts = [self.renderer.world_to_pixel(p) for p in (tip, back + normal, back - normal)]
-        self.pg.draw.polygon(self.window, colour, pts)
+            self._label(slot, info, robot_colour(slot))
 
     def _label(self, slot, info, colour):
         if self.font is None:
