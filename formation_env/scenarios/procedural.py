@@ -11,7 +11,6 @@ from ..structure import TRAJECTORIES, advance_target
 from .layout import Layout
 from .spec import (
     KHEPERA_RADIUS,
-    PLACEMENT_TRIES,
     FormationSpec,
     ObstacleSpec,
     RobotSpec,
@@ -21,10 +20,12 @@ from .spec import (
     StructureSpec,
     TrajectorySpec,
     _require,
+    place_robot,
 )
 
 LAYOUT_TRIES = 200
 _FIXED_SIZE = {"triangle": 3, "diamond": 4, "square": 4}
+START_X, START_Y = (-1.0, -0.1), (-0.7, 0.7)  # m: where robots start, behind the structure
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -139,7 +140,7 @@ class RandomScenario(ScenarioBase):
         formation = FormationSpec(shape=self.shape, spacing=self.spacing,
                                   num_nodes=None if self.shape in _FIXED_SIZE else self.num_robots)
         structure = StructureSpec(start=(0.0, 0.0, 0.0), trajectory=trajectory, formation=formation)
-        robots = [RobotSpec(x=(-1.0, -0.1), y=(-0.7, 0.7), radius=self.robot_radius) for _ in range(self.num_robots)]
+        robots = [RobotSpec(x=START_X, y=START_Y, radius=self.robot_radius) for _ in range(self.num_robots)]
         common = {f: getattr(self, f) for f in ScenarioBase.__dataclass_fields__ if f not in ("name", "min_separation")}
         return Scenario(name=self.name, robots=robots, obstacles=obstacles, structure=structure,
                         min_separation=self.min_separation, **common)
@@ -179,30 +180,12 @@ class RandomScenario(ScenarioBase):
         return centres, radii
 
     def _place_robots(self, centres, radii, rng):
-        """Start poses (N, 3) as `Scenario._place` draws them for the random robot slots: each
-        clear of the obstacles and, by max(r_i + r_j, min_separation), of the robots before it."""
-        r = self.robot_radius
+        """Start poses (N, 3) drawn as `Scenario._place` draws them for the random robot slots."""
         pose = np.zeros((self.num_robots, 3))
-        clear_obstacle = r + radii
-        arena = self.arena
+        r = self.robot_radius
         for i in range(self.num_robots):
-            clear_robot = np.maximum(r + r, self.min_separation)
-            for _ in range(PLACEMENT_TRIES):
-                x, y = rng.uniform(-1.0, -0.1), rng.uniform(-0.7, 0.7)
-                heading = rng.uniform(-math.pi, math.pi)
-                if (np.hypot(x - centres[:, 0], y - centres[:, 1]) < clear_obstacle).any():
-                    continue
-                if (np.hypot(x - pose[:i, 0], y - pose[:i, 1]) < clear_robot).any():
-                    continue
-                if arena is not None and not (arena[0] + r <= x <= arena[1] - r and arena[2] + r <= y <= arena[3] - r):
-                    continue
-                pose[i] = (x, y, heading)
-                break
-            else:
-                raise ScenarioError(
-                    f"scenario.robots[{i}] cannot be placed in x={(-1.0, -0.1)}, y={(-0.7, 0.7)} clear of obstacles, walls and "
-                    f"the other robots (min_separation {self.min_separation} m) after {PLACEMENT_TRIES} draws"
-                )
+            pose[i] = place_robot(rng, i, START_X, START_Y, (-math.pi, math.pi), r, centres, radii,
+                                  pose[:i, :2], np.full(i, r), self.min_separation, self.arena)
         return pose
 
     def _layout(self, trajectory, centres, radii, pose, dims):
@@ -219,14 +202,7 @@ class RandomScenario(ScenarioBase):
         lay.join_time[:nr] = 0.0
         lay.leave_time[:nr] = math.inf
         lay.priority[:nr] = np.arange(1, nr + 1)
-        lay.target[:] = (0.0, 0.0, 0.0, 0.0 if trajectory.kind == "stationary" else trajectory.speed,
-                         trajectory.turn_rate if trajectory.kind == "arc" else 0.0)
-        lay.is_waypoints = trajectory.kind == "waypoints"
-        lay.max_turn_rate = trajectory.max_turn_rate
-        if lay.is_waypoints:
-            wp = np.asarray(trajectory.waypoints, float)
-            lay.waypoints[:] = wp[-1]
-            lay.waypoints[: len(wp)] = wp
+        trajectory.fill(lay, (0.0, 0.0, 0.0))
         d, phi = self._nodes()
         lay.formation_time[0] = 0.0
         lay.formation_distance[0, : len(d)] = d

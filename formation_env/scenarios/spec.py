@@ -115,6 +115,18 @@ class TrajectorySpec:
     waypoints: tuple[tuple[float, float], ...] = ()
     max_turn_rate: float = 0.1
 
+    def fill(self, lay, start):
+        """Write the main target's state at t = 0, (x, y, theta, v, omega) from the start pose
+        (x, y, theta), and the waypoints (padded with the last one) into Layout `lay`."""
+        lay.target[:] = (*start, 0.0 if self.kind == "stationary" else self.speed,
+                         self.turn_rate if self.kind == "arc" else 0.0)
+        lay.is_waypoints = self.kind == "waypoints"
+        lay.max_turn_rate = self.max_turn_rate
+        if lay.is_waypoints:
+            wp = np.asarray(self.waypoints, float)
+            lay.waypoints[:] = wp[-1]
+            lay.waypoints[: len(wp)] = wp
+
 
 @dataclass(frozen=True)
 class StructureSpec:
@@ -302,14 +314,7 @@ class Scenario(ScenarioBase):
             if r.joins_at == 0.0:
                 placed.append((lay.robot_pose[i, :2], r.radius))
         s = self.structure
-        lay.target[:] = (*s.start, 0.0 if s.trajectory.kind == "stationary" else s.trajectory.speed,
-                         s.trajectory.turn_rate if s.trajectory.kind == "arc" else 0.0)
-        lay.is_waypoints = s.trajectory.kind == "waypoints"
-        lay.max_turn_rate = s.trajectory.max_turn_rate
-        if lay.is_waypoints:
-            wp = np.asarray(s.trajectory.waypoints, float)
-            lay.waypoints[:] = wp[-1]
-            lay.waypoints[: len(wp)] = wp
+        s.trajectory.fill(lay, s.start)
         for j, (time, form) in enumerate(s.formations()):
             d, phi = form.node_arrays()
             lay.formation_time[j] = time
@@ -322,23 +327,34 @@ class Scenario(ScenarioBase):
     def _place(self, i, r, rng, placed):
         """A start pose for robot i clear of obstacles (where they are when it joins) and of the
         robots already placed at t = 0, at least min_separation (m) between centres."""
-        obs = [(np.array([o.x + o.vx * r.joins_at, o.y + o.vy * r.joins_at]), o.radius) for o in self.obstacles]
-        for _ in range(PLACEMENT_TRIES):
-            xy = np.array([rng.uniform(*r.x), rng.uniform(*r.y)])
-            heading = rng.uniform(*r.heading)
-            if any(np.hypot(*(xy - c)) < r.radius + rad for c, rad in obs):
-                continue
-            if r.joins_at == 0.0 and any(
-                np.hypot(*(xy - c)) < max(r.radius + rad, self.min_separation) for c, rad in placed
-            ):
-                continue
-            if self.arena is not None and not (
-                self.arena[0] + r.radius <= xy[0] <= self.arena[1] - r.radius
-                and self.arena[2] + r.radius <= xy[1] <= self.arena[3] - r.radius
-            ):
-                continue
-            return (xy[0], xy[1], heading)
-        raise ScenarioError(
-            f"scenario.robots[{i}] cannot be placed in x={r.x}, y={r.y} clear of obstacles, walls and "
-            f"the other robots (min_separation {self.min_separation} m) after {PLACEMENT_TRIES} draws"
-        )
+        obs_xy = np.array([[o.x + o.vx * r.joins_at, o.y + o.vy * r.joins_at] for o in self.obstacles]).reshape(-1, 2)
+        obs_r = np.array([o.radius for o in self.obstacles])
+        others = placed if r.joins_at == 0.0 else []
+        placed_xy = np.array([c for c, _ in others]).reshape(-1, 2)
+        placed_r = np.array([rad for _, rad in others])
+        return place_robot(rng, i, r.x, r.y, r.heading, r.radius, obs_xy, obs_r, placed_xy, placed_r,
+                           self.min_separation, self.arena)
+
+
+def place_robot(rng, index, x, y, heading, radius, obstacle_xy, obstacle_r, placed_xy, placed_r,
+                min_separation, arena):
+    """Draw a start pose (x m, y m, theta rad) uniformly from the (low, high) ranges x, y and
+    heading, redrawing until the robot (radius m) is clear of the obstacles (centres (M, 2),
+    radii (M,)), at least max(r_i + r_j, min_separation) from the robots placed before it
+    (placed_xy (P, 2), placed_r (P,)) and inside the arena (or None). Raises ScenarioError
+    naming scenario.robots[index] after PLACEMENT_TRIES draws."""
+    for _ in range(PLACEMENT_TRIES):
+        px, py = rng.uniform(*x), rng.uniform(*y)
+        theta = rng.uniform(*heading)
+        if (np.hypot(px - obstacle_xy[:, 0], py - obstacle_xy[:, 1]) < radius + obstacle_r).any():
+            continue
+        if (np.hypot(px - placed_xy[:, 0], py - placed_xy[:, 1]) < np.maximum(radius + placed_r, min_separation)).any():
+            continue
+        if arena is not None and not (arena[0] + radius <= px <= arena[1] - radius
+                                      and arena[2] + radius <= py <= arena[3] - radius):
+            continue
+        return (px, py, theta)
+    raise ScenarioError(
+        f"scenario.robots[{index}] cannot be placed in x={x}, y={y} clear of obstacles, walls and "
+        f"the other robots (min_separation {min_separation} m) after {PLACEMENT_TRIES} draws"
+    )
