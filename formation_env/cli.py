@@ -1,4 +1,4 @@
-"""`formation-env` command line: run, evaluate, reproduce, scenarios, suites."""
+"""`formation-env` command line: run, evaluate, train, reproduce, scenarios, suites."""
 
 from __future__ import annotations
 
@@ -85,6 +85,15 @@ def _parse_param(text):
     return name, {"True": True, "False": False, "true": True, "false": False}.get(value, value)
 
 
+def add_train_arguments(parser):
+    """Arguments of the training command (`formation-env train`, `python -m formation_env.training`)."""
+    parser.add_argument("--config", required=True, help="training config (TOML), e.g. baselines/configs/ppo_residual4.toml")
+    parser.add_argument("--out", required=True, help="output directory")
+    parser.add_argument("--seed", type=int, default=None, help="overrides [train].seed")
+    parser.add_argument("--timesteps", type=int, default=None, help="overrides [train].timesteps")
+    parser.add_argument("--resume", action="store_true", help="continue from OUT/model.zip")
+
+
 def main(argv=None):
     """Entry point of the `formation-env` command."""
     parser = argparse.ArgumentParser(prog="formation-env", description=__doc__)
@@ -114,7 +123,15 @@ def main(argv=None):
     ev.add_argument("--backend", choices=["local", "ray"], default="local")
     ev.add_argument("--plots", action="store_true", help="write PNG plots under OUT/plots (matplotlib)")
     ev.add_argument("--no-progress", action="store_true")
+    add_train_arguments(sub.add_parser("train", help="train an SB3 policy from a config file (needs the rl extra)"))
     args = parser.parse_args(argv)
+
+    if args.command == "train":
+        try:
+            from formation_env.training import run_from_args
+        except ImportError as err:
+            parser.error(f"train needs the rl extra (pip install 'formation-env[rl]'): {err}")
+        return run_from_args(args)
 
     if args.command == "suites":
         from formation_env.evaluation import load_suite, suite_names

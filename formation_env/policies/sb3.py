@@ -1,7 +1,9 @@
 """A trained stable-baselines3 model as a Policy: `make_policy("sb3:path/to/model.zip", env)`.
 
 The checkpoint directory may hold `vecnormalize.pkl` (observation statistics saved by
-training); observations are normalized with them exactly as during training. Needs the `rl` extra.
+training); observations are normalized with them exactly as during training. A model trained
+with residual actions (`config.json` has a `residual` table) acts through the same base policy
+and scale (formation_env.residual). Needs the `rl` extra.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..residual import BASE_FIELDS, apply_residual, with_base
 from .base import BatchPolicy
 
 ALGORITHMS = ("PPO", "SAC")
@@ -28,11 +31,20 @@ class SB3Policy(BatchPolicy):
         path = Path(path)
         if not path.exists():
             raise FileNotFoundError(f"no SB3 checkpoint at {path}")
-        algo = _algorithm(path)
+        config = _config(path)
+        algo = _algorithm(config, path)
         self.model = getattr(stable_baselines3, algo).load(str(path), device="cpu")
+        residual = config.get("config", {}).get("residual")
+        self.base, self.scale = None, 0.0
+        if residual:
+            from .registry import make_policy
+
+            self.base, self.scale = make_policy(residual.get("base", "go_to_target"), env), float(residual.get("scale", 2.0))
+        extra = len(BASE_FIELDS) if self.base is not None else 0
         expected = self.model.observation_space.shape
-        if expected != (self.obs_dim,):
-            raise ValueError(f"checkpoint {path} expects observations of shape {expected}, the env gives ({self.obs_dim},): "
+        if expected != (self.obs_dim + extra,):
+            raise ValueError(f"checkpoint {path} expects observations of shape {expected}, the env gives "
+                             f"({self.obs_dim + extra},): "
                              "the scenario's observed_obstacles / observed_robots must match training")
         self.obs_rms, self.clip_obs, self.epsilon = None, 10.0, 1e-8
         stats = path.parent / "vecnormalize.pkl"
@@ -43,23 +55,38 @@ class SB3Policy(BatchPolicy):
                 self.obs_rms, self.clip_obs, self.epsilon = vn.obs_rms, vn.clip_obs, vn.epsilon
         self.deterministic = deterministic
 
+    def reset(self, seed=None):
+        """Start an episode (the base policy of a residual model forgets its memory)."""
+        if self.base is not None:
+            self.base.reset(seed)
+
     def act_batch(self, obs):
         """Unit actions (B, N, 2) float32."""
-        b, n, d = obs.shape
-        x = obs.reshape(b * n, d).astype(np.float32)
+        obs = np.asarray(obs)
+        base = self.base.act_batch(obs) if self.base is not None else None
+        full = with_base(obs, base) if base is not None else obs
+        b, n, d = full.shape
+        x = full.reshape(b * n, d).astype(np.float32)
         if self.obs_rms is not None:
             x = np.clip((x - self.obs_rms.mean) / np.sqrt(self.obs_rms.var + self.epsilon), -self.clip_obs, self.clip_obs)
         actions, _ = self.model.predict(x.astype(np.float32), deterministic=self.deterministic)
         actions = np.clip(actions, -1.0, 1.0).reshape(b, n, 2).astype(np.float32)
+        if base is not None:
+            actions = apply_residual(base, actions, self.scale)
         present = obs[..., 2] > 0  # the radius field is zero only for absent slots
         return np.where(present[..., None], actions, 0.0).astype(np.float32)
 
 
-def _algorithm(path):
+def _config(path):
+    """The training sidecar `config.json` beside the model ({} when there is none)."""
     config = path.parent / "config.json"
-    if config.exists():
-        algo = json.loads(config.read_text()).get("algorithm", "PPO").upper()
+    return json.loads(config.read_text()) if config.exists() else {}
+
+
+def _algorithm(config, path):
+    if config:
+        algo = config.get("algorithm", "PPO").upper()
         if algo not in ALGORITHMS:
-            raise ValueError(f"{config}: algorithm must be one of {ALGORITHMS}, got {algo!r}")
+            raise ValueError(f"{path.parent / 'config.json'}: algorithm must be one of {ALGORITHMS}, got {algo!r}")
         return algo
     return "SAC" if "sac" in path.stem.lower() else "PPO"

@@ -1,0 +1,81 @@
+"""Residual actions: a learned correction added to a base policy's action.
+
+Residual policy learning (Silver et al. 2018, arXiv:1812.06298; Johannink et al., ICRA 2019)
+starts a learner from a working controller instead of from noise. Here the applied unit action
+is clip(base(obs) + scale * a, -1, 1), with `base` any registered policy (the shipped residual
+PPO uses `go_to_target`, the paper's attraction law without avoidance, so what is learned is the
+avoidance). The learner sees the observation with the base action appended (2 more fields).
+"""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+from gymnasium import spaces
+
+BASE_FIELDS = (
+    ("base_a0", "1", "the base policy's unit linear-speed action"),
+    ("base_a1", "1", "the base policy's unit turn-rate action"),
+)
+
+
+def with_base(obs, base_actions):
+    """Observations (..., obs_dim) with the base unit actions (..., 2) appended: (..., obs_dim + 2) float32."""
+    return np.concatenate([obs, base_actions], axis=-1).astype(np.float32)
+
+
+def apply_residual(base_actions, residual, scale):
+    """Applied unit actions clip(base + scale * residual, -1, 1), float32, same shape."""
+    return np.clip(base_actions + scale * np.asarray(residual, np.float32), -1.0, 1.0).astype(np.float32)
+
+
+class ResidualVectorEnv:
+    """A `FormationVectorEnv` whose actions (B, N, 2) in [-1, 1] are corrections to `base`.
+
+    Observations are (B, N, obs_dim + 2): the env's, then the base action for them. `scale` is
+    the reach of a correction in unit-action terms (2 lets a correction reverse any base action).
+    The base policy runs batched on the same observations, so its per-slot memory follows every
+    world, auto-resets included. Everything else (sim, num_worlds, num_slots, dt, ...) is the
+    wrapped env's.
+    """
+
+    def __init__(self, venv, base="go_to_target", scale=2.0):
+        from .policies import make_policy
+
+        if not scale > 0:
+            raise ValueError(f"residual scale must be > 0, got {scale!r}")
+        self.venv, self.base_name, self.scale = venv, base, float(scale)
+        self.base = make_policy(base, venv)
+        inner = venv.single_observation_space.shape[0]
+        self.single_observation_space = spaces.Box(-np.inf, np.inf, (inner + len(BASE_FIELDS),), np.float32)
+        self.single_action_space = venv.single_action_space
+        self._base_actions = None
+
+    def __getattr__(self, name):
+        return getattr(self.venv, name)
+
+    def reset(self, seed=None):
+        """Reset every world; returns augmented obs (B, N, obs_dim + 2) and the env's info."""
+        obs, info = self.venv.reset(seed=seed)
+        self.base.reset(seed)
+        self._base_actions = self.base.act_batch(obs)
+        return with_base(obs, self._base_actions), info
+
+    def step(self, actions):
+        """Apply base + scale * actions; returns the env's five outputs with augmented observations
+        (info["final_observation"] augmented too, with the base action for that final state)."""
+        if self._base_actions is None:
+            raise RuntimeError("call reset() before step()")
+        a = np.asarray(actions)
+        if a.shape != self._base_actions.shape or not np.isfinite(a).all():
+            raise ValueError(f"residual actions must be finite with shape {self._base_actions.shape}, got {a.shape}")
+        obs, rew, term, trunc, info = self.venv.step(apply_residual(self._base_actions, a, self.scale))
+        if "final_observation" in info:
+            # The base must see the final state of an ended world and then the first state of its
+            # next episode; acting twice must not advance the memory of the other worlds twice.
+            before = copy.deepcopy(self.base, memo={id(self.base._env): self.base._env})
+            info["final_observation"] = with_base(info["final_observation"], self.base.act_batch(info["final_observation"]))
+            self.base = before
+        self._base_actions = self.base.act_batch(obs)
+        return with_base(obs, self._base_actions), rew, term, trunc, info

@@ -1,0 +1,278 @@
+"""Train a shared-parameter PPO or SAC policy on the vector env (read top to bottom).
+
+    formation-env train --config baselines/configs/ppo_residual4.toml --out baselines/checkpoints/ppo_residual4
+
+Writes OUT/model.zip, OUT/vecnormalize.pkl, OUT/config.json (the config, seed, command and
+training throughput), OUT/progress.csv and TensorBoard event files (when tensorboard is
+installed), periodic checkpoints (OUT/checkpoints/), periodic scores from the evaluation harness
+(OUT/eval.csv, config table [eval]) and a training curve (OUT/training_curve.png). `--resume`
+continues from OUT/model.zip. Needs the `rl` extra.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback
+
+from .cli import add_train_arguments
+from .evaluation import _atomic_write, evaluate
+from .scenarios.loader import tomllib
+
+TABLES = ("env", "algo", "train")
+POLICY_KEYS = ("net_arch", "log_std_init")  # [algo] keys that configure the network (policy_kwargs)
+EVAL_COLUMNS = ("timesteps", "wall_s", "score", "score_ci95", "formation_error_mean", "formation_error_final",
+                "collisions_robot", "collisions_obstacle", "success")
+
+
+def load_config(path):
+    """The training config: [env] vector-env kwargs, [algo] name + SB3 kwargs, [train] budget,
+    optional [residual] {base, scale} and [eval] {suite, episodes, every, seed}. `path` is a
+    TOML file, a JSON file (.json) or an already-parsed dict, checked the same way."""
+    if isinstance(path, dict):
+        cfg = path
+    else:
+        text = Path(path).read_text()
+        cfg = json.loads(text) if str(path).endswith(".json") else tomllib.loads(text)
+    for table in TABLES:
+        if table not in cfg:
+            raise ValueError(f"{path}: missing [{table}] table")
+    name = cfg["algo"].get("name", "").upper()
+    if name not in ("PPO", "SAC"):
+        raise ValueError(f"{path}: [algo] name must be PPO or SAC, got {cfg['algo'].get('name')!r}")
+    return cfg
+
+
+def make_env(env_cfg, seed, curriculum_obstacles=None, residual=None):
+    """The SB3 VecEnv (VecMonitor) over `num_worlds` worlds of the scenario; with a
+    `residual` table {base, scale} the learner corrects that base policy's actions."""
+    from stable_baselines3.common.vec_env import VecMonitor
+
+    from .residual import ResidualVectorEnv
+    from .sb3_vec import FormationSB3VecEnv
+    from .vector import FormationVectorEnv
+
+    kwargs = dict(env_cfg)
+    if "reward" in kwargs:  # a [env.reward] table of RewardWeights fields
+        from .scenarios import RewardWeights
+
+        kwargs["reward"] = RewardWeights(**kwargs["reward"])
+    if curriculum_obstacles is not None:
+        kwargs["num_obstacles"] = curriculum_obstacles
+    venv = FormationVectorEnv(seed=seed, **kwargs)
+    if residual:
+        venv = ResidualVectorEnv(venv, **residual)
+    return VecMonitor(FormationSB3VecEnv(venv))
+
+
+def train(config, out, seed=None, timesteps=None, resume=False, progress=True, command=None):
+    """Train as `config` (a TOML path or dict) says and write everything into `out`; returns the metadata
+    written to OUT/config.json (throughput in robot transitions per second)."""
+    import stable_baselines3
+    import torch
+    from stable_baselines3.common.callbacks import CheckpointCallback
+    from stable_baselines3.common.logger import configure
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    cfg = load_config(config)
+    run = cfg["train"]
+    seed = int(run.get("seed", 0)) if seed is None else seed
+    timesteps = int(timesteps or run["timesteps"])
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    torch.set_num_threads(int(run.get("torch_threads", 1)))
+
+    # --- environment: optional curriculum on the number of obstacles -------------------------
+    stages = run.get("curriculum_obstacles") or [None]  # e.g. [0, 2, 4]: equal shares of the budget
+    residual = cfg.get("residual")
+    raw = make_env(cfg["env"], seed, stages[0], residual)
+    if resume and (out / "vecnormalize.pkl").exists():
+        venv = VecNormalize.load(str(out / "vecnormalize.pkl"), raw)
+    else:
+        venv = VecNormalize(raw, norm_obs=True, norm_reward=True, clip_obs=10.0, gamma=cfg["algo"].get("gamma", 0.99))
+
+    # --- model ---------------------------------------------------------------------------
+    algo_name = cfg["algo"]["name"].upper()
+    algo = getattr(stable_baselines3, algo_name)
+    kwargs = {k: v for k, v in cfg["algo"].items() if k != "name" and k not in POLICY_KEYS}
+    policy_kwargs = {"net_arch": [128, 128], **{k: v for k, v in cfg["algo"].items() if k in POLICY_KEYS}}
+    if resume and (out / "model.zip").exists():
+        model = algo.load(str(out / "model.zip"), env=venv, device="cpu")
+    else:
+        model = algo("MlpPolicy", venv, seed=seed, device="cpu", policy_kwargs=policy_kwargs, verbose=0, **kwargs)
+    model.set_logger(configure(str(out), ["csv", "tensorboard"] if _has_tensorboard() else ["csv"]))
+
+    meta = {"algorithm": algo_name, "config": cfg, "seed": seed, "timesteps": timesteps,
+            "command": command or " ".join([os.path.basename(sys.executable), *sys.argv]),
+            "versions": {"stable_baselines3": stable_baselines3.__version__, "torch": torch.__version__}}
+    _write_meta(out, meta)  # written first, so that checkpoints taken on the way load as policies
+
+    callbacks = [CheckpointCallback(save_freq=max(timesteps // 10 // venv.num_envs, 1),
+                                    save_path=str(out / "checkpoints"), save_vecnormalize=True)]
+    evaluator = None
+    if "eval" in cfg:
+        evaluator = _Evaluator(out, meta, **cfg["eval"])
+        callbacks.append(evaluator)
+    if progress:
+        callbacks.append(_Progress(timesteps, model.num_timesteps, evaluator))
+    start = time.time()
+    per_stage = timesteps // len(stages)
+    for k, obstacles in enumerate(stages):
+        if k > 0:  # next curriculum stage: same normalizer and model, more obstacles
+            venv.venv = make_env(cfg["env"], seed + k, obstacles, residual)
+            model.set_env(venv)
+        model.learn(per_stage, callback=callbacks, reset_num_timesteps=False, progress_bar=False)
+    elapsed = time.time() - start
+    if progress:
+        sys.stderr.write("\n")
+
+    model.save(str(out / "model.zip"))
+    venv.save(str(out / "vecnormalize.pkl"))
+    eval_seconds = evaluator.seconds if evaluator else 0.0
+    if evaluator is not None:
+        evaluator.run(model.num_timesteps)  # the final policy's score closes the curve
+    meta.update(train_seconds=elapsed, eval_seconds=eval_seconds,
+                env_steps_per_second=timesteps / max(elapsed - eval_seconds, 1e-9))
+    _write_meta(out, meta)
+    _curve(out)
+    return meta
+
+
+class _Progress(BaseCallback):
+    """A progress line on stderr every 2 s: steps, collection throughput, return, last score."""
+
+    def __init__(self, total, start_steps, evaluator=None):
+        super().__init__()
+        self.total, self.start, self.start_steps, self.shown = total, time.time(), start_steps, 0.0
+        self.evaluator = evaluator
+
+    def _on_step(self):
+        now = time.time()
+        if now - self.shown >= 2.0:
+            self.shown = now
+            done = self.num_timesteps - self.start_steps
+            busy = now - self.start - (self.evaluator.seconds if self.evaluator else 0.0)
+            rate = done / max(busy, 1e-9)
+            ep = [e["r"] for e in self.model.ep_info_buffer] if self.model.ep_info_buffer else [float("nan")]
+            last = self.evaluator.rows[-1]["score"] if self.evaluator and self.evaluator.rows else float("nan")
+            sys.stderr.write(f"\r{done:>10d}/{self.total} steps  {rate:7.0f} steps/s  ep_return {np.mean(ep):9.2f}  "
+                             f"score {last:5.1f}  ETA {(self.total - done) / max(rate, 1e-9):6.0f} s")
+            sys.stderr.flush()
+        return True
+
+
+class _Evaluator(BaseCallback):
+    """Every `every` robot transitions: snapshot the model (with its normalizer and config) and
+    score it with the evaluation harness on `suite`, `episodes` seeds from `seed` (kept apart
+    from the seeds results are reported on); one row per evaluation in OUT/eval.csv."""
+
+    def __init__(self, out, meta, suite="standard", episodes=1, every=5_000_000, seed=1000):
+        super().__init__()
+        self.out, self.meta = Path(out), meta
+        self.suite, self.episodes, self.every, self.seed = suite, int(episodes), int(every), int(seed)
+        self.next_at, self.rows, self.seconds, self.start = self.every, [], 0.0, time.time()
+
+    def _on_step(self):
+        if self.num_timesteps >= self.next_at:
+            self.next_at += self.every
+            self.run(self.num_timesteps)
+        return True
+
+    def run(self, timesteps):
+        """Score the current model now; appends to and rewrites OUT/eval.csv."""
+        t0 = time.time()
+        snap = self.out / "checkpoints" / f"eval_{timesteps}"
+        snap.mkdir(parents=True, exist_ok=True)
+        self.model.save(str(snap / "model.zip"))
+        normalizer = self.model.get_vec_normalize_env()
+        if normalizer is not None:
+            normalizer.save(str(snap / "vecnormalize.pkl"))
+        _write_meta(snap, self.meta)
+        name = f"sb3:{snap / 'model.zip'}"
+        _, summary = evaluate([name], suite=self.suite, episodes=self.episodes, seed=self.seed, progress=False)
+        every = summary[name]["all"]
+        row = {"timesteps": timesteps, "wall_s": round(t0 - self.start, 1), "score": every["score"]["mean"],
+               "score_ci95": every["score"]["ci95"]}
+        row.update({k: every[k]["mean"] for k in EVAL_COLUMNS[4:]})
+        self.rows.append(row)
+        buf = io.StringIO()
+        writer = csv.DictWriter(buf, EVAL_COLUMNS)
+        writer.writeheader()
+        writer.writerows(self.rows)
+        _atomic_write(self.out / "eval.csv", buf.getvalue())
+        self.seconds += time.time() - t0
+
+
+def _write_meta(out, meta):
+    _atomic_write(Path(out) / "config.json", json.dumps(meta, indent=2) + "\n")
+
+
+def _has_tensorboard():
+    try:
+        import tensorboard  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def _curve(out):
+    """training_curve.png: mean episode return (VecMonitor) against robot transitions, and the
+    periodic evaluation score when there is one."""
+    path = out / "progress.csv"
+    if not path.exists():
+        return
+    rows = list(csv.DictReader(path.open()))
+    xs = [float(r["time/total_timesteps"]) for r in rows if r.get("rollout/ep_rew_mean")]
+    ys = [float(r["rollout/ep_rew_mean"]) for r in rows if r.get("rollout/ep_rew_mean")]
+    if not xs:
+        return
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    evals = list(csv.DictReader((out / "eval.csv").open())) if (out / "eval.csv").exists() else []
+    fig, axes = plt.subplots(1, 2 if evals else 1, figsize=(11 if evals else 6, 3.5), squeeze=False)
+    axes[0, 0].plot(xs, ys)
+    axes[0, 0].set_xlabel("robot transitions")
+    axes[0, 0].set_ylabel("mean episode return (training)")
+    if evals:
+        ax = axes[0, 1]
+        ax.plot([float(r["timesteps"]) for r in evals], [float(r["score"]) for r in evals], marker="o")
+        ax.set_xlabel("robot transitions")
+        ax.set_ylabel("score (evaluation harness)")
+        ax.set_ylim(0, 100)
+    tmp = out / "training_curve.tmp.png"
+    fig.savefig(tmp, dpi=110, bbox_inches="tight")
+    os.replace(tmp, out / "training_curve.png")
+    plt.close(fig)
+
+
+def run_from_args(args):
+    """Run `train` for parsed arguments and print where the model went."""
+    command = " ".join(["formation-env train", *(f"--{k} {v}" for k in ("config", "out", "seed", "timesteps")
+                                                   if (v := getattr(args, k)) is not None),
+                        *(["--resume"] if args.resume else [])])
+    meta = train(args.config, args.out, args.seed, args.timesteps, args.resume, command=command)
+    print(f"saved {Path(args.out) / 'model.zip'} after {meta['timesteps']} steps in {meta['train_seconds']:.0f} s "
+          f"({meta['env_steps_per_second']:.0f} steps/s)")
+    return 0
+
+
+def main(argv=None):
+    """`python -m formation_env.training --config C --out D`."""
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_train_arguments(parser)
+    return run_from_args(parser.parse_args(argv))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
