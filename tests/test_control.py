@@ -310,6 +310,27 @@ def test_clusters_merge_overlapping_influence_circles_only():
     assert b.mask.all()
 
 
+def test_clustering_a_batch_equals_clustering_each_row_alone():
+    # Only rows with overlapping circles are worked on; the others must come out untouched and
+    # every row exactly as if it were clustered on its own.
+    rng = np.random.default_rng(7)
+    b, n, m = 6, 3, 5
+    xy = rng.uniform(-0.6, 0.6, (b, n, m, 2))
+    xy[0, 0, 1] = xy[0, 0, 0]  # coincident members
+    bodies = Bodies(xy=xy, radius=rng.uniform(0.03, 0.12, (b, n, m)), vel=rng.normal(0, 0.05, (b, n, m, 2)),
+                    mask=rng.random((b, n, m)) < 0.8, is_robot=np.broadcast_to(np.arange(m) >= 4, (b, n, m)))
+    r_robot = rng.uniform(0.05, 0.08, (b, n))
+    whole = cluster_obstacles(bodies, r_robot, 0.04)
+    merged = 0
+    for w in range(b):
+        for i in range(n):
+            one = cluster_obstacles(Bodies(*(f[w:w + 1, i:i + 1] for f in bodies)), r_robot[w:w + 1, i:i + 1], 0.04)
+            for got, alone in zip(whole, one):
+                np.testing.assert_array_equal(got[w, i], alone[0, 0])
+            merged += int(not np.array_equal(one.mask[0, 0], bodies.mask[w, i]))
+    assert 0 < merged < b * n  # the case mixes rows that merge and rows that do not
+
+
 def test_shadow_target_moves_a_covered_node_to_the_rim():
     bodies = _bodies([[1.0, 0.0]], [0.06])
     r_i = np.array([[[0.165]]])

@@ -64,6 +64,7 @@ def test_train_command_evaluates_checkpoints_resumes_and_ships_a_policy(tmp_path
     meta = train(cfg, out, progress=False)
     for name in ("model.zip", "vecnormalize.pkl", "config.json", "progress.csv", "eval.csv", "training_curve.png"):
         assert (out / name).exists(), name
+    assert list(out.glob("events.out.tfevents.*")), "TensorBoard event file (the rl extra installs tensorboard)"
     assert meta["env_steps_per_second"] > 0 and json.loads((out / "config.json").read_text())["config"]["residual"]
     rows = list(csv.DictReader((out / "eval.csv").open()))
     assert len(rows) >= 2 and all(0.0 <= float(r["score"]) <= 100.0 for r in rows)

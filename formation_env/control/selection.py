@@ -143,46 +143,67 @@ def cluster_obstacles(bodies, r_robot, delta, passes=2):
 
 
 def _merge(bodies, r_robot, delta, passes):
-    """`cluster_obstacles` on the candidate slots."""
+    """`cluster_obstacles` on the candidate slots, rows (B*N) flattened. Only rows with two
+    overlapping influence circles are worked on: in any other row a pass changes nothing, and
+    a row left unchanged by one pass is left unchanged by the next."""
     xy, radius, vel, mask, is_robot = bodies
+    lead, m = radius.shape[:-1], radius.shape[-1]
+
+    def rows_of(a, tail=()):
+        return np.array(np.broadcast_to(a, lead + (m,) + tail)).reshape((-1, m) + tail)
+
+    xy, vel, radius, mask, is_robot = rows_of(xy, (2,)), rows_of(vel, (2,)), rows_of(radius), rows_of(mask), rows_of(is_robot)
+    r_robot = np.broadcast_to(r_robot, lead).reshape(-1)
+    rows = np.arange(len(radius))
+    for _ in range(passes):
+        hit, new = _merge_pass(xy[rows], radius[rows], vel[rows], mask[rows], is_robot[rows], r_robot[rows], delta)
+        if not len(hit):
+            break
+        rows = rows[hit]
+        xy[rows], radius[rows], vel[rows], mask[rows] = new
+    return Bodies(xy.reshape(lead + (m, 2)), radius.reshape(lead + (m,)), vel.reshape(lead + (m, 2)),
+                  mask.reshape(lead + (m,)), is_robot.reshape(lead + (m,)))
+
+
+def _merge_pass(xy, radius, vel, mask, is_robot, r_robot, delta):
+    """One merge pass over rows (R, M): (indices of the rows that merged something, their new
+    (xy, radius, vel, mask))."""
     m = radius.shape[-1]
     eye = np.eye(m, dtype=bool)
-    for _ in range(passes):
-        static = mask & ~is_robot
-        r_i = influence_radius(radius, r_robot[..., None], delta)
-        diff = xy[..., None, :, :] - xy[..., :, None, :]  # (B,N,M,M,2): from member a to member b
-        dist = np.linalg.norm(diff, axis=-1)
-        pair = static[..., :, None] & static[..., None, :]
-        adj = pair & (dist < r_i[..., :, None] + r_i[..., None, :])
-        if not (adj & ~eye).any():
-            break
-        reach = adj | (eye & static[..., :, None])
-        for _ in range(int(np.ceil(np.log2(max(m, 2))))):  # transitive closure by squaring
-            reach = np.einsum("...ij,...jk->...ik", reach.astype(np.int32), reach.astype(np.int32)) > 0
-        # Widest pair (a, b) inside the group of each member k: maximizes |O_a O_b| + r_a + r_b.
-        span = dist + radius[..., :, None] + radius[..., None, :]
-        both = reach[..., :, :, None] & reach[..., :, None, :]  # (B,N,k,a,b)
-        flat = np.where(both, span[..., None, :, :], -np.inf).reshape(*both.shape[:-2], m * m)
-        best = np.argmax(flat, axis=-1)
-        a, b = best // m, best % m
-        xa = np.take_along_axis(xy, a[..., None], -2)  # (B,N,K,2): the pair's centres per member k
-        xb = np.take_along_axis(xy, b[..., None], -2)
-        ra, rb = np.take_along_axis(radius, a, -1), np.take_along_axis(radius, b, -1)
-        d_ab = np.linalg.norm(xb - xa, axis=-1)
-        u = np.where((d_ab > 0.0)[..., None], (xb - xa) / np.where(d_ab > 0.0, d_ab, 1.0)[..., None], 0.0)
-        centre = 0.5 * ((xa - ra[..., None] * u) + (xb + rb[..., None] * u))
-        to_members = np.linalg.norm(xy[..., None, :, :] - centre[..., :, None, :], axis=-1)
-        enclosing = np.where(reach, to_members + radius[..., None, :], -np.inf).max(-1)
-        count = reach.sum(-1)
-        mean_vel = np.einsum("...km,...mi->...ki", reach.astype(float), vel) / np.maximum(count, 1)[..., None]
-        rep = np.argmax(reach, axis=-1)  # lowest-index member of each group
-        grouped = static & (count > 1)
-        keep = ~grouped | (rep == np.arange(m))
-        xy = np.where(grouped[..., None], centre, xy)
-        radius = np.where(grouped, enclosing, radius)
-        vel = np.where(grouped[..., None], mean_vel, vel)
-        mask = mask & keep
-    return Bodies(xy, radius, vel, mask, is_robot)
+    static = mask & ~is_robot
+    r_i = influence_radius(radius, r_robot[:, None], delta)
+    diff = xy[:, None, :, :] - xy[:, :, None, :]  # (R,M,M,2): from member a to member b
+    dist = np.linalg.norm(diff, axis=-1)
+    pair = static[:, :, None] & static[:, None, :]
+    adj = pair & (dist < r_i[:, :, None] + r_i[:, None, :])
+    hit = np.flatnonzero((adj & ~eye).any((-1, -2)))
+    if not len(hit):
+        return hit, None
+    xy, radius, vel, mask, static, dist, adj = (a[hit] for a in (xy, radius, vel, mask, static, dist, adj))
+    reach = adj | (eye & static[:, :, None])
+    for _ in range(int(np.ceil(np.log2(max(m, 2))))):  # transitive closure by squaring
+        reach = np.einsum("...ij,...jk->...ik", reach.astype(np.int32), reach.astype(np.int32)) > 0
+    # Widest pair (a, b) inside the group of each member k: maximizes |O_a O_b| + r_a + r_b.
+    span = dist + radius[:, :, None] + radius[:, None, :]
+    both = reach[:, :, :, None] & reach[:, :, None, :]  # (R,k,a,b)
+    flat = np.where(both, span[:, None, :, :], -np.inf).reshape(*both.shape[:-2], m * m)
+    best = np.argmax(flat, axis=-1)
+    a, b = best // m, best % m
+    xa = np.take_along_axis(xy, a[..., None], -2)  # (R,K,2): the pair's centres per member k
+    xb = np.take_along_axis(xy, b[..., None], -2)
+    ra, rb = np.take_along_axis(radius, a, -1), np.take_along_axis(radius, b, -1)
+    d_ab = np.linalg.norm(xb - xa, axis=-1)
+    u = np.where((d_ab > 0.0)[..., None], (xb - xa) / np.where(d_ab > 0.0, d_ab, 1.0)[..., None], 0.0)
+    centre = 0.5 * ((xa - ra[..., None] * u) + (xb + rb[..., None] * u))
+    to_members = np.linalg.norm(xy[:, None, :, :] - centre[:, :, None, :], axis=-1)
+    enclosing = np.where(reach, to_members + radius[:, None, :], -np.inf).max(-1)
+    count = reach.sum(-1)
+    mean_vel = np.einsum("...km,...mi->...ki", reach.astype(float), vel) / np.maximum(count, 1)[..., None]
+    rep = np.argmax(reach, axis=-1)  # lowest-index member of each group
+    grouped = static & (count > 1)
+    keep = ~grouped | (rep == np.arange(m))
+    return hit, (np.where(grouped[..., None], centre, xy), np.where(grouped, enclosing, radius),
+                 np.where(grouped[..., None], mean_vel, vel), mask & keep)
 
 
 def shadow_target(target_xy, bodies, r_i, xi):
