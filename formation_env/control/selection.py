@@ -179,7 +179,7 @@ def _merge_pass(xy, radius, vel, mask, is_robot, r_robot, delta):
     hit = np.flatnonzero((adj & ~eye).any((-1, -2)))
     if not len(hit):
         return hit, None
-    xy, radius, vel, mask, static, dist, adj = (a[hit] for a in (xy, radius, vel, mask, static, dist, adj))
+    xy, radius, vel, mask, static, dist, adj = xy[hit], radius[hit], vel[hit], mask[hit], static[hit], dist[hit], adj[hit]
     reach = adj | (eye & static[:, :, None])
     for _ in range(int(np.ceil(np.log2(max(m, 2))))):  # transitive closure by squaring
         reach = np.einsum("...ij,...jk->...ik", reach.astype(np.int32), reach.astype(np.int32)) > 0
