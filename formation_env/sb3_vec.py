@@ -2,15 +2,17 @@
 sub-environment (parameter sharing), B * N of them. Needs the `rl` extra.
 
 Absent slots (a robot not yet joined, or departed) cannot be dropped from SB3's fixed-size
-batch; they are served as one-step episodes with an all-zero observation and reward 0. Their
-advantage then does not depend on the action taken, so they add zero-mean noise, not bias, to
-the policy gradient, and the value net learns V = 0 on the all-zero observation (radius 0 never
-occurs for a present robot). `infos[i]["active"]` says which transitions were real.
+batch; they are served as one-step episodes with an all-zero observation and reward 0, and
+`infos[i]["active"]` says which transitions were real. For PPO and A2C, `MaskAbsentSlots`
+then keeps them out of the policy update: their advantages are set to 0 (no policy gradient)
+and the others normalized over the present transitions only. The value net still sees them and
+learns V = 0 on the all-zero observation, which a present robot never produces (radius > 0).
 """
 
 from __future__ import annotations
 
 import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnv
 
 from .vector import FormationVectorEnv
@@ -79,3 +81,43 @@ class FormationSB3VecEnv(VecEnv):
     def env_is_wrapped(self, wrapper_class, indices=None):
         """Sub-envs are never gymnasium-wrapped."""
         return [False for _ in self._get_indices(indices)]
+
+
+class MaskAbsentSlots(BaseCallback):
+    """On-policy callback (PPO, A2C): transitions of absent slots do not train the policy.
+
+    After each rollout the advantages of transitions with infos["active"] False are set to 0,
+    so their policy-gradient terms vanish, and the rest are normalized over the present
+    transitions (mean 0, std 1); the model's own per-minibatch normalization is switched off for
+    that update, since it would move the zeros. A rollout without absent slots is left exactly
+    as SB3 makes it.
+    """
+
+    def _on_training_start(self):
+        self._normalize = getattr(self.model, "normalize_advantage", False)
+
+    def _on_rollout_start(self):
+        self._active = []
+
+    def _on_training_end(self):
+        if hasattr(self.model, "normalize_advantage"):  # a saved or resumed model keeps its setting
+            self.model.normalize_advantage = self._normalize
+
+    def _on_step(self):
+        self._active.append([info.get("active", True) for info in self.locals["infos"]])
+        return True
+
+    def _on_rollout_end(self):
+        buffer = self.model.rollout_buffer
+        active = np.array(self._active[-buffer.buffer_size:], bool)  # (n_steps, n_envs)
+        self.absent_fraction = 1.0 - active.mean()
+        if hasattr(self.model, "normalize_advantage"):
+            self.model.normalize_advantage = self._normalize
+        if active.all():
+            return
+        adv = buffer.advantages
+        if self._normalize and active.sum() > 1:
+            present = adv[active]
+            adv[active] = (present - present.mean()) / (present.std() + 1e-8)
+            self.model.normalize_advantage = False
+        adv[~active] = 0.0

@@ -117,6 +117,10 @@ def train(config, out, seed=None, timesteps=None, resume=False, progress=True, c
 
     callbacks = [CheckpointCallback(save_freq=max(timesteps // 10 // venv.num_envs, 1),
                                     save_path=str(out / "checkpoints"), save_vecnormalize=True)]
+    if algo_name == "PPO":  # absent robot slots stay out of the policy update (no-op when none are absent)
+        from .sb3_vec import MaskAbsentSlots
+
+        callbacks.append(MaskAbsentSlots())
     evaluator = None
     if "eval" in cfg:
         evaluator = _Evaluator(out, meta, **cfg["eval"])

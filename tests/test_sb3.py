@@ -33,6 +33,32 @@ def test_absent_slots_are_masked():
     assert not any(done[i] for i in range(8) if i not in absent)
 
 
+def test_absent_slots_do_not_train_the_policy():
+    from formation_env.sb3_vec import MaskAbsentSlots
+
+    venv = FormationSB3VecEnv(scenario="paper_diamond", num_worlds=2, seed=0)  # robot_3 absent for 40 s
+    model = PPO("MlpPolicy", venv, n_steps=16, batch_size=32, n_epochs=1, seed=0, device="cpu", verbose=0)
+    mask = MaskAbsentSlots()
+    seen = {}
+
+    class Spy(MaskAbsentSlots.__base__):
+        def _on_step(self):
+            return True
+
+        def _on_rollout_end(self):  # runs after the mask: what train() is about to use
+            seen["adv"] = model.rollout_buffer.advantages.copy()
+            seen["normalize"] = model.normalize_advantage
+
+    model.learn(16 * 8, callback=[mask, Spy()])
+    adv = seen["adv"]
+    absent = np.zeros(adv.shape, bool)
+    absent[:, 3::4] = True
+    assert mask.absent_fraction == pytest.approx(0.25)
+    assert np.all(adv[absent] == 0.0) and not seen["normalize"]
+    assert abs(adv[~absent].mean()) < 1e-6 and adv[~absent].std() == pytest.approx(1.0, abs=1e-3)
+    assert model.normalize_advantage is True  # switched off for masked updates only, restored at the end
+
+
 def test_ppo_trains_saves_and_acts_in_parallel_env(tmp_path):
     venv = VecNormalize(VecMonitor(FormationSB3VecEnv(scenario="random", num_worlds=4, seed=0, num_robots=3,
                                                       num_obstacles=2, max_cycles=50)), norm_reward=True)
