@@ -13,6 +13,7 @@ def reward(sim, controls):
           - w_contact * [i touches a robot, an obstacle or a wall]
           - w_turning * |omega_i| / omega_max
           + w_precision * exp(-e_i / precision_scale)   (a bonus peaked on the node, for RL)
+          - w_proximity * max(0, 1 - g_i / proximity_margin)   g_i: smallest surface gap (m)
     multiplied by dt when `per_second` (a return then integrates over time). Robots without a
     node get no distance term; absent robots get 0.
     """
@@ -28,6 +29,8 @@ def reward(sim, controls):
     if w.precision:
         has_node = sim.assigned >= 0
         r = r + w.precision * np.where(has_node, np.exp(-sim.distance_error / w.precision_scale), 0.0)
+    if w.proximity:
+        r = r - w.proximity * np.clip(1.0 - sim.world.nearest_gap() / w.proximity_margin, 0.0, 1.0)
     if w.per_second:
         r = r * sim.dt
     return np.where(sim.present | sim.terminated, r, 0.0)

@@ -315,6 +315,13 @@ class World:
         gap_ro = -d_ro.max(axis=-1, initial=-np.inf)
         return np.where(self.active, gap_rr, np.inf), np.where(self.active, gap_ro, np.inf)
 
+    def nearest_gap(self):
+        """Smallest surface gap (B, N) m of each robot to another active robot, an obstacle or
+        a wall (+inf when there is none), from this step's cached geometry."""
+        g = self.geometry()
+        depth = np.maximum(g.rr_depth.max(axis=1, initial=-np.inf), g.ro_depth.max(axis=1, initial=-np.inf))
+        return -np.maximum(depth, g.wall).T
+
     # --- dynamics ------------------------------------------------------------------------
     def _resolve(self, worlds, z, start):
         """Projection, then the put-back fallback, for `worlds` (indices) only, batch-last.

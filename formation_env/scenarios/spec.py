@@ -146,8 +146,9 @@ class StructureSpec:
 @dataclass(frozen=True)
 class RewardWeights:
     """Per-robot reward weights (docs/rewards.md): r = -distance * e - collision * events
-    - contact * [touching] - turning * |omega| / omega_max + precision * exp(-e / precision_scale),
-    then times dt if `per_second`."""
+    - contact * [touching] - turning * |omega| / omega_max + precision * exp(-e / precision_scale)
+    - proximity * max(0, 1 - gap / proximity_margin), then times dt if `per_second`. gap (m) is
+    the robot's smallest surface gap to another robot, an obstacle or a wall."""
 
     distance: float = 1.0
     collision: float = 5.0
@@ -155,6 +156,8 @@ class RewardWeights:
     turning: float = 0.0
     precision: float = 0.0
     precision_scale: float = 0.02
+    proximity: float = 0.0
+    proximity_margin: float = 0.05
     per_second: bool = False
 
 
