@@ -80,6 +80,9 @@ FIELD_DOCS = {
         "turning": ("1", "weight of abs(omega_i) / omega_max", ""),
         "precision": ("1", "weight of the bonus exp(-e_i / precision_scale), peaked on the node (0: off)", "our choice, for RL"),
         "precision_scale": ("m", "length scale of the precision bonus", "the 2 cm convergence threshold"),
+        "proximity": ("1", "weight of the penalty max(0, 1 - gap / proximity_margin) for coming close to a body (0: off)",
+                      "our choice, for RL (CrowdNav's discomfort distance)"),
+        "proximity_margin": ("m", "surface gap from which the proximity penalty starts", "our choice"),
         "per_second": ("", "multiply the reward by dt, so a return integrates over time", ""),
     },
     "RobotSpec": {
