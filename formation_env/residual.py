@@ -14,6 +14,7 @@ import copy
 import numpy as np
 from gymnasium import spaces
 
+DEFAULT_BASE, DEFAULT_SCALE = "go_to_target", 2.0
 BASE_FIELDS = (
     ("base_a0", "1", "the base policy's unit linear-speed action"),
     ("base_a1", "1", "the base policy's unit turn-rate action"),
@@ -40,7 +41,7 @@ class ResidualVectorEnv:
     wrapped env's.
     """
 
-    def __init__(self, venv, base="go_to_target", scale=2.0):
+    def __init__(self, venv, base=DEFAULT_BASE, scale=DEFAULT_SCALE):
         from .policies import make_policy
 
         if not scale > 0:

@@ -40,6 +40,8 @@ def load_config(path):
     if isinstance(path, dict):
         cfg = path
     else:
+        if not Path(path).is_file():
+            raise FileNotFoundError(f"no training config at {path}")
         text = Path(path).read_text()
         cfg = json.loads(text) if str(path).endswith(".json") else tomllib.loads(text)
     for table in TABLES:

@@ -111,3 +111,5 @@ def test_unknown_algorithm_is_named(tmp_path):
     bad.write_text('[env]\n[algo]\nname = "DQN"\n[train]\ntimesteps = 10\n')
     with pytest.raises(ValueError, match="DQN"):
         load_config(bad)
+    with pytest.raises(FileNotFoundError, match="nowhere.toml"):
+        load_config(tmp_path / "nowhere.toml")

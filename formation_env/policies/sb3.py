@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..residual import BASE_FIELDS, apply_residual, with_base
+from ..residual import BASE_FIELDS, DEFAULT_BASE, DEFAULT_SCALE, apply_residual, with_base
 from .base import BatchPolicy
 
 ALGORITHMS = ("PPO", "SAC")
@@ -39,7 +39,8 @@ class SB3Policy(BatchPolicy):
         if residual:
             from .registry import make_policy
 
-            self.base, self.scale = make_policy(residual.get("base", "go_to_target"), env), float(residual.get("scale", 2.0))
+            self.base = make_policy(residual.get("base", DEFAULT_BASE), env)
+            self.scale = float(residual.get("scale", DEFAULT_SCALE))
         extra = len(BASE_FIELDS) if self.base is not None else 0
         expected = self.model.observation_space.shape
         if expected != (self.obs_dim + extra,):
