@@ -131,11 +131,17 @@ def train(config, out, seed=None, timesteps=None, resume=False, progress=True, c
         callbacks.append(_Progress(timesteps, model.num_timesteps, evaluator))
     start = time.time()
     per_stage = timesteps // len(stages)
+    resumed, current = model.num_timesteps > 0, 0
     for k, obstacles in enumerate(stages):
-        if k > 0:  # next curriculum stage: same normalizer and model, more obstacles
+        # A resumed run picks the curriculum up where it stopped, towards the same total budget.
+        todo = (k + 1) * per_stage - model.num_timesteps if resumed else per_stage
+        if todo <= 0:
+            continue
+        if k != current:  # next curriculum stage: same normalizer and model, more obstacles
             venv.venv = make_env(cfg["env"], seed + k, obstacles, residual)
             model.set_env(venv)
-        model.learn(per_stage, callback=callbacks, reset_num_timesteps=False, progress_bar=False)
+            current = k
+        model.learn(todo, callback=callbacks, reset_num_timesteps=False, progress_bar=False)
     elapsed = time.time() - start
     if progress:
         sys.stderr.write("\n")
@@ -168,7 +174,7 @@ class _Progress(BaseCallback):
             busy = now - self.start - (self.evaluator.seconds if self.evaluator else 0.0)
             rate = done / max(busy, 1e-9)
             ep = [e["r"] for e in self.model.ep_info_buffer] if self.model.ep_info_buffer else [float("nan")]
-            last = self.evaluator.rows[-1]["score"] if self.evaluator and self.evaluator.rows else float("nan")
+            last = float(self.evaluator.rows[-1]["score"]) if self.evaluator and self.evaluator.rows else float("nan")
             sys.stderr.write(f"\r{done:>10d}/{self.total} steps  {rate:7.0f} steps/s  ep_return {np.mean(ep):9.2f}  "
                              f"score {last:5.1f}  ETA {(self.total - done) / max(rate, 1e-9):6.0f} s")
             sys.stderr.flush()
@@ -184,7 +190,12 @@ class _Evaluator(BaseCallback):
         super().__init__()
         self.out, self.meta = Path(out), meta
         self.suite, self.episodes, self.every, self.seed = suite, int(episodes), int(every), int(seed)
-        self.next_at, self.rows, self.seconds, self.start = self.every, [], 0.0, time.time()
+        self.rows, self.seconds, self.start = [], 0.0, time.time()
+        if (self.out / "eval.csv").exists():  # a resumed run extends its curve
+            self.rows = list(csv.DictReader((self.out / "eval.csv").open()))
+
+    def _on_training_start(self):  # at every learn() call: the next multiple of `every` from here
+        self.next_at = (self.num_timesteps // self.every + 1) * self.every
 
     def _on_step(self):
         if self.num_timesteps >= self.next_at:

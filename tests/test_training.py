@@ -77,12 +77,16 @@ def test_train_command_evaluates_checkpoints_resumes_and_ships_a_policy(tmp_path
     from stable_baselines3 import PPO
 
     before = PPO.load(out / "model.zip").num_timesteps
-    meta = train(cfg, out, timesteps=200, resume=True, progress=False)
-    assert PPO.load(out / "model.zip").num_timesteps >= before + 200
+    assert before < 1000
+    train(cfg, out, timesteps=1000, resume=True, progress=False)  # towards a larger total budget
+    assert PPO.load(out / "model.zip").num_timesteps >= 1000
+    steps = [int(r["timesteps"]) for r in csv.DictReader((out / "eval.csv").open())]
+    assert steps[:len(rows)] == [int(r["timesteps"]) for r in rows]  # the curve is extended, not restarted
+    assert len(steps) > len(rows) and steps == sorted(steps)
 
     env = formation_env.parallel_env("random", num_robots=3, num_obstacles=1, max_cycles=30)
     policy = make_policy(f"sb3:{out / 'model.zip'}", env)
-    assert policy.base is not None and policy.scale == 2.0
+    assert policy.base is not None and policy.scale == cfg["residual"]["scale"]
     obs, _ = env.reset(seed=1)
     while env.agents:
         actions = policy.act(obs)
