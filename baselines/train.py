@@ -1,6 +1,6 @@
 """Same as `formation-env train` (formation_env/training.py), for a checkout without the CLI on PATH.
 
-    python baselines/train.py --config baselines/configs/ppo_residual4.toml --out baselines/checkpoints/ppo_residual4
+    python baselines/train.py --config baselines/configs/ppo_residual_apf4.toml --out baselines/checkpoints/ppo_residual_apf4
 """
 
 import sys

@@ -28,6 +28,8 @@ PARALLEL_M = (0, 4, 16)
 VECTOR_B = (1, 32, 1024, 8192)
 VECTOR_NM = ((4, 4), (4, 10), (10, 4), (10, 10))
 SCALING_B = (1, 8, 32, 128, 512, 1024, 2048, 4096, 8192)
+# Training configs whose PPO collection rate is measured (issue 6), from the repository root.
+SB3_CONFIGS = ("baselines/configs/ppo_random4.toml", "baselines/configs/ppo_residual4_safe.toml")
 
 # Goals of issue 5, as (key, description, how to get the measured value, target, kind).
 PEER_MPE2 = 13.6e3  # MPE2 simple_formation_v1, agent-steps/s on this machine (issue 5)
@@ -264,46 +266,82 @@ def bench_vmas(name, num_envs, steps, repeats, **kwargs):
             "agent_steps_per_s": n * num_envs / per}
 
 
-def bench_reference_policy(b, steps, repeats):
-    """The reference controller's act_batch on vector-env observations (robot-steps/s)."""
-    try:
-        from formation_env.policies import make_policy
-    except Exception as err:  # noqa: BLE001
-        return {"skipped": f"formation_env.policies.make_policy not available ({type(err).__name__}: {err})"}
-    env = formation_env.vector_env("random", num_worlds=b, seed=0)
-    try:
-        policy = make_policy("reference", env)
-    except Exception as err:  # noqa: BLE001
-        return {"skipped": f"make_policy('reference', env) failed ({type(err).__name__}: {err})"}
+def bench_reference_policy(b, steps, repeats, n=4, m=4):
+    """The reference controller's act_batch on vector-env observations (robot-steps/s), and the
+    env step and act_batch together (a closed loop, robot-steps/s)."""
+    from formation_env.policies import make_policy
+
+    env = formation_env.vector_env("random", num_worlds=b, seed=0, num_robots=n, num_obstacles=m)
+    policy = make_policy("reference", env)
     obs, _ = env.reset()
     frames = []
     for _ in range(steps):  # real observations, recorded first so that only act_batch is timed
         frames.append(obs)
         obs, *_ = env.step(policy.act_batch(obs))
-    n = env.num_slots
 
-    def run():
+    def act():
         policy.reset()
         for o in frames:
             policy.act_batch(o)
 
-    t, _ = _median_time(run, repeats)
-    per = t / steps
-    return {"B": b, "N": n, "ms_per_call": per * 1e3, "robot_steps_per_s": b * n / per}
+    def loop():
+        o = obs
+        for _ in range(steps):
+            o, *_ = env.step(policy.act_batch(o))
+
+    per = _median_time(act, repeats)[0] / steps
+    per_loop = _median_time(loop, repeats)[0] / steps
+    return {"B": b, "N": n, "M": m, "ms_per_call": per * 1e3, "robot_steps_per_s": b * n / per,
+            "env_plus_reference_robot_steps_per_s": b * n / per_loop}
+
+
+def bench_sb3_collection(config, steps_per_env, repeats):
+    """PPO on the training vector env of `config` (a baselines/configs file): SB3's rollout
+    collection (env steps, policy forward passes, buffer writes) and one update, timed apart.
+    Robot transitions per second; None when stable-baselines3 is not installed."""
+    try:
+        import torch
+        from stable_baselines3 import PPO
+        from stable_baselines3.common.callbacks import CallbackList
+        from stable_baselines3.common.vec_env import VecNormalize
+
+        from formation_env.training import load_config, make_env
+    except ImportError as err:
+        return {"skipped": f"needs the rl extra ({err})"}
+    cfg = load_config(config)
+    torch.set_num_threads(int(cfg["train"].get("torch_threads", 1)))
+    venv = VecNormalize(make_env(cfg["env"], 0, cfg["train"].get("curriculum_obstacles", [None])[0], cfg.get("residual")))
+    algo = {k: v for k, v in cfg["algo"].items() if k not in ("name", "net_arch", "log_std_init")}
+    algo["n_steps"] = steps_per_env
+    model = PPO("MlpPolicy", venv, device="cpu", seed=0, verbose=0, policy_kwargs={"net_arch": cfg["algo"].get("net_arch", [128, 128])}, **algo)
+    _, callback = model._setup_learn(10**9, CallbackList([]))
+    callback.on_training_start(locals(), globals())
+
+    def collect():
+        model.collect_rollouts(model.env, callback, model.rollout_buffer, n_rollout_steps=steps_per_env)
+
+    t_collect = _median_time(collect, repeats)[0]
+    t_update = _median_time(model.train, max(1, repeats // 2))[0]
+    transitions = steps_per_env * venv.num_envs
+    return {"config": str(config), "sub_envs": venv.num_envs, "steps_per_env": steps_per_env,
+            "residual": bool(cfg.get("residual")), "collection_steps_per_s": transitions / t_collect,
+            "update_s": t_update, "end_to_end_steps_per_s": transitions / (t_collect + t_update)}
 
 
 # --- the whole run -----------------------------------------------------------------------
 def _plan(quick, tiny):
     if tiny:  # the smoke test: seconds, not minutes
         return dict(par_n=(3,), par_m=(0, 4), vec_b=(1, 8), vec_nm=((4, 4),), scaling_b=(1, 8), par_steps=20,
-                    vec_steps=5, repeats=2, reset_b=8, mem_b=8, big_n=8, peer_envs=8, mid_b=8, mid_warmup=20, floor_b=8)
+                    vec_steps=5, repeats=2, reset_b=8, mem_b=8, big_n=8, peer_envs=8, mid_b=8, mid_warmup=20, floor_b=8,
+                    sb3_configs=SB3_CONFIGS[1:], sb3_steps=8)
     if quick:
         return dict(par_n=(3, 4, 8), par_m=(0, 4), vec_b=(1, 32, 1024), vec_nm=((4, 4), (10, 10)),
                     scaling_b=(1, 32, 256, 1024), par_steps=100, vec_steps=10, repeats=3, reset_b=256, mem_b=1024,
-                    big_n=64, peer_envs=1024, mid_b=1024, mid_warmup=200, floor_b=1024)
+                    big_n=64, peer_envs=1024, mid_b=1024, mid_warmup=200, floor_b=1024,
+                    sb3_configs=SB3_CONFIGS[:1], sb3_steps=32)
     return dict(par_n=PARALLEL_N, par_m=PARALLEL_M, vec_b=VECTOR_B, vec_nm=VECTOR_NM, scaling_b=SCALING_B,
                 par_steps=150, vec_steps=20, repeats=7, reset_b=1024, mem_b=8192, big_n=64, peer_envs=1024,
-                mid_b=1024, mid_warmup=200, floor_b=1024)
+                mid_b=1024, mid_warmup=200, floor_b=1024, sb3_configs=SB3_CONFIGS, sb3_steps=128)
 
 
 def run(quick=False, tiny=False, peers=True, log=print):
@@ -376,9 +414,20 @@ def run(quick=False, tiny=False, peers=True, log=print):
             log(f"  peer {key}: " + (r["skipped"] if "skipped" in r else f"{r['agent_steps_per_s'] / 1e3:.1f} k agent-steps/s"))
     else:
         res["peers"]["skipped"] = "peers disabled (--no-peers)"
-    res["reference_policy"] = bench_reference_policy(p["vec_b"][-1] if not tiny else 8, max(5, p["vec_steps"]), reps)
-    rp = res["reference_policy"]
-    log("  reference policy act_batch: " + (rp["skipped"] if "skipped" in rp else f"{rp['robot_steps_per_s'] / 1e6:.3f} M robot-steps/s"))
+    res["reference_policy"] = []
+    for b in p["vec_b"]:
+        for n, m in p["vec_nm"]:
+            r = bench_reference_policy(b, max(5, p["vec_steps"] if b <= 1024 else p["vec_steps"] // 4), reps, n, m)
+            res["reference_policy"].append(r)
+            log(f"  reference policy B={b:5d} N={n:2d} M={m:2d}: act_batch {r['robot_steps_per_s'] / 1e6:7.3f} M robot-steps/s, "
+                f"with the env {r['env_plus_reference_robot_steps_per_s'] / 1e6:7.3f} M")
+    res["sb3_collection"] = []
+    for config in p["sb3_configs"]:
+        r = bench_sb3_collection(config, p["sb3_steps"], max(2, reps // 2))
+        res["sb3_collection"].append(r)
+        log(f"  SB3 PPO {config}: " + (r["skipped"] if "skipped" in r else
+            f"collection {r['collection_steps_per_s'] / 1e3:.1f} k steps/s, update {r['update_s']:.2f} s, "
+            f"end to end {r['end_to_end_steps_per_s'] / 1e3:.1f} k steps/s"))
     res["goals"] = goals(res)
     res["meta"]["load_avg_end"] = os.getloadavg()
     log(format_goals(res["goals"]))
@@ -422,6 +471,8 @@ def goals(res):
     if len(sc) >= 2:
         rates = [r["agent_steps_per_s"] for r in sc]
         add(f"per-world throughput within 2x from B={sc[0]['B']} to B={sc[-1]['B']} (min/max rate)", min(rates) / max(rates), 0.5)
+    ref = _find(res.get("reference_policy", []), B=1024, N=4, M=4)
+    add("reference policy act_batch 1024x4 >= 1 M robot-steps/s", ref and ref["robot_steps_per_s"], 1e6)
     big = res.get("parallel_big")
     add(f"{big['N']} robots in one world >= 1000 env-steps/s", big["env_steps_per_s"], 1000.0)
     return out

@@ -87,7 +87,7 @@ def _parse_param(text):
 
 def add_train_arguments(parser):
     """Arguments of the training command (`formation-env train`, `python -m formation_env.training`)."""
-    parser.add_argument("--config", required=True, help="training config (TOML or JSON), e.g. baselines/configs/ppo_residual4.toml")
+    parser.add_argument("--config", required=True, help="training config (TOML or JSON), e.g. baselines/configs/ppo_residual_apf4.toml")
     parser.add_argument("--out", required=True, help="output directory")
     parser.add_argument("--seed", type=int, default=None, help="overrides [train].seed")
     parser.add_argument("--timesteps", type=int, default=None, help="overrides [train].timesteps")

@@ -1,12 +1,13 @@
 """Train a shared-parameter PPO or SAC policy on the vector env (read top to bottom).
 
-    formation-env train --config baselines/configs/ppo_residual4.toml --out baselines/checkpoints/ppo_residual4
+    formation-env train --config baselines/configs/ppo_residual_apf4.toml --out baselines/checkpoints/ppo_residual_apf4
 
 Writes OUT/model.zip, OUT/vecnormalize.pkl, OUT/config.json (the config, seed, command and
 training throughput), OUT/progress.csv and TensorBoard event files (when tensorboard is
 installed), periodic checkpoints (OUT/checkpoints/), periodic scores from the evaluation harness
-(OUT/eval.csv, config table [eval]) and a training curve (OUT/training_curve.png). `--resume`
-continues from OUT/model.zip. Needs the `rl` extra.
+(OUT/eval.csv, config table [eval]; the best-scoring snapshot is kept as OUT/best/) and a
+training curve (OUT/training_curve.png). `--resume` continues from OUT/model.zip. Needs the
+`rl` extra.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import csv
 import io
 import json
 import os
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -215,17 +217,32 @@ class _Evaluator(BaseCallback):
         _write_meta(snap, self.meta)
         name = f"sb3:{snap / 'model.zip'}"
         _, summary = evaluate([name], suite=self.suite, episodes=self.episodes, seed=self.seed, progress=False)
-        every = summary[name]["all"]
-        row = {"timesteps": timesteps, "wall_s": round(t0 - self.start, 1), "score": every["score"]["mean"],
-               "score_ci95": every["score"]["ci95"]}
-        row.update({k: every[k]["mean"] for k in EVAL_COLUMNS[4:]})
+        overall = summary[name]["all"]
+        row = {"timesteps": timesteps, "wall_s": round(t0 - self.start, 1), "score": overall["score"]["mean"],
+               "score_ci95": overall["score"]["ci95"]}
+        row.update({k: overall[k]["mean"] for k in EVAL_COLUMNS[4:]})
         self.rows.append(row)
         buf = io.StringIO()
         writer = csv.DictWriter(buf, EVAL_COLUMNS)
         writer.writeheader()
         writer.writerows(self.rows)
         _atomic_write(self.out / "eval.csv", buf.getvalue())
+        earlier = [float(r["score"]) for r in self.rows[:-1]]
+        if row["score"] is not None and (not earlier or row["score"] > max(earlier)):
+            _replace_dir(snap, self.out / "best")  # the best score so far on the evaluation seeds
         self.seconds += time.time() - t0
+
+
+def _replace_dir(src, dest):
+    """Copy directory src to dest, replacing dest; a reader sees the old or the new copy."""
+    tmp = dest.with_name(dest.name + ".tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    shutil.copytree(src, tmp)
+    old = dest.with_name(dest.name + ".old")
+    if dest.exists():
+        os.replace(dest, old)
+    os.replace(tmp, dest)
+    shutil.rmtree(old, ignore_errors=True)
 
 
 def _write_meta(out, meta):

@@ -19,13 +19,18 @@ def test_quick_benchmark_writes_well_formed_json(tmp_path):
     subprocess.run([sys.executable, "-m", "benchmarks", "--quick", "--tiny", "--no-peers", "--out", str(out), "--png", str(png)],
                    cwd=ROOT, env=env, check=True, capture_output=True, timeout=300)
     res = json.loads(out.read_text())
-    assert {"meta", "parallel", "parallel_big", "vector", "scaling", "reset", "memory", "floor", "peers", "goals"} <= set(res)
+    assert {"meta", "parallel", "parallel_big", "vector", "scaling", "reset", "memory", "floor", "peers", "goals",
+            "reference_policy", "sb3_collection"} <= set(res)
     for row in res["parallel"]:
         assert {"N", "M", "us_per_step", "agent_steps_per_s"} <= set(row) and row["agent_steps_per_s"] > 0
     for row in res["vector"] + res["scaling"]:
         assert {"B", "N", "M", "ms_per_step", "agent_steps_per_s"} <= set(row) and row["agent_steps_per_s"] > 0
     assert res["memory"]["bytes_per_world"] > 0
     assert res["peers"] == {"skipped": "peers disabled (--no-peers)"}
+    for row in res["reference_policy"]:
+        assert row["robot_steps_per_s"] > 0 and row["env_plus_reference_robot_steps_per_s"] > 0
+    for row in res["sb3_collection"]:
+        assert "skipped" in row or (row["collection_steps_per_s"] > 0 and row["residual"])
     for goal in res["goals"]:
         assert {"goal", "measured", "target", "ratio", "met"} <= set(goal)
     try:

@@ -57,7 +57,7 @@ def _tiny(cfg, timesteps):
 
 
 def test_train_command_evaluates_checkpoints_resumes_and_ships_a_policy(tmp_path):
-    cfg = _tiny(load_config("baselines/configs/ppo_residual4.toml"), 400)
+    cfg = _tiny(load_config("baselines/configs/ppo_residual_apf4.toml"), 400)
     cfg["algo"].update(n_steps=32, batch_size=64, n_epochs=1)
     cfg["eval"].update(suite="paper", episodes=1, every=200)
     out = tmp_path / "run"
@@ -70,9 +70,13 @@ def test_train_command_evaluates_checkpoints_resumes_and_ships_a_policy(tmp_path
     assert len(rows) >= 2 and all(0.0 <= float(r["score"]) <= 100.0 for r in rows)
     assert [int(r["timesteps"]) for r in rows] == sorted(int(r["timesteps"]) for r in rows)
 
-    # The snapshot taken for an evaluation is itself a loadable policy.
+    # The snapshot taken for an evaluation is itself a loadable policy; the best one is kept.
     snap = out / "checkpoints" / f"eval_{rows[0]['timesteps']}" / "model.zip"
     assert snap.exists()
+    best = max(rows, key=lambda r: float(r["score"]))
+    kept = out / "checkpoints" / f"eval_{best['timesteps']}" / "model.zip"
+    assert (out / "best" / "model.zip").read_bytes() == kept.read_bytes()
+    assert (out / "best" / "vecnormalize.pkl").exists() and (out / "best" / "config.json").exists()
 
     from stable_baselines3 import PPO
 
