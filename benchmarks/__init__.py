@@ -29,7 +29,7 @@ VECTOR_B = (1, 32, 1024, 8192)
 VECTOR_NM = ((4, 4), (4, 10), (10, 4), (10, 10))
 SCALING_B = (1, 8, 32, 128, 512, 1024, 2048, 4096, 8192)
 # Training configs whose PPO collection rate is measured (issue 6), from the repository root.
-SB3_CONFIGS = ("baselines/configs/ppo_random4.toml", "baselines/configs/ppo_residual4_safe.toml")
+SB3_CONFIGS = ("baselines/configs/ppo_random4.toml", "baselines/configs/ppo_residual_apf4.toml")
 
 # Goals of issue 5, as (key, description, how to get the measured value, target, kind).
 PEER_MPE2 = 13.6e3  # MPE2 simple_formation_v1, agent-steps/s on this machine (issue 5)
@@ -215,11 +215,23 @@ def _quiet():
 
 
 def bench_mpe2(name, steps, repeats):
-    """An MPE2 parallel env (PettingZoo, one world), random actions, agent-steps/s."""
+    """An MPE2 parallel env (PettingZoo, one world), random actions, agent-steps/s. `name`
+    like "simple_formation_v1"; a newer version of the same env is taken when mpe2 renamed it
+    (mpe2 1.2 ships simple_formation_v2 and simple_spread_v4), and reported as "module"."""
     try:
         with _quiet(), warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            module = __import__(f"mpe2.{name}", fromlist=["parallel_env"])
+            import importlib
+            import pkgutil
+
+            import mpe2
+
+            base = name.rsplit("_v", 1)[0]
+            versions = sorted((int(m.name.rsplit("_v", 1)[1]), m.name) for m in pkgutil.iter_modules(mpe2.__path__)
+                              if m.name.rsplit("_v", 1)[0] == base and m.name.rsplit("_v", 1)[-1].isdigit())
+            if not versions:
+                raise ImportError(f"no {base}_v* in mpe2 {getattr(mpe2, '__version__', '?')}")
+            module = importlib.import_module(f"mpe2.{versions[-1][1]}")
     except Exception as err:  # noqa: BLE001 - any import failure means "not available"
         return {"skipped": f"mpe2 not importable ({type(err).__name__}: {err}); pip install mpe2 (see README)"}
     env = module.parallel_env(max_cycles=steps + 5, continuous_actions=True)
@@ -235,7 +247,7 @@ def bench_mpe2(name, steps, repeats):
 
     t, _ = _median_time(run, repeats, setup=lambda: env.reset(seed=0))
     per = t / steps
-    return {"agents": len(agents), "us_per_step": per * 1e6, "agent_steps_per_s": len(agents) / per}
+    return {"module": module.__name__, "agents": len(agents), "us_per_step": per * 1e6, "agent_steps_per_s": len(agents) / per}
 
 
 def bench_vmas(name, num_envs, steps, repeats, **kwargs):
