@@ -307,20 +307,18 @@ class World:
         )
 
     def min_gaps(self):
-        """Smallest surface gaps (B, N) m: to another robot, to an obstacle (inf if none)."""
-        xy = self.pose[..., :2]
-        _, _, d_rr = self._robot_robot(xy)
-        _, _, d_ro = self._robot_obstacle(xy)
-        gap_rr = -d_rr.max(axis=-1, initial=-np.inf)
-        gap_ro = -d_ro.max(axis=-1, initial=-np.inf)
+        """Smallest surface gaps (B, N) m: to another active robot, to an obstacle (inf if
+        none), from this step's cached geometry."""
+        g = self.geometry()
+        gap_rr = -g.rr_depth.max(axis=1, initial=-np.inf).T
+        gap_ro = -g.ro_depth.max(axis=1, initial=-np.inf).T
         return np.where(self.active, gap_rr, np.inf), np.where(self.active, gap_ro, np.inf)
 
     def nearest_gap(self):
         """Smallest surface gap (B, N) m of each robot to another active robot, an obstacle or
-        a wall (+inf when there is none), from this step's cached geometry."""
-        g = self.geometry()
-        depth = np.maximum(g.rr_depth.max(axis=1, initial=-np.inf), g.ro_depth.max(axis=1, initial=-np.inf))
-        return -np.maximum(depth, g.wall).T
+        a wall (+inf when there is none)."""
+        gap_rr, gap_ro = self.min_gaps()
+        return np.minimum(np.minimum(gap_rr, gap_ro), -self.geometry().wall.T)
 
     # --- dynamics ------------------------------------------------------------------------
     def _resolve(self, worlds, z, start):
