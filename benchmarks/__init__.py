@@ -310,22 +310,19 @@ def bench_reference_policy(b, steps, repeats, n=4, m=4):
 def bench_sb3_collection(config, steps_per_env, repeats):
     """PPO on the training vector env of `config` (a baselines/configs file): SB3's rollout
     collection (env steps, policy forward passes, buffer writes) and one update, timed apart.
-    Robot transitions per second; None when stable-baselines3 is not installed."""
+    Robot transitions per second; {"skipped": why} when stable-baselines3 is not installed."""
     try:
         import torch
-        from stable_baselines3 import PPO
         from stable_baselines3.common.callbacks import CallbackList
         from stable_baselines3.common.vec_env import VecNormalize
 
-        from formation_env.training import load_config, make_env
+        from formation_env.training import load_config, make_env, new_model
     except ImportError as err:
         return {"skipped": f"needs the rl extra ({err})"}
     cfg = load_config(config)
     torch.set_num_threads(int(cfg["train"].get("torch_threads", 1)))
     venv = VecNormalize(make_env(cfg["env"], 0, cfg["train"].get("curriculum_obstacles", [None])[0], cfg.get("residual")))
-    algo = {k: v for k, v in cfg["algo"].items() if k not in ("name", "net_arch", "log_std_init")}
-    algo["n_steps"] = steps_per_env
-    model = PPO("MlpPolicy", venv, device="cpu", seed=0, verbose=0, policy_kwargs={"net_arch": cfg["algo"].get("net_arch", [128, 128])}, **algo)
+    model = new_model({**cfg["algo"], "n_steps": steps_per_env}, venv, seed=0)
     _, callback = model._setup_learn(10**9, CallbackList([]))
     callback.on_training_start(locals(), globals())
 

@@ -3,8 +3,9 @@
 Residual policy learning (Silver et al. 2018, arXiv:1812.06298; Johannink et al., ICRA 2019)
 starts a learner from a working controller instead of from noise. Here the applied unit action
 is clip(base(obs) + scale * a, -1, 1), with `base` any registered policy (the shipped residual
-PPO uses `go_to_target`, the paper's attraction law without avoidance, so what is learned is the
-avoidance). The learner sees the observation with the base action appended (2 more fields).
+PPO corrects `potential_field`; over `go_to_target`, the paper's attraction law without
+avoidance, what is learned is the avoidance). The learner sees the observation with the base
+action appended (2 more fields).
 """
 
 from __future__ import annotations
@@ -46,7 +47,7 @@ class ResidualVectorEnv:
 
         if not scale > 0:
             raise ValueError(f"residual scale must be > 0, got {scale!r}")
-        self.venv, self.base_name, self.scale = venv, base, float(scale)
+        self.venv, self.scale = venv, float(scale)
         self.base = make_policy(base, venv)
         inner = venv.single_observation_space.shape[0]
         self.single_observation_space = spaces.Box(-np.inf, np.inf, (inner + len(BASE_FIELDS),), np.float32)

@@ -27,6 +27,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from .cli import add_train_arguments
 from .evaluation import _atomic_write, evaluate
+from .policies.sb3 import ALGORITHMS
 from .scenarios.loader import tomllib
 
 TABLES = ("env", "algo", "train")
@@ -50,8 +51,8 @@ def load_config(path):
         if table not in cfg:
             raise ValueError(f"{path}: missing [{table}] table")
     name = cfg["algo"].get("name", "").upper()
-    if name not in ("PPO", "SAC"):
-        raise ValueError(f"{path}: [algo] name must be PPO or SAC, got {cfg['algo'].get('name')!r}")
+    if name not in ALGORITHMS:
+        raise ValueError(f"{path}: [algo] name must be one of {ALGORITHMS}, got {cfg['algo'].get('name')!r}")
     return cfg
 
 
@@ -75,6 +76,16 @@ def make_env(env_cfg, seed, curriculum_obstacles=None, residual=None):
     if residual:
         venv = ResidualVectorEnv(venv, **residual)
     return VecMonitor(FormationSB3VecEnv(venv))
+
+
+def new_model(algo_cfg, venv, seed):
+    """A fresh SB3 model of the [algo] table (name, SB3 arguments, network keys) on `venv`, CPU."""
+    import stable_baselines3
+
+    algo = getattr(stable_baselines3, algo_cfg["name"].upper())
+    kwargs = {k: v for k, v in algo_cfg.items() if k != "name" and k not in POLICY_KEYS}
+    policy_kwargs = {"net_arch": [128, 128], **{k: v for k, v in algo_cfg.items() if k in POLICY_KEYS}}
+    return algo("MlpPolicy", venv, seed=seed, device="cpu", policy_kwargs=policy_kwargs, verbose=0, **kwargs)
 
 
 def train(config, out, seed=None, timesteps=None, resume=False, progress=True, command=None):
@@ -105,13 +116,10 @@ def train(config, out, seed=None, timesteps=None, resume=False, progress=True, c
 
     # --- model ---------------------------------------------------------------------------
     algo_name = cfg["algo"]["name"].upper()
-    algo = getattr(stable_baselines3, algo_name)
-    kwargs = {k: v for k, v in cfg["algo"].items() if k != "name" and k not in POLICY_KEYS}
-    policy_kwargs = {"net_arch": [128, 128], **{k: v for k, v in cfg["algo"].items() if k in POLICY_KEYS}}
     if resume and (out / "model.zip").exists():
-        model = algo.load(str(out / "model.zip"), env=venv, device="cpu")
+        model = getattr(stable_baselines3, algo_name).load(str(out / "model.zip"), env=venv, device="cpu")
     else:
-        model = algo("MlpPolicy", venv, seed=seed, device="cpu", policy_kwargs=policy_kwargs, verbose=0, **kwargs)
+        model = new_model(cfg["algo"], venv, seed)
     model.set_logger(configure(str(out), ["csv", "tensorboard"] if _has_tensorboard() else ["csv"]))
 
     meta = {"algorithm": algo_name, "config": cfg, "seed": seed, "timesteps": timesteps,
