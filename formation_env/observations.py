@@ -11,6 +11,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from . import kernels
 from .world import as_complex
 
 # (name, unit, description) of the fixed head of the vector.
@@ -79,62 +80,74 @@ class ObservationLayout:
     def build(self, sim):
         """Observations (B, N, size) float32 of `sim` (a Simulation); zero rows for absent slots.
 
-        Reuses the world's pairwise geometry of this step (batch-last, complex positions: a
-        rotation into a robot's frame is one complex multiplication by exp(-i theta)). Values
-        are computed in float64 and rounded once, when written into the float32 output.
+        Reuses the world's pairwise geometry of this step (batch-last, complex positions).
+        Rotations into a robot's frame are spelled out in real arithmetic (`_rotate`), not as
+        a complex multiplication, whose SIMD rounding numpy chooses per CPU: the compiled
+        kernel (kernels.observe, used when numba is installed) then gives the same bits.
+        Values are computed in float64 and rounded once, when written into the float32 output.
         """
         wd = sim.world
-        g = wd.geometry()
         b, n = wd.active.shape
-        th = np.ascontiguousarray(wd.pose[..., 2].T)  # (N, B)
-        rot = np.empty(th.shape, complex)  # exp(-i theta): world vector * rot = it in the robot frame
-        rot.real, rot.imag = np.cos(th), -np.sin(th)
-
+        # Trig batch-first and contiguous on both paths, so both get the very same values.
+        th = np.ascontiguousarray(wd.pose[..., 2])
+        c, s = np.cos(th), np.sin(th)
+        # Assigned node of every robot, gathered from the (B, K) node arrays (node 0 when none).
+        node = np.maximum(sim.assigned, 0) + np.arange(b)[:, None] * sim.node_pos.shape[1]
+        rel = sim.node_heading.ravel()[node] - th  # cos and sin are 2 pi periodic: no wrap needed
+        cos_rel, sin_rel = np.cos(rel), np.sin(rel)
+        progress = np.minimum(sim.step_count / sim.max_cycles, 1.0)
+        observed = sim.present | sim.terminated
         out = np.zeros((b, n, self.size), np.float32)
+        if kernels.enabled:
+            return kernels.observe(out, wd.pose, wd.velocity, wd.radius, wd.active, c, s, progress, sim.assigned,
+                                   sim.node_pos, sim.node_vel, cos_rel, sin_rel, self.obstacles, wd.obstacle_pos,
+                                   wd.obstacle_vel, wd.obstacle_radius, wd.obstacle_mask, self.robots, observed)
+
+        g = wd.geometry()
+        sums = wd.masked_sums()
+        c, s, node, cos_rel, sin_rel = c.T, s.T, node.T, cos_rel.T, sin_rel.T  # batch-last (N, B)
+        a = sim.assigned.T
+        # a robot's world velocity is v (cos theta, sin theta)
+        robot_vel = np.empty((n, b), complex)
+        robot_vel.real, robot_vel.imag = wd.velocity[..., 0].T * c, wd.velocity[..., 0].T * s
+        obstacle_vel = as_complex(wd.obstacle_vel).T  # (M, B)
         out[..., 0] = wd.velocity[..., 0]
         out[..., 1] = wd.velocity[..., 1]
         out[..., 2] = wd.radius
-        out[..., 3] = np.minimum(sim.step_count / sim.max_cycles, 1.0)[:, None]
-        # Assigned node of every robot, gathered from the (B, K) node arrays (node 0 when none).
-        a = sim.assigned.T  # (N, B)
+        out[..., 3] = progress[:, None]
         has = a >= 0
-        k = sim.node_pos.shape[1]
-        node = np.maximum(a, 0) + np.arange(b) * k
-        p = (as_complex(sim.node_pos).ravel()[node] - g.z) * rot
-        v = as_complex(sim.node_vel).ravel()[node] * rot
-        rel = sim.node_heading.ravel()[node] - th  # cos and sin are 2 pi periodic: no wrap needed
+        d = as_complex(sim.node_pos).ravel()[node] - g.z
+        v = as_complex(sim.node_vel).ravel()[node]
         out[..., 4] = has.T
         out[..., 5] = sim.assigned  # -1 without a node
         everyone = has.all()
-        for col, val in ((6, p.real), (7, p.imag), (8, np.cos(rel)), (9, np.sin(rel)), (10, v.real), (11, v.imag)):
+        head = (*_rotate(d.real, d.imag, c, s), cos_rel, sin_rel, *_rotate(v.real, v.imag, c, s))
+        for col, val in enumerate(head, start=6):
             out[..., col] = (val if everyone else val * has).T
 
-        sums = wd.masked_sums()
+        turn = np.empty((n, b), complex)  # (cos, sin) of each robot, gathered as one array
+        turn.real, turn.imag = c, s
         if self.obstacles and wd.obstacle_mask.shape[1]:
-            ovel = as_complex(wd.obstacle_vel).T  # (M, B)
-            self._neighbours(out[..., self.obstacle_slice], self.obstacles, rot, g.ro_dist - sums["seen_ro"],
-                             g.ro, ovel, wd.obstacle_radius.T, sums["seen_ro_mask"], sim.__dict__, "_order_obstacles")
+            self._neighbours(out[..., self.obstacle_slice], self.obstacles, turn, g.ro_dist - sums["seen_ro"],
+                             g.ro, obstacle_vel, wd.obstacle_radius.T, sums["seen_ro_mask"], sim.__dict__, "_order_obstacles")
         if self.robots and n > 1:
-            # a robot's world velocity is v (cos theta, sin theta) = v * conj(rot)
-            vel = wd.velocity[..., 0].T * np.conj(rot)  # (N, B)
-            self._neighbours(out[..., self.robot_slice], self.robots, rot, g.rr_dist - sums["seen_rr"],
-                             g.rr, vel, wd.radius.T, sums["seen_rr_mask"], sim.__dict__, "_order_robots")
-        observed = sim.present | sim.terminated
+            self._neighbours(out[..., self.robot_slice], self.robots, turn, g.rr_dist - sums["seen_rr"],
+                             g.rr, robot_vel, wd.radius.T, sums["seen_rr_mask"], sim.__dict__, "_order_robots")
         if not observed.all():
             out *= observed[..., None]
         return out
 
     @staticmethod
-    def _neighbours(dest, count, rot, gap, offset, vel, radius, mask, memo=None, key=None):
+    def _neighbours(dest, count, turn, gap, offset, vel, radius, mask, memo=None, key=None):
         """Fill dest (B, N, count*6) with the `count` nearest bodies per robot.
 
-        Batch-last inputs, robot i, body j, world b: rot (N, B) complex exp(-i theta_i); gap
-        (N, J, B) m surface gap (+inf for bodies i does not see); offset (N, J, B) complex
-        robot - body position; vel (J, B) complex body velocity and radius (J, B) m, both in
-        the world frame; mask (1 or N, J, B) bool, what robot i sees.
+        Batch-last inputs, robot i, body j, world b: turn (N, B) complex cos + i sin of
+        theta_i; gap (N, J, B) m surface gap (+inf for bodies i does not see); offset (N, J, B)
+        complex robot - body position; vel (J, B) complex body velocity and radius (J, B) m,
+        both in the world frame; mask (1 or N, J, B) bool, what robot i sees.
 
         Only the chosen (i, j, b) are gathered (flat indices), then rotated into robot i's frame
-        with the same flat-gathered rotation, so no operation broadcasts over a short axis.
+        with the same flat-gathered (cos, sin), so no operation broadcasts over a short axis.
         `memo[key]` keeps the last order between steps (see `_nearest_first`).
         """
         n, m, b = gap.shape
@@ -144,22 +157,25 @@ class ObservationLayout:
         body = order * b + world  # (B, N, k) flat index into (J, B) arrays
         pair = body + robot * m  # flat index into (N, J, B) arrays
         valid = (mask.ravel()[pair] if mask.shape[0] > 1 else mask.ravel()[body])
-        # -exp(-i theta_i) of the observing robot: offsets are robot - body, and the velocities
-        # are negated on the small (J, B) array, so (-v)(-r) = v r exactly and no gathered
-        # array needs negating.
-        turn = (-rot).ravel()[robot + world]
-        rel = offset.ravel()[pair] * turn  # body - robot, in robot i's frame
-        w = (-np.ascontiguousarray(vel)).ravel()[body] * turn
+        cs = turn.ravel()[robot + world]
+        c, s = cs.real, cs.imag
+        o = offset.ravel()[pair]  # robot - body
+        x, y = _rotate(-o.real, -o.imag, c, s)
+        w = np.ascontiguousarray(vel).ravel()[body]
+        wx, wy = _rotate(w.real, w.imag, c, s)
         rad = np.ascontiguousarray(radius).ravel()[body]
-        if not valid.all():  # slots past the last body seen are zero padding
-            rel *= valid
-            w *= valid
-            rad = rad * valid
         block = dest[..., : k * len(NEIGHBOUR)].reshape(b, n, k, len(NEIGHBOUR))
         block[..., 0] = valid
-        for col, val in ((1, rel.real), (2, rel.imag), (3, rad)):
-            block[..., col] = val
-        block.view(np.complex64)[..., 2] = w  # (vx, vy) is an aligned float32 pair: one store
+        everyone = valid.all()  # slots past the last body seen are zero padding
+        for col, val in enumerate((x, y, rad, wx, wy), start=1):
+            block[..., col] = val if everyone else val * valid
+
+
+def _rotate(x, y, c, s):
+    """World-frame vectors (x, y) in the frame of a robot with heading (cos, sin) = (c, s):
+    (x c + y s, y c - x s); any broadcastable shapes. kernels.py computes the same products
+    and sums."""
+    return x * c + y * s, y * c - x * s
 
 
 _REUSE_ORDER_FROM = 3  # bodies per row from which checking the last order beats sorting again

@@ -18,7 +18,7 @@ from .assignment import assign
 from .observations import ObservationLayout
 from .rewards import reward
 from .structure import advance_target, node_states
-from .world import World, as_complex
+from .world import World, as_complex, length
 
 _EPS_T = 1e-9
 NEVER = 2**62  # step index of an event that never happens
@@ -240,7 +240,7 @@ class Simulation:
         """Distances (N, K, B) m from every robot to every node, batch-last (cached per step)."""
         if self._node_dist is None:
             nz = np.ascontiguousarray(as_complex(self.node_pos).T)  # (K, B)
-            self._node_dist = np.abs(self.world.geometry().z[:, None, :] - nz[None, :, :])
+            self._node_dist = length(self.world.geometry().z[:, None, :] - nz[None, :, :])
         return self._node_dist
 
     def robot_node_distances(self):

@@ -16,11 +16,12 @@ such. A *contact* is an attempted overlap or a gap below
 Performance notes (see benchmarks/README.md). The pairwise geometry of a step is computed once,
 at the attempted positions, in a batch-last layout (N, N, B) / (N, M, B): numpy's inner loops
 then run over the B worlds instead of over a handful of robots, which is 2-5x faster for large B.
-Positions are complex numbers x + iy there, so an offset is one subtraction and a distance one
-``abs``. A world in which nothing overlaps (the common case) skips the projection entirely:
-every projection pass would leave it bit-for-bit unchanged. Only the worlds with an overlap run
-the projection and the fallback, on a sub-world of just those worlds. All geometry stays float64:
-the no-interpenetration guarantee is checked to 1e-9 m, far below float32 resolution at 1 m.
+Positions are complex numbers x + iy there, so an offset is one subtraction (lengths come from
+`length`, not ``abs``: see there). A world in which nothing overlaps (the common case) skips the
+projection entirely: every projection pass would leave it bit-for-bit unchanged. Only the worlds
+with an overlap run the projection and the fallback, on a sub-world of just those worlds. All
+geometry stays float64: the no-interpenetration guarantee is checked to 1e-9 m, far below float32
+resolution at 1 m.
 """
 
 from __future__ import annotations
@@ -67,6 +68,16 @@ def as_complex(xy):
     return xy[..., 0] + 1j * xy[..., 1]
 
 
+def length(z):
+    """Lengths |z| m (same shape) of complex offsets z, as sqrt(x * x + y * y).
+
+    IEEE rounding, hence the same bits on every CPU and in kernels.py: np.abs of a complex
+    array runs SIMD code that numpy picks per CPU and that rounds differently from libm.
+    """
+    x, y = z.real, z.imag
+    return np.sqrt(x * x + y * y)
+
+
 def _pushes(offset, sums):
     """Summed push (N, W) complex on each robot, and which worlds (W,) had any: for offsets
     z_i - body_j (N, J, W) complex and radius sums (N, J, W) m (-inf: pair does not count),
@@ -78,7 +89,7 @@ def _pushes(offset, sums):
     over the j axis would).
     """
     n, j, w = offset.shape
-    dist = np.abs(offset)
+    dist = length(offset)
     hit = np.flatnonzero(sums - dist > 0.0)  # flat (i, j, w) of the overlapping pairs
     if not len(hit):
         return np.zeros(w, bool), np.zeros((n, w), complex)
@@ -107,9 +118,9 @@ def _overlapping(sub, z):
     """(N, W) bool: robot overlaps a robot, an obstacle or a wall beyond rounding, for robot
     centres z (N, W) complex and the batch-last radius sums, obstacles and bounds `sub` of
     the same worlds (see World._resolve)."""
-    hit = ((sub["rr"] - np.abs(z[:, None, :] - z[None, :, :])) > _OVERLAP_TOL).any(axis=1)
+    hit = ((sub["rr"] - length(z[:, None, :] - z[None, :, :])) > _OVERLAP_TOL).any(axis=1)
     if len(sub["oz"]):
-        hit |= ((sub["ro"] - np.abs(z[:, None, :] - sub["oz"][None, :, :])) > _OVERLAP_TOL).any(axis=1)
+        hit |= ((sub["ro"] - length(z[:, None, :] - sub["oz"][None, :, :])) > _OVERLAP_TOL).any(axis=1)
     if sub["bounds"] is not None:
         x_lo, x_hi, y_lo, y_hi = sub["bounds"]
         wall = np.maximum(np.maximum(x_lo - z.real, z.real - x_hi), np.maximum(y_lo - z.imag, z.imag - y_hi))
@@ -255,7 +266,7 @@ class World:
         oz = np.ascontiguousarray(as_complex(obstacles).T)  # (M, B)
         rr = z[:, None, :] - z[None, :, :]
         ro = z[:, None, :] - oz[None, :, :]
-        rr_dist, ro_dist = np.abs(rr), np.abs(ro)
+        rr_dist, ro_dist = length(rr), length(ro)
         sums = self.masked_sums()
         rr_sum, ro_sum = (sums["rr"], sums["ro"]) if worlds is None else (sums["rr"][..., worlds], sums["ro"][..., worlds])
         return Geometry(z=z, rr=rr, rr_dist=rr_dist, rr_depth=rr_sum - rr_dist,
@@ -282,7 +293,7 @@ class World:
     def _robot_robot(self, xy):
         """Offsets (B,N,N,2) from j to i, centre distances (B,N,N), overlap depth (B,N,N)."""
         diff = xy[:, :, None, :] - xy[:, None, :, :]
-        dist = np.abs(as_complex(np.ascontiguousarray(diff)))
+        dist = length(as_complex(np.ascontiguousarray(diff)))
         pair = self.active[:, :, None] & self.active[:, None, :] & ~self._eye
         depth = np.where(pair, self.radius[:, :, None] + self.radius[:, None, :] - dist, -np.inf)
         return diff, dist, depth
@@ -290,7 +301,7 @@ class World:
     def _robot_obstacle(self, xy):
         """Offsets (B,N,M,2) from obstacle to robot, distances (B,N,M), overlap depth (B,N,M)."""
         diff = xy[:, :, None, :] - self.obstacle_pos[:, None, :, :]
-        dist = np.abs(as_complex(np.ascontiguousarray(diff)))
+        dist = length(as_complex(np.ascontiguousarray(diff)))
         pair = self.active[:, :, None] & self.obstacle_mask[:, None, :]
         depth = np.where(pair, self.radius[:, :, None] + self.obstacle_radius[:, None, :] - dist, -np.inf)
         return diff, dist, depth
