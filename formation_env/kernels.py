@@ -8,14 +8,16 @@ Identical means bit for bit, which constrains what a kernel may compute itself. 
 operations (+, -, *, /, sqrt, comparisons) round the same in numpy and in numba, which does not
 contract a * b + c into a fused multiply-add. numpy's complex multiply and complex abs, exp and
 arctan2 run SIMD code that rounds differently from libm (measured on this project's machines),
-so kernels take any such value precomputed by numpy, and the numpy paths they mirror spell
-rotations out in real arithmetic (see observations.py). sin and cos are also passed in, though
-numpy's float64 versions call libm here: another CPU might dispatch them differently.
+so kernels take any such value from numpy, and the numpy paths they mirror compute lengths as
+sqrt(x * x + y * y) (`world.length`) and spell rotations out in real arithmetic. Kernels call
+sin and cos themselves: numpy's float64 versions are libm's, which `_same_trig_as_numpy` checks
+at import (the kernels stay off where it fails).
 """
 
 from __future__ import annotations
 
 import os
+import warnings
 
 import numpy as np
 
@@ -25,11 +27,33 @@ except ImportError:  # the numpy paths are complete on their own
     numba = None
 
 available = numba is not None
-enabled = available and os.environ.get("FORMATION_ENV_NUMBA", "1") != "0"
 
 
 def _jit(fn):
     return numba.njit(cache=True, nogil=True)(fn) if available else fn
+
+
+@_jit
+def _trig(x, out):
+    for i in range(len(x)):
+        out[0, i], out[1, i] = np.sin(x[i]), np.cos(x[i])
+
+
+def _same_trig_as_numpy():
+    """Whether numba's sin and cos give numpy's bits here, on 4096 angles up to 1000 rad. Both
+    call libm on the machines this project knows; a numpy that ran its own SIMD versions would
+    fail this at once (its exp and arctan2 differ from libm on ~10 % of such inputs)."""
+    x = np.concatenate([np.random.default_rng(0).uniform(-20.0, 20.0, 4000), np.linspace(-1000.0, 1000.0, 96)])
+    out = np.empty((2, len(x)))
+    _trig(x, out)
+    return out[0].tobytes() == np.sin(x).tobytes() and out[1].tobytes() == np.cos(x).tobytes()
+
+
+if available and not _same_trig_as_numpy():
+    warnings.warn("formation_env.kernels: numba's sin/cos differ from numpy's on this machine; "
+                  "the compiled kernels are off (episodes would not match the numpy engine)", stacklevel=2)
+    available = False
+enabled = available and os.environ.get("FORMATION_ENV_NUMBA", "1") != "0"
 
 
 @_jit
@@ -129,3 +153,173 @@ def observe(out, pose, velocity, radius, active, cos_th, sin_th, progress, assig
             if not observed[b, i]:
                 out[b, i] *= 0.0
     return out
+
+
+@_jit
+def _wrap(a):
+    """world.wrap_angle of one angle (rad): Python's float % rounds as np.mod does."""
+    return np.pi - (np.pi - a) % (2.0 * np.pi)
+
+
+@_jit
+def _arc(pose, v, omega, dt):
+    """In place, pose (3,) = (x m, y m, theta rad) along the exact unicycle arc of (v m/s,
+    omega rad/s) over dt s, operation for operation as world.integrate_unicycle."""
+    half = 0.5 * omega * dt
+    zero = 1.0 if half == 0.0 else 0.0
+    chord = v * dt * (np.sin(half) / (half + zero) + zero)
+    theta = pose[2]
+    pose[0] = pose[0] + chord * np.cos(theta + half)
+    pose[1] = pose[1] + chord * np.sin(theta + half)
+    pose[2] = _wrap(theta + 2.0 * half)
+
+
+@_jit
+def integrate(pose, velocity, controls, active, dt):
+    """In place, as World.step's numpy path: active robots of pose (B, N, 3) move along the exact
+    unicycle arc of controls (B, N, 2) = (v m/s, omega rad/s) over dt s, and velocity (B, N, 2)
+    takes their controls."""
+    nb, n = active.shape
+    for b in range(nb):
+        for i in range(n):
+            if active[b, i]:
+                _arc(pose[b, i], controls[b, i, 0], controls[b, i, 1], dt)
+                velocity[b, i, 0], velocity[b, i, 1] = controls[b, i, 0], controls[b, i, 1]
+
+
+@_jit
+def advance_targets(target, dt):
+    """In place: each main target (B, 5) = (x, y, theta, v, omega) along its arc over dt s."""
+    for b in range(target.shape[0]):
+        _arc(target[b, :3], target[b, 3], target[b, 4], dt)
+
+
+@_jit
+def node_motion(target, distance, angle, pos, vel, moving):
+    """Node positions pos (B, K, 2) m, velocities vel (B, K, 2) m/s and whether each moves
+    (B, K) bool, from the main target (B, 5) and the shape distance, angle (B, K), operation
+    for operation as structure.node_states (whose headings need numpy's arctan2)."""
+    nb, k = distance.shape
+    for b in range(nb):
+        x, y, th, v, om = target[b, 0], target[b, 1], target[b, 2], target[b, 3], target[b, 4]
+        vc, vs = v * np.cos(th), v * np.sin(th)
+        for j in range(k):
+            a = th + angle[b, j]
+            c, s = np.cos(a), np.sin(a)
+            d = distance[b, j]
+            pos[b, j, 0], pos[b, j, 1] = x + d * c, y + d * s
+            w = om * d
+            vx, vy = vc - w * s, vs + w * c
+            vel[b, j, 0], vel[b, j, 1] = vx, vy
+            moving[b, j] = vx * vx + vy * vy > 1e-24
+
+
+@_jit
+def _node_distance(pose, node_pos, b, i, k):
+    """|robot i - node k| m in world b, as Simulation's robot-node distances (world.length)."""
+    dx, dy = pose[b, i, 0] - node_pos[b, k, 0], pose[b, i, 1] - node_pos[b, k, 1]
+    return np.sqrt(dx * dx + dy * dy)
+
+
+@_jit
+def priority_assignment(pose, node_pos, node_mask, present, priority, previous, hysteresis, out):
+    """The paper's Algorithm 1 into out (B, N) int64 (-1: no node), equal to
+    assignment.priority_assignment: present robots, best priority (lowest value) first, take
+    their nearest free node, ties to the lower node index; a robot's previous node counts
+    `hysteresis` m nearer. Serial dictatorship, which the numpy code computes as the unique
+    stable matching. pose (B, N, 3), node_pos (B, K, 2), node_mask (B, K), present (B, N),
+    priority, previous (B, N)."""
+    nb, n = present.shape
+    k = node_mask.shape[1]
+    order = np.empty(n, np.int64)
+    taken = np.empty(k, np.bool_)
+    for b in range(nb):
+        count = 0
+        for i in range(n):  # present robots in priority order (insertion sort; priorities distinct)
+            out[b, i] = -1
+            if present[b, i]:
+                pos = count
+                while pos > 0 and priority[b, order[pos - 1]] > priority[b, i]:
+                    order[pos] = order[pos - 1]
+                    pos -= 1
+                order[pos] = i
+                count += 1
+        taken[:] = False
+        for r in range(count):
+            i = order[r]
+            best, best_cost = -1, np.inf
+            for j in range(k):
+                if node_mask[b, j] and not taken[j]:
+                    cost = _node_distance(pose, node_pos, b, i, j)
+                    if hysteresis > 0.0 and previous[b, i] == j:
+                        cost = cost - hysteresis
+                    if best < 0 or cost < best_cost:
+                        best, best_cost = j, cost
+            if best >= 0:
+                out[b, i] = best
+                taken[best] = True
+
+
+@_jit
+def distance_error(pose, node_pos, assigned, out):
+    """Distance out (B, N) m of each robot to its assigned node, 0 without one."""
+    nb, n = assigned.shape
+    for b in range(nb):
+        for i in range(n):
+            a = assigned[b, i]
+            out[b, i] = _node_distance(pose, node_pos, b, i, a) if a >= 0 else 0.0
+
+
+@_jit
+def touching(pose, radius, active, obstacle_pos, obstacle_radius, obstacle_mask, lo, hi, walls, gap,
+             rr, ro, rw):
+    """Pairwise contact flags at pose (B, N, 3), OR-ed into rr (N, N, B), ro (N, M, B), rw (N, B)
+    bool: a pair counts as World's masked sums say (both robots active, i != j; robot active and
+    obstacle real; an active robot and the arena) and touches when its overlap depth
+    r_i + r_j - |z_i - z_j| (or the wall depth from the bounds lo, hi (B, N, 2)) exceeds -gap m.
+    With gap = 0 this flags the attempted overlaps of World.step. Returns (B,) bool: any flag
+    set in that world by this call."""
+    nb, n = active.shape
+    m = obstacle_radius.shape[1]
+    hit = np.zeros(nb, np.bool_)
+    for b in range(nb):
+        for i in range(n):
+            if not active[b, i]:
+                continue
+            x, y, r = pose[b, i, 0], pose[b, i, 1], radius[b, i]
+            for j in range(i + 1, n):
+                if active[b, j]:
+                    dx, dy = x - pose[b, j, 0], y - pose[b, j, 1]
+                    if (r + radius[b, j]) - np.sqrt(dx * dx + dy * dy) > -gap:
+                        rr[i, j, b] = rr[j, i, b] = hit[b] = True
+            for j in range(m):
+                if obstacle_mask[b, j]:
+                    dx, dy = x - obstacle_pos[b, j, 0], y - obstacle_pos[b, j, 1]
+                    if (r + obstacle_radius[b, j]) - np.sqrt(dx * dx + dy * dy) > -gap:
+                        ro[i, j, b] = hit[b] = True
+            if walls:
+                depth = max(max(lo[b, i, 0] - x, x - hi[b, i, 0]), max(lo[b, i, 1] - y, y - hi[b, i, 1]))
+                if depth > -gap:
+                    rw[i, b] = hit[b] = True
+    return hit
+
+
+@_jit
+def contact_events(rr, ro, rw, prev_rr, prev_ro, prev_rw, robot, obstacle, wall, any_touch):
+    """Contact events that started now, as World._contact_events: robot, obstacle, wall (B, N)
+    int64 (zeroed) count the pairs of rr (N, N, B), ro (N, M, B), rw (N, B) set now and not in
+    the prev_* flags; any_touch (B, N) bool is set where robot i touches anything."""
+    n, m, nb = ro.shape
+    for b in range(nb):
+        for i in range(n):
+            for j in range(n):
+                if rr[i, j, b]:
+                    any_touch[b, i] = True
+                    robot[b, i] += not prev_rr[i, j, b]
+            for j in range(m):
+                if ro[i, j, b]:
+                    any_touch[b, i] = True
+                    obstacle[b, i] += not prev_ro[i, j, b]
+            if rw[i, b]:
+                any_touch[b, i] = True
+                wall[b, i] = not prev_rw[i, b]

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import kernels
 from .assignment import assign
 from .observations import ObservationLayout
 from .rewards import reward
@@ -240,7 +241,8 @@ class Simulation:
         """Distances (N, K, B) m from every robot to every node, batch-last (cached per step)."""
         if self._node_dist is None:
             nz = np.ascontiguousarray(as_complex(self.node_pos).T)  # (K, B)
-            self._node_dist = length(self.world.geometry().z[:, None, :] - nz[None, :, :])
+            z = as_complex(self.world.pose[..., :2]).T  # (N, B), as the world's geometry has it
+            self._node_dist = length(z[:, None, :] - nz[None, :, :])
         return self._node_dist
 
     def robot_node_distances(self):
@@ -249,8 +251,13 @@ class Simulation:
 
     def _assign(self, worlds):
         sc = self.scenario
-        new = assign(sc.assignment, self.robot_node_distances(), self.present, self.node_mask,
-                     self.priority, self.assigned, sc.hysteresis)
+        if kernels.enabled and sc.assignment == "priority":
+            new = np.empty_like(self.assigned)
+            kernels.priority_assignment(self.world.pose, self.node_pos, self.node_mask, self.present, self.priority,
+                                        self.assigned, float(sc.hysteresis), new)
+        else:
+            new = assign(sc.assignment, self.robot_node_distances(), self.present, self.node_mask,
+                         self.priority, self.assigned, sc.hysteresis)
         if len(worlds) == self.num_worlds:
             self.assigned = new
         else:
@@ -260,6 +267,10 @@ class Simulation:
 
     def _distance_error(self):
         """Distance (B, N) m of each robot to its assigned node; 0 without a node."""
+        if kernels.enabled:
+            out = np.empty(self.assigned.shape)
+            kernels.distance_error(self.world.pose, self.node_pos, self.assigned, out)
+            return out
         d = self._robot_node_dist()  # (N, K, B)
         n, k, b = d.shape
         a = self.assigned.T  # (N, B)

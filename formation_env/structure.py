@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import kernels
 from .world import integrate_unicycle, wrap_angle
 
 SHAPES = ("line", "column", "triangle", "diamond", "wedge", "square", "polygon", "circle")
@@ -62,6 +63,11 @@ def node_states(target, distance, angle):
     target (B, 5) = (x, y, theta, v, omega) of the main target; distance, angle (B, K).
     A node's heading is the direction of its velocity, or theta_T when it does not move.
     """
+    if kernels.enabled:
+        b, k = distance.shape
+        pos, vel, moving = np.empty((b, k, 2)), np.empty((b, k, 2)), np.empty((b, k), bool)
+        kernels.node_motion(target, distance, angle, pos, vel, moving)
+        return pos, vel, np.where(moving, np.arctan2(vel[..., 1], vel[..., 0]), target[:, 2, None])
     x, y, th, v, om = (target[:, i, None] for i in range(5))
     a = th + angle
     c, s = np.cos(a), np.sin(a)
@@ -103,7 +109,10 @@ def advance_target(target, waypoints, waypoint_index, is_waypoints, max_turn_rat
     follow = is_waypoints.any()
     if follow:  # otherwise every world keeps its constant rate target[:, 4]
         target[:, 4] = target_turn_rate(target, waypoints, waypoint_index, is_waypoints, max_turn_rate)
-    target[:, :3] = integrate_unicycle(target[:, :3], target[:, 3], target[:, 4], dt)
+    if kernels.enabled:
+        kernels.advance_targets(target, dt)
+    else:
+        target[:, :3] = integrate_unicycle(target[:, :3], target[:, 3], target[:, 4], dt)
     if follow:
         b = np.arange(len(target))
         goal = waypoints[b, np.minimum(waypoint_index, waypoints.shape[1] - 1)]

@@ -30,6 +30,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import kernels
+
 CONTACT_GAP = 1e-6  # m: bodies closer than this are touching
 _OVERLAP_TOL = 1e-9  # m: rounding allowance when checking that nothing overlaps
 _PROJECTION_PASSES = 4
@@ -398,8 +400,10 @@ class World:
         const = self._constants()
         if const["moving"]:  # adding 0 * dt would change nothing: skip it for static obstacles
             self.obstacle_pos += self.obstacle_vel * dt
-        live = self.active[..., None]
         start_xy = self.pose[..., :2].copy()
+        if kernels.enabled:
+            return self._step_compiled(np.ascontiguousarray(controls, float), dt, start_xy)
+        live = self.active[..., None]
         moved = integrate_unicycle(self.pose, controls[..., 0], controls[..., 1], dt)
         np.copyto(self.pose, moved, where=live)
         np.copyto(self.velocity, controls, where=live)
@@ -413,10 +417,7 @@ class World:
         hit = None
         if clash.any():
             worlds = np.flatnonzero(clash)
-            start = np.ascontiguousarray(as_complex(start_xy[worlds]).T)
-            z = self._resolve(worlds, attempted.z[:, worlds], start)
-            self.pose[worlds, :, 0] = z.real.T
-            self.pose[worlds, :, 1] = z.imag.T
+            self._resolve_into_pose(worlds, attempted.z[:, worlds], start_xy)
             # Attempted overlaps count as contacts even when the projection removed them (worlds
             # without a clash have none, so the flags can be taken everywhere).
             hit = attempted.rr_depth > 0.0, attempted.ro_depth > 0.0, attempted.wall > 0.0
@@ -428,13 +429,46 @@ class World:
         self.t += dt
         return self._contact_events(final, hit)
 
-    def _set_touching(self, rr, ro, rw):
-        """Store the batch-last contact state (N,N,B), (N,M,B), (N,B) and its (B, ...) views."""
+    def _resolve_into_pose(self, worlds, z, start_xy):
+        """Run `_resolve` on `worlds` (indices) from attempted centres z (N, W) complex and
+        write the result into pose; start_xy (B, N, 2) m: the centres before the step."""
+        start = np.ascontiguousarray(as_complex(start_xy[worlds]).T)
+        z = self._resolve(worlds, z, start)
+        self.pose[worlds, :, 0] = z.real.T
+        self.pose[worlds, :, 1] = z.imag.T
+
+    def _step_compiled(self, controls, dt, start_xy):
+        """`step` after the obstacles moved, with the kernels of kernels.py: the same poses,
+        contacts and events as the numpy path, without building the step's geometry (it is
+        computed on demand, `geometry()`)."""
+        const = self._constants()
+        b, n, m = self.shape
+        kernels.integrate(self.pose, self.velocity, controls, self.active, dt)
+        rr, ro, rw = np.zeros((n, n, b), bool), np.zeros((n, m, b), bool), np.zeros((n, b), bool)
+        args = (self.radius, self.active, self.obstacle_pos, self.obstacle_radius, self.obstacle_mask,
+                const["lo"], const["hi"], const["walls"])
+        clash = kernels.touching(self.pose, *args, 0.0, rr, ro, rw)  # attempted overlaps
+        if clash.any():
+            worlds = np.flatnonzero(clash)
+            self._resolve_into_pose(worlds, np.ascontiguousarray(as_complex(self.pose[worlds, :, :2]).T), start_xy)
+        kernels.touching(self.pose, *args, CONTACT_GAP, rr, ro, rw)
+        self._geometry = None
+        self.t += dt
+        events = StepContacts(robot=np.zeros((b, n), np.int64), obstacle=np.zeros((b, n), np.int64),
+                              wall=np.zeros((b, n), np.int64))
+        touching = np.zeros((b, n), bool)
+        kernels.contact_events(rr, ro, rw, *self._touch, events.robot, events.obstacle, events.wall, touching)
+        self._set_touching(rr, ro, rw, touching)
+        return events
+
+    def _set_touching(self, rr, ro, rw, touching=None):
+        """Store the batch-last contact state (N,N,B), (N,M,B), (N,B) and its (B, ...) views;
+        touching (B, N), if given, is what they say about touching anything."""
         self._touch = rr, ro, rw
         self.touching_robot = rr.transpose(2, 0, 1)
         self.touching_obstacle = ro.transpose(2, 0, 1)
         self.touching_wall = rw.T
-        self.touching = (rr.any(axis=1) | ro.any(axis=1) | rw).T
+        self.touching = (rr.any(axis=1) | ro.any(axis=1) | rw).T if touching is None else touching
 
     def _contact_events(self, g, hit=None):
         rr = g.rr_depth > -CONTACT_GAP
