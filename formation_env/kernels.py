@@ -323,3 +323,110 @@ def contact_events(rr, ro, rw, prev_rr, prev_ro, prev_rw, robot, obstacle, wall,
             if rw[i, b]:
                 any_touch[b, i] = True
                 wall[b, i] = not prev_rw[i, b]
+
+
+@_jit
+def _overlaps(zx, zy, b, i, radius, active, obstacle_pos, obstacle_radius, obstacle_mask, lo, hi, walls, tol):
+    """Whether robot i of world b, centres (zx, zy) (N,) m, overlaps a robot, an obstacle or a
+    wall by more than tol m (world._overlapping for one robot)."""
+    n, m = len(zx), obstacle_radius.shape[1]
+    for j in range(n):
+        if j != i and active[b, i] and active[b, j]:
+            dx, dy = zx[i] - zx[j], zy[i] - zy[j]
+            if (radius[b, i] + radius[b, j]) - np.sqrt(dx * dx + dy * dy) > tol:
+                return True
+    for j in range(m):
+        if active[b, i] and obstacle_mask[b, j]:
+            dx, dy = zx[i] - obstacle_pos[b, j, 0], zy[i] - obstacle_pos[b, j, 1]
+            if (radius[b, i] + obstacle_radius[b, j]) - np.sqrt(dx * dx + dy * dy) > tol:
+                return True
+    if walls and active[b, i]:
+        x, y = zx[i], zy[i]
+        if max(max(lo[b, i, 0] - x, x - hi[b, i, 0]), max(lo[b, i, 1] - y, y - hi[b, i, 1])) > tol:
+            return True
+    return False
+
+
+@_jit
+def _push(ox, oy, depth):
+    """The push (x, y) m along offset (ox, oy) out of an overlap of `depth` m; +x when the
+    centres coincide (world._pushes)."""
+    d = np.sqrt(ox * ox + oy * oy)
+    if d > 0.0:
+        f = depth / d
+        return ox * f, oy * f
+    return depth, 0.0
+
+
+@_jit
+def resolve(pose, start_xy, worlds, radius, active, obstacle_pos, obstacle_radius, obstacle_mask, lo, hi,
+            walls, passes, tol):
+    """World._resolve for `worlds` (indices), in place on pose (B, N, 3): Jacobi projection
+    passes, then robots still overlapping by more than tol m go back to start_xy (B, N, 2).
+
+    Every operation as in numpy, down to the signs of zeros: centres enter as as_complex builds
+    them (x + re(1j y)), every robot of a world takes its (possibly zero) move each pass, and a
+    world stops at the first pass that changes nothing."""
+    n, m = radius.shape[1], obstacle_radius.shape[1]
+    zx, zy = np.empty(n), np.empty(n)
+    mx, my = np.empty(n), np.empty(n)
+    stuck = np.empty(n, np.bool_)
+    for b in worlds:
+        for i in range(n):
+            zx[i] = pose[b, i, 0] + (0.0 * pose[b, i, 1] - 0.0)
+            zy[i] = pose[b, i, 1]
+        busy = True
+        for _ in range(passes):
+            busy = False
+            if m:  # obstacles are immovable: the robot takes the whole correction
+                for i in range(n):
+                    mx[i] = my[i] = 0.0
+                    for j in range(m):
+                        if active[b, i] and obstacle_mask[b, j]:
+                            ox, oy = zx[i] - obstacle_pos[b, j, 0], zy[i] - obstacle_pos[b, j, 1]
+                            depth = (radius[b, i] + obstacle_radius[b, j]) - np.sqrt(ox * ox + oy * oy)
+                            if depth > 0.0:
+                                px, py = _push(ox, oy, depth)
+                                mx[i] += px
+                                my[i] += py
+                                busy = True
+                for i in range(n):
+                    zx[i] = zx[i] + mx[i]
+                    zy[i] = zy[i] + my[i]
+            for i in range(n):  # two robots share it equally
+                mx[i] = my[i] = 0.0
+                for j in range(n):
+                    if j != i and active[b, i] and active[b, j]:
+                        ox, oy = zx[i] - zx[j], zy[i] - zy[j]
+                        depth = (radius[b, i] + radius[b, j]) - np.sqrt(ox * ox + oy * oy)
+                        if depth > 0.0:
+                            px, py = _push(ox, oy, depth)
+                            mx[i] += px
+                            my[i] += py
+                            busy = True
+            for i in range(n):
+                zx[i] = zx[i] + 0.5 * mx[i]
+                zy[i] = zy[i] + 0.5 * my[i]
+            if walls:
+                for i in range(n):
+                    cx = min(max(zx[i], lo[b, i, 0]), hi[b, i, 0])
+                    cy = min(max(zy[i], lo[b, i, 1]), hi[b, i, 1])
+                    cx, cy = cx + (0.0 * cy - 0.0), cy + 0.0  # clip(x) + 1j * clip(y), as numpy adds it
+                    busy |= cx != zx[i] or cy != zy[i]
+                    zx[i], zy[i] = cx, cy
+            if not busy:
+                break
+        if busy:
+            for i in range(n):
+                stuck[i] = _overlaps(zx, zy, b, i, radius, active, obstacle_pos, obstacle_radius, obstacle_mask,
+                                     lo, hi, walls, tol)
+            while stuck.any():
+                for i in range(n):
+                    if stuck[i]:
+                        zx[i], zy[i] = start_xy[b, i, 0], start_xy[b, i, 1]
+                for i in range(n):
+                    away = zx[i] != start_xy[b, i, 0] or zy[i] != start_xy[b, i, 1]
+                    stuck[i] = away and _overlaps(zx, zy, b, i, radius, active, obstacle_pos, obstacle_radius,
+                                                  obstacle_mask, lo, hi, walls, tol)
+        for i in range(n):
+            pose[b, i, 0], pose[b, i, 1] = zx[i], zy[i]

@@ -449,8 +449,7 @@ class World:
                 const["lo"], const["hi"], const["walls"])
         clash = kernels.touching(self.pose, *args, 0.0, rr, ro, rw)  # attempted overlaps
         if clash.any():
-            worlds = np.flatnonzero(clash)
-            self._resolve_into_pose(worlds, np.ascontiguousarray(as_complex(self.pose[worlds, :, :2]).T), start_xy)
+            kernels.resolve(self.pose, start_xy, np.flatnonzero(clash), *args, _PROJECTION_PASSES, _OVERLAP_TOL)
         kernels.touching(self.pose, *args, CONTACT_GAP, rr, ro, rw)
         self._geometry = None
         self.t += dt
