@@ -90,15 +90,14 @@ def _block(out, b, i, at, valid, x, y, radius, vx, vy, c, s):
 
 
 @_jit
-def observe(out, pose, velocity, radius, active, cos_th, sin_th, progress, assigned, node_pos, node_vel,
-            cos_rel, sin_rel, obstacles, obstacle_pos, obstacle_vel, obstacle_radius, obstacle_mask,
-            robots, observed):
+def observe(out, pose, velocity, radius, active, progress, assigned, node_pos, node_vel, node_heading,
+            obstacles, obstacle_pos, obstacle_vel, obstacle_radius, obstacle_mask, robots, observed):
     """Fill out (B, N, size) float32, zeroed, exactly as ObservationLayout.build's numpy path.
 
     World arrays as in World: pose (B, N, 3), velocity (B, N, 2), radius, active (B, N),
-    obstacle_pos, obstacle_vel (B, M, 2), obstacle_radius, obstacle_mask (B, M). cos_th,
-    sin_th of the headings and cos_rel, sin_rel of node heading - heading (B, N), progress
-    (B,), assigned (B, N) node or -1, node_pos, node_vel (B, K, 2), observed (B, N).
+    obstacle_pos, obstacle_vel (B, M, 2), obstacle_radius, obstacle_mask (B, M). progress (B,),
+    assigned (B, N) node or -1, node_pos, node_vel (B, K, 2), node_heading (B, K) rad,
+    observed (B, N).
     obstacles, robots: neighbour slots of each kind (0: that kind is skipped).
 
     Offsets, lengths and radius sums are recomputed here with the operations World uses
@@ -111,6 +110,7 @@ def observe(out, pose, velocity, radius, active, cos_th, sin_th, progress, assig
     kept = np.empty(max(ko, kr, 1))
     gap_o, gap_r = np.empty(m), np.empty(n)
     robot_start = 12 + 6 * obstacles
+    cos_th, sin_th = np.cos(pose[:, :, 2]), np.sin(pose[:, :, 2])
     for b in range(nb):
         for i in range(n):
             x, y, r = pose[b, i, 0], pose[b, i, 1], radius[b, i]
@@ -118,6 +118,7 @@ def observe(out, pose, velocity, radius, active, cos_th, sin_th, progress, assig
             a = assigned[b, i]
             has = a >= 0
             node = max(a, 0)  # node 0 stands in, then zeroed, as in numpy
+            rel = node_heading[b, node] - pose[b, i, 2]
             dx, dy = node_pos[b, node, 0] - x, node_pos[b, node, 1] - y
             vx, vy = node_vel[b, node, 0], node_vel[b, node, 1]
             keep = 1.0 if has else 0.0
@@ -125,8 +126,8 @@ def observe(out, pose, velocity, radius, active, cos_th, sin_th, progress, assig
             out[b, i, 4], out[b, i, 5] = keep, a
             out[b, i, 6] = (dx * c + dy * s) * keep
             out[b, i, 7] = (dy * c - dx * s) * keep
-            out[b, i, 8] = cos_rel[b, i] * keep
-            out[b, i, 9] = sin_rel[b, i] * keep
+            out[b, i, 8] = np.cos(rel) * keep
+            out[b, i, 9] = np.sin(rel) * keep
             out[b, i, 10] = (vx * c + vy * s) * keep
             out[b, i, 11] = (vy * c - vx * s) * keep
             if ko:
@@ -430,3 +431,30 @@ def resolve(pose, start_xy, worlds, radius, active, obstacle_pos, obstacle_radiu
                                                   obstacle_mask, lo, hi, walls, tol)
         for i in range(n):
             pose[b, i, 0], pose[b, i, 1] = zx[i], zy[i]
+
+
+@_jit
+def step_world(pose, velocity, controls, radius, active, obstacle_pos, obstacle_radius, obstacle_mask, lo, hi,
+               walls, dt, passes, tol, gap, prev_rr, prev_ro, prev_rw):
+    """World.step after the obstacles moved, in one call: integrate, flag the attempted
+    overlaps, resolve the worlds that have one, flag the contacts (depth > -gap m) and count
+    the new ones against the previous flags prev_rr (N, N, B), prev_ro (N, M, B), prev_rw (N, B).
+
+    Returns the new flags rr, ro, rw (same shapes), touching (B, N) bool and the contact event
+    counts robot, obstacle, wall (B, N) int64; pose and velocity are updated in place.
+    """
+    nb, n = active.shape
+    m = obstacle_radius.shape[1]
+    start_xy = pose[:, :, :2].copy()
+    integrate(pose, velocity, controls, active, dt)
+    rr, ro, rw = np.zeros((n, n, nb), np.bool_), np.zeros((n, m, nb), np.bool_), np.zeros((n, nb), np.bool_)
+    clash = touching(pose, radius, active, obstacle_pos, obstacle_radius, obstacle_mask, lo, hi, walls, 0.0, rr, ro, rw)
+    worlds = np.flatnonzero(clash)
+    if len(worlds):
+        resolve(pose, start_xy, worlds, radius, active, obstacle_pos, obstacle_radius, obstacle_mask, lo, hi,
+                walls, passes, tol)
+    touching(pose, radius, active, obstacle_pos, obstacle_radius, obstacle_mask, lo, hi, walls, gap, rr, ro, rw)
+    robot, obstacle, wall = np.zeros((nb, n), np.int64), np.zeros((nb, n), np.int64), np.zeros((nb, n), np.int64)
+    any_touch = np.zeros((nb, n), np.bool_)
+    contact_events(rr, ro, rw, prev_rr, prev_ro, prev_rw, robot, obstacle, wall, any_touch)
+    return rr, ro, rw, any_touch, robot, obstacle, wall

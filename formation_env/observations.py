@@ -88,25 +88,22 @@ class ObservationLayout:
         """
         wd = sim.world
         b, n = wd.active.shape
-        # Trig batch-first and contiguous on both paths, so both get the very same values.
-        th = np.ascontiguousarray(wd.pose[..., 2])
-        c, s = np.cos(th), np.sin(th)
-        # Assigned node of every robot, gathered from the (B, K) node arrays (node 0 when none).
-        node = np.maximum(sim.assigned, 0) + np.arange(b)[:, None] * sim.node_pos.shape[1]
-        rel = sim.node_heading.ravel()[node] - th  # cos and sin are 2 pi periodic: no wrap needed
-        cos_rel, sin_rel = np.cos(rel), np.sin(rel)
         progress = np.minimum(sim.step_count / sim.max_cycles, 1.0)
         observed = sim.present | sim.terminated
         out = np.zeros((b, n, self.size), np.float32)
         if kernels.enabled:
-            return kernels.observe(out, wd.pose, wd.velocity, wd.radius, wd.active, c, s, progress, sim.assigned,
-                                   sim.node_pos, sim.node_vel, cos_rel, sin_rel, self.obstacles, wd.obstacle_pos,
+            return kernels.observe(out, wd.pose, wd.velocity, wd.radius, wd.active, progress, sim.assigned,
+                                   sim.node_pos, sim.node_vel, sim.node_heading, self.obstacles, wd.obstacle_pos,
                                    wd.obstacle_vel, wd.obstacle_radius, wd.obstacle_mask, self.robots, observed)
-
+        th = np.ascontiguousarray(wd.pose[..., 2].T)  # (N, B)
+        c, s = np.cos(th), np.sin(th)
+        a = sim.assigned.T
+        # Assigned node of every robot, gathered from the (B, K) node arrays (node 0 when none).
+        node = np.maximum(a, 0) + np.arange(b) * sim.node_pos.shape[1]
+        rel = sim.node_heading.ravel()[node] - th  # cos and sin are 2 pi periodic: no wrap needed
+        cos_rel, sin_rel = np.cos(rel), np.sin(rel)
         g = wd.geometry()
         sums = wd.masked_sums()
-        c, s, node, cos_rel, sin_rel = c.T, s.T, node.T, cos_rel.T, sin_rel.T  # batch-last (N, B)
-        a = sim.assigned.T
         # a robot's world velocity is v (cos theta, sin theta)
         robot_vel = np.empty((n, b), complex)
         robot_vel.real, robot_vel.imag = wd.velocity[..., 0].T * c, wd.velocity[..., 0].T * s

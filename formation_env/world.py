@@ -400,9 +400,9 @@ class World:
         const = self._constants()
         if const["moving"]:  # adding 0 * dt would change nothing: skip it for static obstacles
             self.obstacle_pos += self.obstacle_vel * dt
-        start_xy = self.pose[..., :2].copy()
         if kernels.enabled:
-            return self._step_compiled(np.ascontiguousarray(controls, float), dt, start_xy)
+            return self._step_compiled(np.ascontiguousarray(controls, float), dt)
+        start_xy = self.pose[..., :2].copy()
         live = self.active[..., None]
         moved = integrate_unicycle(self.pose, controls[..., 0], controls[..., 1], dt)
         np.copyto(self.pose, moved, where=live)
@@ -437,28 +437,19 @@ class World:
         self.pose[worlds, :, 0] = z.real.T
         self.pose[worlds, :, 1] = z.imag.T
 
-    def _step_compiled(self, controls, dt, start_xy):
-        """`step` after the obstacles moved, with the kernels of kernels.py: the same poses,
-        contacts and events as the numpy path, without building the step's geometry (it is
-        computed on demand, `geometry()`)."""
+    def _step_compiled(self, controls, dt):
+        """`step` after the obstacles moved, with kernels.step_world: the same poses, contacts
+        and events as the numpy path, without building the step's geometry (it is computed on
+        demand, `geometry()`)."""
         const = self._constants()
-        b, n, m = self.shape
-        kernels.integrate(self.pose, self.velocity, controls, self.active, dt)
-        rr, ro, rw = np.zeros((n, n, b), bool), np.zeros((n, m, b), bool), np.zeros((n, b), bool)
-        args = (self.radius, self.active, self.obstacle_pos, self.obstacle_radius, self.obstacle_mask,
-                const["lo"], const["hi"], const["walls"])
-        clash = kernels.touching(self.pose, *args, 0.0, rr, ro, rw)  # attempted overlaps
-        if clash.any():
-            kernels.resolve(self.pose, start_xy, np.flatnonzero(clash), *args, _PROJECTION_PASSES, _OVERLAP_TOL)
-        kernels.touching(self.pose, *args, CONTACT_GAP, rr, ro, rw)
+        rr, ro, rw, touching, robot, obstacle, wall = kernels.step_world(
+            self.pose, self.velocity, controls, self.radius, self.active, self.obstacle_pos, self.obstacle_radius,
+            self.obstacle_mask, const["lo"], const["hi"], const["walls"], dt, _PROJECTION_PASSES, _OVERLAP_TOL,
+            CONTACT_GAP, *self._touch)
         self._geometry = None
         self.t += dt
-        events = StepContacts(robot=np.zeros((b, n), np.int64), obstacle=np.zeros((b, n), np.int64),
-                              wall=np.zeros((b, n), np.int64))
-        touching = np.zeros((b, n), bool)
-        kernels.contact_events(rr, ro, rw, *self._touch, events.robot, events.obstacle, events.wall, touching)
         self._set_touching(rr, ro, rw, touching)
-        return events
+        return StepContacts(robot=robot, obstacle=obstacle, wall=wall)
 
     def _set_touching(self, rr, ro, rw, touching=None):
         """Store the batch-last contact state (N,N,B), (N,M,B), (N,B) and its (B, ...) views;
