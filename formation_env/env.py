@@ -164,9 +164,10 @@ class FormationParallelEnv(ParallelEnv):
             acts = list(actions.values())
             if all(type(v) is np.ndarray and v.shape == (2,) and v.dtype.kind in "fiu" for v in acts):
                 arr = np.array(acts, dtype=float)
-                if np.isfinite(arr).all() and (np.abs(arr) <= 1.0 + 1e-6).all():
+                top = np.abs(arr).max()  # NaN fails both tests below, inf the second
+                if top <= 1.0 + 1e-6:
                     out = np.zeros((1, len(self.possible_agents), 2))
-                    out[0, [self._slot[a] for a in actions]] = np.clip(arr, -1.0, 1.0)
+                    out[0, [self._slot[a] for a in actions]] = arr if top <= 1.0 else np.clip(arr, -1.0, 1.0)
                     return out
         unknown = [a for a in actions if a not in self.agents]
         if unknown:

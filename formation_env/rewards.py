@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import kernels
+
 
 def reward(sim, controls):
     """Rewards (B, N) for the step just taken by `sim` under physical `controls` (B, N, 2).
@@ -18,6 +20,8 @@ def reward(sim, controls):
     node get no distance term; absent robots get 0.
     """
     w = sim.scenario.reward
+    if kernels.enabled:
+        return _compiled(sim, controls, w)
     r = -w.distance * sim.distance_error
     # A term with weight 0 is skipped: subtracting 0 * x would leave r bit-for-bit unchanged.
     if w.collision:
@@ -34,3 +38,15 @@ def reward(sim, controls):
     if w.per_second:
         r = r * sim.dt
     return np.where(sim.present | sim.terminated, r, 0.0)
+
+
+def _compiled(sim, controls, w):
+    """`reward` through kernels.reward; exp and the gap clip (when weighted) come from numpy."""
+    e = sim.distance_error
+    precision = np.where(sim.assigned >= 0, np.exp(-e / w.precision_scale), 0.0) if w.precision else e
+    proximity = np.clip(1.0 - sim.world.nearest_gap() / w.proximity_margin, 0.0, 1.0) if w.proximity else e
+    out = np.empty(e.shape)
+    kernels.reward(tuple(map(float, (w.distance, w.collision, w.contact, w.turning, w.precision, w.proximity))), e, sim.contacts_robot,
+                   sim.contacts_obstacle, sim.contacts_wall, sim.world.touching, np.ascontiguousarray(controls[..., 1]),
+                   sim.scenario.omega_max, precision, proximity, sim.dt, w.per_second, sim.present | sim.terminated, out)
+    return out

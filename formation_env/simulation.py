@@ -146,6 +146,10 @@ class Simulation:
         """
         sc = self.scenario
         a = np.asarray(unit_actions, dtype=float)
+        if kernels.enabled and present is not None and a.shape == (*present.shape, 2):
+            out = np.empty(a.shape)
+            kernels.controls(a, present, float(sc.v_max), float(sc.omega_max), bool(sc.allow_reverse), out)
+            return out
         v = a[..., 0] * sc.v_max if sc.allow_reverse else (a[..., 0] + 1.0) * (0.5 * sc.v_max)
         w = a[..., 1] * sc.omega_max
         if present is not None:

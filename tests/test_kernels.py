@@ -6,6 +6,7 @@ import pytest
 import formation_env
 from formation_env import kernels
 from formation_env.policies import make_policy
+from formation_env.scenarios.spec import RewardWeights
 
 pytestmark = pytest.mark.skipif(not kernels.available, reason="numba is not installed (the `fast` extra)")
 
@@ -17,6 +18,8 @@ CASES = [
     ("breakdown", dict(num_worlds=2), 500),  # a robot leaves
     ("corridor", dict(num_worlds=2), 300),  # walls
     ("swarm8", dict(num_worlds=2), 300),
+    ("paper_obstacles", dict(num_worlds=2, allow_reverse=True, reward=RewardWeights(  # every reward term
+        distance=1.0, collision=2.0, contact=0.5, turning=0.1, precision=0.3, proximity=0.2, per_second=True)), 300),
 ]
 
 
