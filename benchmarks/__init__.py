@@ -21,6 +21,7 @@ import warnings
 import numpy as np
 
 import formation_env
+from formation_env import kernels
 from formation_env.scenarios import FormationSpec, RobotSpec, Scenario, StructureSpec, TrajectorySpec
 
 PARALLEL_N = (3, 4, 8, 16)
@@ -361,8 +362,10 @@ def run(quick=False, tiny=False, peers=True, log=print):
                     "processor": platform.processor() or platform.machine(), "cpus": os.cpu_count(),
                     "load_avg_start": os.getloadavg(), "quick": quick, "tiny": tiny, "repeats": reps,
                     "parallel_steps": p["par_steps"], "vector_steps": p["vec_steps"],
+                    "engine": f"numba {kernels.numba.__version__} kernels" if kernels.enabled else "numpy",
                     "started": time.strftime("%Y-%m-%d %H:%M:%S")}}
-    log(f"formation_env benchmarks ({'tiny' if tiny else 'quick' if quick else 'full'}), median of {reps} runs")
+    log(f"formation_env benchmarks ({'tiny' if tiny else 'quick' if quick else 'full'}), median of {reps} runs, "
+        f"engine: {res['meta']['engine']}")
 
     res["parallel"] = []
     for n in p["par_n"]:

@@ -80,3 +80,15 @@ def test_parallel_env_uses_the_same_engine():
         _assert_same_bits(run(False), run(True))
     finally:
         kernels.enabled = old
+
+
+def test_every_kernel_is_compiled():
+    """A kernel that lost its decorator would still give the right bits, only slowly."""
+    import inspect
+
+    from formation_env.kernels import assignment, observations, step, structure, world
+
+    for module in (assignment, observations, step, structure, world):
+        for name, fn in vars(module).items():
+            if not name.startswith("__") and name not in ("jit", "np", "annotations") and not inspect.ismodule(fn):
+                assert isinstance(fn, kernels.numba.core.registry.CPUDispatcher), f"{module.__name__}.{name}"

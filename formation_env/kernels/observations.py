@@ -1,0 +1,107 @@
+"""The kernel of ObservationLayout.build (observations.py)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ._numba import jit
+
+
+@jit
+def _nearest(gap, k, order, kept):
+    """order[:k] = indices of the k smallest of gap (J,), nearest first, ties to the lower
+    index: numpy's stable argsort, cut at k. kept: scratch of length >= k."""
+    held = 0
+    for j in range(len(gap)):
+        g = gap[j]
+        if held == k and not g < kept[k - 1]:
+            continue
+        pos = min(held, k - 1)
+        while pos > 0 and g < kept[pos - 1]:  # strict: an equal gap stays after the lower index
+            kept[pos] = kept[pos - 1]
+            order[pos] = order[pos - 1]
+            pos -= 1
+        kept[pos] = g
+        order[pos] = j
+        held = min(held + 1, k)
+
+
+@jit
+def _block(out, b, i, at, valid, x, y, radius, vx, vy, c, s):
+    """One neighbour's 6 fields at out[b, i, at:]: mask, then body - robot offset (x, y) m,
+    radius m and velocity (vx, vy) m/s rotated into the frame of heading (c, s); times 0 when
+    not valid, as numpy multiplies by the mask (times 1 leaves every value's bits as they are)."""
+    keep = 1.0 if valid else 0.0
+    out[b, i, at] = keep
+    out[b, i, at + 1] = (x * c + y * s) * keep
+    out[b, i, at + 2] = (y * c - x * s) * keep
+    out[b, i, at + 3] = radius * keep
+    out[b, i, at + 4] = (vx * c + vy * s) * keep
+    out[b, i, at + 5] = (vy * c - vx * s) * keep
+
+
+@jit
+def observe(out, pose, velocity, radius, active, progress, assigned, node_pos, node_vel, node_heading,
+            obstacles, obstacle_pos, obstacle_vel, obstacle_radius, obstacle_mask, robots, observed):
+    """Fill out (B, N, size) float32, zeroed, exactly as ObservationLayout.build's numpy path.
+
+    World arrays as in World: pose (B, N, 3), velocity (B, N, 2), radius, active (B, N),
+    obstacle_pos, obstacle_vel (B, M, 2), obstacle_radius, obstacle_mask (B, M). progress (B,),
+    assigned (B, N) node or -1, node_pos, node_vel (B, K, 2), node_heading (B, K) rad,
+    observed (B, N).
+    obstacles, robots: neighbour slots of each kind (0: that kind is skipped).
+
+    Offsets, lengths and radius sums are recomputed here with the operations World uses
+    (`world.length`, r_i + r_j), which is cheaper than reading its batch-last geometry.
+    """
+    nb, n = radius.shape
+    m = obstacle_radius.shape[1]
+    ko, kr = min(obstacles, m), min(robots, n)
+    order = np.empty(max(ko, kr, 1), np.int64)
+    kept = np.empty(max(ko, kr, 1))
+    gap_o, gap_r = np.empty(m), np.empty(n)
+    robot_start = 12 + 6 * obstacles
+    cos_th, sin_th = np.cos(pose[:, :, 2]), np.sin(pose[:, :, 2])
+    for b in range(nb):
+        for i in range(n):
+            x, y, r = pose[b, i, 0], pose[b, i, 1], radius[b, i]
+            c, s = cos_th[b, i], sin_th[b, i]
+            a = assigned[b, i]
+            has = a >= 0
+            node = max(a, 0)  # node 0 stands in, then zeroed, as in numpy
+            rel = node_heading[b, node] - pose[b, i, 2]
+            dx, dy = node_pos[b, node, 0] - x, node_pos[b, node, 1] - y
+            vx, vy = node_vel[b, node, 0], node_vel[b, node, 1]
+            keep = 1.0 if has else 0.0
+            out[b, i, 0], out[b, i, 1], out[b, i, 2], out[b, i, 3] = velocity[b, i, 0], velocity[b, i, 1], r, progress[b]
+            out[b, i, 4], out[b, i, 5] = keep, a
+            out[b, i, 6] = (dx * c + dy * s) * keep
+            out[b, i, 7] = (dy * c - dx * s) * keep
+            out[b, i, 8] = np.cos(rel) * keep
+            out[b, i, 9] = np.sin(rel) * keep
+            out[b, i, 10] = (vx * c + vy * s) * keep
+            out[b, i, 11] = (vy * c - vx * s) * keep
+            if ko:
+                for j in range(m):
+                    ox, oy = x - obstacle_pos[b, j, 0], y - obstacle_pos[b, j, 1]
+                    gap_o[j] = np.sqrt(ox * ox + oy * oy) - (r + obstacle_radius[b, j]) if obstacle_mask[b, j] else np.inf
+                _nearest(gap_o, ko, order, kept)
+                for slot in range(ko):
+                    j = order[slot]
+                    _block(out, b, i, 12 + 6 * slot, obstacle_mask[b, j], -(x - obstacle_pos[b, j, 0]),
+                           -(y - obstacle_pos[b, j, 1]), obstacle_radius[b, j], obstacle_vel[b, j, 0],
+                           obstacle_vel[b, j, 1], c, s)
+            if kr and n > 1:
+                for j in range(n):
+                    ox, oy = x - pose[b, j, 0], y - pose[b, j, 1]
+                    seen = j != i and active[b, j]
+                    gap_r[j] = np.sqrt(ox * ox + oy * oy) - (r + radius[b, j]) if seen else np.inf
+                _nearest(gap_r, kr, order, kept)
+                for slot in range(kr):
+                    j = order[slot]
+                    v = velocity[b, j, 0]
+                    _block(out, b, i, robot_start + 6 * slot, j != i and active[b, j], -(x - pose[b, j, 0]),
+                           -(y - pose[b, j, 1]), radius[b, j], v * cos_th[b, j], v * sin_th[b, j], c, s)
+            if not observed[b, i]:
+                out[b, i] *= 0.0
+    return out

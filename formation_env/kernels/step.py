@@ -1,0 +1,48 @@
+"""Kernels of the action scaling (Simulation.controls) and the reward (rewards.py)."""
+
+from __future__ import annotations
+
+from ._numba import jit
+
+
+@jit
+def controls(actions, present, v_max, omega_max, allow_reverse, out):
+    """Simulation.controls into out (B, N, 2): actions (B, N, 2) in [-1, 1] to (v m/s, omega
+    rad/s), zero where present (B, N) is False."""
+    nb, n = present.shape
+    half = 0.5 * v_max
+    for b in range(nb):
+        for i in range(n):
+            a0, a1 = actions[b, i, 0], actions[b, i, 1]
+            v = a0 * v_max if allow_reverse else (a0 + 1.0) * half
+            w = a1 * omega_max
+            out[b, i, 0] = v if present[b, i] else 0.0
+            out[b, i, 1] = w if present[b, i] else 0.0
+
+
+@jit
+def reward(weights, error, contacts_robot, contacts_obstacle, contacts_wall, touching, omega, omega_max,
+           precision_term, proximity_term, dt, per_second, counted, out):
+    """rewards.reward into out (B, N), operation for operation: weights = (distance, collision,
+    contact, turning, precision, proximity); error (B, N) m; contact event counts (B, N) int;
+    touching (B, N) bool; omega (B, N) rad/s; precision_term = where(has node, exp(-e / scale),
+    0) and proximity_term = clip(1 - gap / margin, 0, 1) (B, N), from numpy, read only when
+    their weight is nonzero; counted (B, N): present or just terminated (others get 0)."""
+    w_distance, w_collision, w_contact, w_turning, w_precision, w_proximity = weights
+    nb, n = error.shape
+    for b in range(nb):
+        for i in range(n):
+            r = -w_distance * error[b, i]
+            if w_collision:
+                r = r - w_collision * (contacts_robot[b, i] + contacts_obstacle[b, i] + contacts_wall[b, i])
+            if w_contact:
+                r = r - w_contact * (1.0 if touching[b, i] else 0.0)
+            if w_turning:
+                r = r - w_turning * abs(omega[b, i]) / omega_max
+            if w_precision:
+                r = r + w_precision * precision_term[b, i]
+            if w_proximity:
+                r = r - w_proximity * proximity_term[b, i]
+            if per_second:
+                r = r * dt
+            out[b, i] = r if counted[b, i] else 0.0
