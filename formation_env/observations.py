@@ -170,7 +170,7 @@ class ObservationLayout:
 
 def _rotate(x, y, c, s):
     """World-frame vectors (x, y) in the frame of a robot with heading (cos, sin) = (c, s):
-    (x c + y s, y c - x s); any broadcastable shapes. kernels.py computes the same products
+    (x c + y s, y c - x s); any broadcastable shapes. the observation kernel computes the same products
     and sums."""
     return x * c + y * s, y * c - x * s
 

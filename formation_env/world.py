@@ -73,7 +73,7 @@ def as_complex(xy):
 def length(z):
     """Lengths |z| m (same shape) of complex offsets z, as sqrt(x * x + y * y).
 
-    IEEE rounding, hence the same bits on every CPU and in kernels.py: np.abs of a complex
+    IEEE rounding, hence the same bits on every CPU and in the kernels: np.abs of a complex
     array runs SIMD code that numpy picks per CPU and that rounds differently from libm.
     """
     x, y = z.real, z.imag
