@@ -210,6 +210,9 @@ class Simulation:
                          np.where(waiting, self.join_step, NEVER)).min(-1)
         later = np.where(self.formation_step > k, self.formation_step, NEVER).min(-1)
         self._next_event = np.minimum(nxt, later)
+        # (B,) bool: a robot that has not joined yet may still join (present and departed change
+        # only here, on the steps _events runs, so this stays exact between them)
+        self.pending = (~self.present & ~self.departed & (self.join_step < self.leave_step)).any(-1)
 
     def _spawn(self, due):
         """Robots whose join time has come appear at their spawn pose if it is free; otherwise

@@ -64,8 +64,9 @@ class FormationVectorEnv:
             raise ValueError(f"actions must be real numbers, got dtype {a.dtype}")
         live = sim.present[..., None]
         x = np.where(live, a, 0.0)  # absent slots' actions are ignored, whatever they hold
-        # One pass for the common case: |x| <= 1 (+ rounding) fails for NaN and inf as well.
-        if not (np.abs(x) <= 1.0 + 1e-6).all():
+        # One pass for the common case: max |x| <= 1 (+ rounding) fails for NaN and inf as well.
+        top = np.abs(x).max()
+        if not top <= 1.0 + 1e-6:
             live = np.broadcast_to(live, shape)
             bad = live & ~np.isfinite(a)
             if bad.any():
@@ -73,14 +74,14 @@ class FormationVectorEnv:
                 raise ValueError(f"actions[{w}, {i}] contains NaN or inf: {a[w, i]}")
             w, i, _ = np.argwhere(live & (np.abs(x) > 1.0 + 1e-6))[0]
             raise ValueError(f"actions[{w}, {i}] must lie in [-1, 1], got {a[w, i]}")
-        sim.step(np.clip(x, -1.0, 1.0))
+        sim.step(x if top <= 1.0 else np.clip(x, -1.0, 1.0))
         observed = sim.present | sim.terminated
         obs = sim.observations()
         rewards = sim.reward.astype(np.float32)
         terminated = sim.terminated.copy()
-        truncated = sim.truncated[:, None] & observed
-        pending = (~sim.present & ~sim.departed & (sim.join_step < sim.leave_step)).any(-1)
-        done = sim.truncated | ~(sim.present.any(-1) | pending)
+        ended = sim.truncated
+        truncated = ended[:, None] & observed
+        done = ended | ~(sim.present.any(-1) | sim.pending)
         info = {
             "done": done,
             "distance_error": sim.distance_error.copy(),
