@@ -117,14 +117,22 @@ def _overlaps(zx, zy, b, i, radius, active, obstacle_pos, obstacle_radius, obsta
 
 
 @jit
-def _push(ox, oy, depth):
-    """The push (x, y) m along offset (ox, oy) out of an overlap of `depth` m; +x when the
-    centres coincide (world._pushes)."""
+def _add_push(mx, my, i, ox, oy, reach):
+    """If robot i overlaps a body at offset (ox, oy) m (robot - body) with radius sum `reach` m,
+    add its push out of the overlap to (mx[i], my[i]): the depth along the offset, +x when the
+    centres coincide (world._pushes). Returns whether it did."""
     d = np.sqrt(ox * ox + oy * oy)
+    depth = reach - d
+    if not depth > 0.0:
+        return False
     if d > 0.0:
         f = depth / d
-        return ox * f, oy * f
-    return depth, 0.0
+        mx[i] += ox * f
+        my[i] += oy * f
+    else:
+        mx[i] += depth
+        my[i] += 0.0
+    return True
 
 
 @jit
@@ -152,13 +160,8 @@ def resolve(pose, start_xy, worlds, radius, active, obstacle_pos, obstacle_radiu
                     mx[i] = my[i] = 0.0
                     for j in range(m):
                         if active[b, i] and obstacle_mask[b, j]:
-                            ox, oy = zx[i] - obstacle_pos[b, j, 0], zy[i] - obstacle_pos[b, j, 1]
-                            depth = (radius[b, i] + obstacle_radius[b, j]) - np.sqrt(ox * ox + oy * oy)
-                            if depth > 0.0:
-                                px, py = _push(ox, oy, depth)
-                                mx[i] += px
-                                my[i] += py
-                                busy = True
+                            busy |= _add_push(mx, my, i, zx[i] - obstacle_pos[b, j, 0], zy[i] - obstacle_pos[b, j, 1],
+                                              radius[b, i] + obstacle_radius[b, j])
                 for i in range(n):
                     zx[i] = zx[i] + mx[i]
                     zy[i] = zy[i] + my[i]
@@ -166,13 +169,7 @@ def resolve(pose, start_xy, worlds, radius, active, obstacle_pos, obstacle_radiu
                 mx[i] = my[i] = 0.0
                 for j in range(n):
                     if j != i and active[b, i] and active[b, j]:
-                        ox, oy = zx[i] - zx[j], zy[i] - zy[j]
-                        depth = (radius[b, i] + radius[b, j]) - np.sqrt(ox * ox + oy * oy)
-                        if depth > 0.0:
-                            px, py = _push(ox, oy, depth)
-                            mx[i] += px
-                            my[i] += py
-                            busy = True
+                        busy |= _add_push(mx, my, i, zx[i] - zx[j], zy[i] - zy[j], radius[b, i] + radius[b, j])
             for i in range(n):
                 zx[i] = zx[i] + 0.5 * mx[i]
                 zy[i] = zy[i] + 0.5 * my[i]
