@@ -417,7 +417,10 @@ class World:
         hit = None
         if clash.any():
             worlds = np.flatnonzero(clash)
-            self._resolve_into_pose(worlds, attempted.z[:, worlds], start_xy)
+            start = np.ascontiguousarray(as_complex(start_xy[worlds]).T)
+            z = self._resolve(worlds, attempted.z[:, worlds], start)
+            self.pose[worlds, :, 0] = z.real.T
+            self.pose[worlds, :, 1] = z.imag.T
             # Attempted overlaps count as contacts even when the projection removed them (worlds
             # without a clash have none, so the flags can be taken everywhere).
             hit = attempted.rr_depth > 0.0, attempted.ro_depth > 0.0, attempted.wall > 0.0
@@ -428,14 +431,6 @@ class World:
         self._geometry = final
         self.t += dt
         return self._contact_events(final, hit)
-
-    def _resolve_into_pose(self, worlds, z, start_xy):
-        """Run `_resolve` on `worlds` (indices) from attempted centres z (N, W) complex and
-        write the result into pose; start_xy (B, N, 2) m: the centres before the step."""
-        start = np.ascontiguousarray(as_complex(start_xy[worlds]).T)
-        z = self._resolve(worlds, z, start)
-        self.pose[worlds, :, 0] = z.real.T
-        self.pose[worlds, :, 1] = z.imag.T
 
     def _step_compiled(self, controls, dt):
         """`step` after the obstacles moved, with kernels.step_world: the same poses, contacts
