@@ -164,7 +164,7 @@ class FormationParallelEnv(ParallelEnv):
             acts = list(actions.values())
             if all(type(v) is np.ndarray and v.shape == (2,) and v.dtype.kind in "fiu" for v in acts):
                 arr = np.array(acts, dtype=float)
-                top = np.abs(arr).max()  # NaN fails both tests below, inf the second
+                top = np.abs(arr).max()  # NaN and inf fail both tests below
                 if top <= 1.0 + 1e-6:
                     out = np.zeros((1, len(self.possible_agents), 2))
                     out[0, [self._slot[a] for a in actions]] = arr if top <= 1.0 else np.clip(arr, -1.0, 1.0)
