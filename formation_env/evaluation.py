@@ -2,12 +2,15 @@
 
 Results go to DIR/episodes.csv (one row per episode) and DIR/summary.json (means and 95 %
 confidence intervals per policy and scenario), both written atomically. Finished episodes are
-appended to DIR/episodes.jsonl as they complete, so an interrupted run resumes where it stopped.
+appended to DIR/episodes.jsonl as they complete, so an interrupted run resumes where it stopped;
+each record carries the `engine_fingerprint` of the code that ran it, and records of other code
+are run again rather than reused (a retrained checkpoint at the same path is not detected).
 """
 
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
 import json
 import math
@@ -94,6 +97,16 @@ def _run_job(job):
     return run_episode(*job)
 
 
+def engine_fingerprint():
+    """12 hex digits of a hash of formation_env's code and data files (*.py, *.toml): episodes
+    recorded under another fingerprint may differ, even by rounding, from what runs now."""
+    root = Path(__file__).parent
+    digest = hashlib.sha256()
+    for path in sorted(p for p in root.rglob("*") if p.suffix in (".py", ".toml") and "__pycache__" not in p.parts):
+        digest.update(path.relative_to(root).as_posix().encode() + b"\0" + path.read_bytes())
+    return digest.hexdigest()[:12]
+
+
 def evaluate(policies, suite="paper", episodes=20, seed=0, out=None, workers=1, backend="local",
              progress=True, plots=False):
     """Score every policy on every entry of `suite` for seeds seed .. seed + episodes - 1.
@@ -105,9 +118,13 @@ def evaluate(policies, suite="paper", episodes=20, seed=0, out=None, workers=1, 
     jobs = [(p, e, seed + k) for p in policies for e in entries for k in range(episodes)]
     out = Path(out) if out is not None else None
     done = {}
+    engine = engine_fingerprint()
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
-        done = _load_partial(out / "episodes.jsonl")
+        done, stale = _load_partial(out / "episodes.jsonl", engine)
+        if stale and progress:
+            print(f"{out / 'episodes.jsonl'}: {stale} episodes recorded by other formation_env code "
+                  f"(not engine {engine}) are run again", file=sys.stderr)
     todo = [j for j in jobs if (j[0], j[1].label, j[2]) not in done]
     bar = _Progress(len(jobs), len(jobs) - len(todo), enabled=progress)
     sink = open(out / "episodes.jsonl", "a") if out is not None else None
@@ -117,7 +134,7 @@ def evaluate(policies, suite="paper", episodes=20, seed=0, out=None, workers=1, 
         for row in _execute(todo, workers, backend):
             done[(row["policy"], row["scenario"], row["seed"])] = row
             if sink is not None:
-                sink.write(json.dumps(_jsonable(row)) + "\n")
+                sink.write(json.dumps({**_jsonable(row), "engine": engine}) + "\n")
                 sink.flush()
             bar.advance()
     finally:
@@ -252,17 +269,22 @@ def _jsonable(obj):
     return obj
 
 
-def _load_partial(path):
-    rows = {}
+def _load_partial(path, engine):
+    """Finished episodes {(policy, scenario, seed): row} recorded in `path` by `engine`, and how
+    many records of other engines were skipped."""
+    rows, stale = {}, 0
     if path.exists():
         for line in path.read_text().splitlines():
             try:
                 r = json.loads(line)
             except json.JSONDecodeError:
                 continue  # a line cut by an interruption
+            if r.pop("engine", None) != engine:
+                stale += 1
+                continue
             r = {k: (np.nan if v is None and k not in ("converge_time", "reconfiguration_time") else v) for k, v in r.items()}
             rows[(r["policy"], r["scenario"], r["seed"])] = r
-    return rows
+    return rows, stale
 
 
 def _atomic_write(path, text):

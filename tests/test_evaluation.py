@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from formation_env.evaluation import evaluate, format_table, load_suite, suite_names
+from formation_env.evaluation import engine_fingerprint, evaluate, format_table, load_suite, suite_names
 
 SUITE_TOML = """
 name = "tiny"
@@ -58,6 +58,21 @@ def test_resume_skips_finished_episodes(suite, tmp_path):
     evaluate(["random"], suite, episodes=2, seed=0, out=out, progress=False)
     assert (out / "episodes.csv").read_text() == full
     assert len((out / "episodes.jsonl").read_text().splitlines()) == 2 + 1 + 2  # 2 kept, 1 broken, 2 redone
+
+
+def test_resume_reruns_episodes_of_other_engine_code(suite, tmp_path, capsys):
+    out = tmp_path / "r"
+    evaluate(["random"], suite, episodes=1, seed=0, out=out, progress=False)
+    full = (out / "episodes.csv").read_text()
+    path = out / "episodes.jsonl"
+    records = [json.loads(line) for line in path.read_text().splitlines()]
+    assert {r["engine"] for r in records} == {engine_fingerprint()}
+    records[0]["engine"] = "0" * 12  # as if recorded before an engine change
+    records[0]["score"] = -1.0
+    path.write_text("".join(json.dumps(r) + "\n" for r in records))
+    evaluate(["random"], suite, episodes=1, seed=0, out=out, progress=True)
+    assert "1 episodes recorded by other formation_env code" in capsys.readouterr().err
+    assert (out / "episodes.csv").read_text() == full  # the stale record was run again, not reused
 
 
 def test_ray_backend_matches_local(suite, tmp_path):
