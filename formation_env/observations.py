@@ -80,7 +80,8 @@ class ObservationLayout:
     def build(self, sim):
         """Observations (B, N, size) float32 of `sim` (a Simulation); zero rows for absent slots.
 
-        Reuses the world's pairwise geometry of this step (batch-last, complex positions).
+        The numpy path reuses the world's pairwise geometry of this step (batch-last, complex
+        positions); the kernel recomputes the few lengths it needs.
         Rotations into a robot's frame are spelled out in real arithmetic (`_rotate`), not as
         a complex multiplication, whose SIMD rounding numpy chooses per CPU: the compiled
         kernel (kernels.observe, used when numba is installed) then gives the same bits.
@@ -93,8 +94,9 @@ class ObservationLayout:
         out = np.zeros((b, n, self.size), np.float32)
         if kernels.enabled:
             return kernels.observe(out, wd.pose, wd.velocity, wd.radius, wd.active, progress, sim.assigned,
-                                   sim.node_pos, sim.node_vel, sim.node_heading, self.obstacles, wd.obstacle_pos,
-                                   wd.obstacle_vel, wd.obstacle_radius, wd.obstacle_mask, self.robots, observed)
+                                   sim.node_pos, sim.node_vel, sim.node_heading, self.obstacles,
+                                   self.obstacle_slice.start, wd.obstacle_pos, wd.obstacle_vel, wd.obstacle_radius,
+                                   wd.obstacle_mask, self.robots, self.robot_slice.start, observed)
         th = np.ascontiguousarray(wd.pose[..., 2].T)  # (N, B)
         c, s = np.cos(th), np.sin(th)
         a = sim.assigned.T

@@ -42,14 +42,16 @@ def _block(out, b, i, at, valid, x, y, radius, vx, vy, c, s):
 
 @jit
 def observe(out, pose, velocity, radius, active, progress, assigned, node_pos, node_vel, node_heading,
-            obstacles, obstacle_pos, obstacle_vel, obstacle_radius, obstacle_mask, robots, observed):
+            obstacles, obstacle_start, obstacle_pos, obstacle_vel, obstacle_radius, obstacle_mask, robots,
+            robot_start, observed):
     """Fill out (B, N, size) float32, zeroed, exactly as ObservationLayout.build's numpy path.
 
     World arrays as in World: pose (B, N, 3), velocity (B, N, 2), radius, active (B, N),
     obstacle_pos, obstacle_vel (B, M, 2), obstacle_radius, obstacle_mask (B, M). progress (B,),
     assigned (B, N) node or -1, node_pos, node_vel (B, K, 2), node_heading (B, K) rad,
     observed (B, N).
-    obstacles, robots: neighbour slots of each kind (0: that kind is skipped).
+    obstacles, robots: neighbour slots of each kind (0: that kind is skipped), written from the
+    vector indices obstacle_start, robot_start on (the layout's slices).
 
     Offsets, lengths and radius sums are recomputed here with the operations World uses
     (`world.length`, r_i + r_j), which is cheaper than reading its batch-last geometry.
@@ -60,7 +62,6 @@ def observe(out, pose, velocity, radius, active, progress, assigned, node_pos, n
     order = np.empty(max(ko, kr, 1), np.int64)
     kept = np.empty(max(ko, kr, 1))
     gap_o, gap_r = np.empty(m), np.empty(n)
-    robot_start = 12 + 6 * obstacles
     cos_th, sin_th = np.cos(pose[:, :, 2]), np.sin(pose[:, :, 2])
     for b in range(nb):
         for i in range(n):
@@ -88,7 +89,7 @@ def observe(out, pose, velocity, radius, active, progress, assigned, node_pos, n
                 _nearest(gap_o, ko, order, kept)
                 for slot in range(ko):
                     j = order[slot]
-                    _block(out, b, i, 12 + 6 * slot, obstacle_mask[b, j], -(x - obstacle_pos[b, j, 0]),
+                    _block(out, b, i, obstacle_start + 6 * slot, obstacle_mask[b, j], -(x - obstacle_pos[b, j, 0]),
                            -(y - obstacle_pos[b, j, 1]), obstacle_radius[b, j], obstacle_vel[b, j, 0],
                            obstacle_vel[b, j, 1], c, s)
             if kr and n > 1:
