@@ -63,6 +63,75 @@ def test_compiled_equals_numpy_under_the_reference_controller():
     _assert_same_bits(_run(False, *args, policy="reference"), _run(True, *args, policy="reference"))
 
 
+def _moving_cluster():
+    """paper_obstacles with three touching obstacles drifting across the path (clusters of moving
+    members, shadowed nodes) and one crossing alone."""
+    import dataclasses
+
+    from formation_env.scenarios import ObstacleSpec
+
+    base = formation_env.get_scenario("paper_obstacles")
+    obstacles = (ObstacleSpec(0.45, 0.26, 0.06, vx=0.01), ObstacleSpec(0.45, 0.40, 0.06, vx=0.01, vy=-0.005),
+                 ObstacleSpec(0.55, 0.33, 0.05), ObstacleSpec(0.9, -0.4, 0.07, vy=0.03))
+    return dataclasses.replace(base, obstacles=obstacles, name="moving_cluster")
+
+
+CONTROLLER_CASES = [  # (scenario, vector_env kwargs, steps): joins, leaves, restarts, crowds, moving obstacles
+    ("random", dict(num_worlds=6, num_robots=10, num_obstacles=10, max_cycles=120), 300),
+    ("random", dict(num_worlds=16, num_robots=4, num_obstacles=4), 200),
+    ("paper_diamond", dict(num_worlds=1), 1000),
+    ("breakdown", dict(num_worlds=1), 700),
+    (_moving_cluster, dict(num_worlds=1), 600),
+]
+PARAMS = [  # every switch of ReferenceParams that changes a branch of the kernels
+    {},
+    dict(paper_strict=True),
+    dict(robot_compensation="full", normalized_cycle=False, speed_to_obstacle=False, cluster_passes=1),
+    dict(robot_compensation="none", avoid_robots=False, latch_direction=False, chatter_switches=1, chatter_window=20.0),
+    dict(velocity_compensation=False, speed_barrier=0.0, shadow_target=False, turn_before_go=False),
+]
+
+
+@pytest.fixture(scope="module")
+def controller_frames():
+    """Observations of closed-loop episodes under the numpy controller, per case."""
+    old = kernels.enabled
+    kernels.enabled = False
+    try:
+        frames = []
+        for name, kw, steps in CONTROLLER_CASES:
+            venv = formation_env.vector_env(name() if callable(name) else name, seed=4, **kw)
+            policy = make_policy("reference", venv)
+            obs, _ = venv.reset()
+            seen = []
+            for _ in range(steps):
+                seen.append(obs)
+                obs, *_ = venv.step(policy.act_batch(obs))
+            frames.append((venv, seen))
+        return frames
+    finally:
+        kernels.enabled = old
+
+
+@pytest.mark.parametrize("overrides", PARAMS, ids=lambda o: ",".join(o) or "defaults")
+def test_compiled_reference_controller_equals_numpy(controller_frames, overrides):
+    """Actions, memory and diagnostics bit for bit, period after period, on the same observations."""
+    old = kernels.enabled
+    try:
+        for venv, seen in controller_frames:
+            policies = {c: make_policy("reference", venv, **overrides) for c in (False, True)}
+            for t, obs in enumerate(seen):
+                out = {}
+                for compiled, policy in policies.items():
+                    kernels.enabled = compiled
+                    out[compiled] = [policy.act_batch(obs), *policy.diagnostics_batch.values(),
+                                     *policy.memory["sel"], *(v for k, v in policy.memory.items() if k != "sel")]
+                    assert list(policy.diagnostics_batch) == list(policies[False].diagnostics_batch)
+                _assert_same_bits(out[False], out[True])
+    finally:
+        kernels.enabled = old
+
+
 def test_parallel_env_uses_the_same_engine():
     old = kernels.enabled
 
@@ -86,9 +155,11 @@ def test_every_kernel_is_compiled():
     """A kernel that lost its decorator would still give the right bits, only slowly."""
     import inspect
 
-    from formation_env.kernels import assignment, observations, step, structure, world
+    from formation_env.kernels import assignment, observations, reference, step, structure, world
 
-    for module in (assignment, observations, step, structure, world):
-        for name, fn in vars(module).items():
-            if not name.startswith("__") and name not in ("jit", "np", "annotations") and not inspect.ismodule(fn):
-                assert isinstance(fn, kernels.numba.core.registry.CPUDispatcher), f"{module.__name__}.{name}"
+    python_helpers = {"formation_env.kernels.reference.arrays", "formation_env.kernels.reference.Gains.from_params"}
+    for module in (assignment, observations, reference, step, structure, world):
+        functions = [f"{module.__name__}.{name}" for name, fn in vars(module).items()
+                     if inspect.isfunction(fn) and fn.__module__ == module.__name__]
+        assert set(functions) <= python_helpers, f"not compiled: {set(functions) - python_helpers}"
+        assert any(isinstance(fn, kernels.numba.core.registry.CPUDispatcher) for fn in vars(module).values())

@@ -183,7 +183,7 @@ def test_hot_path_has_no_loop_over_robots_or_obstacles():
     allowed = {
         "range(passes)", "range(int(np.ceil(np.log2(max(m, 2)))))",  # cluster merge passes, squarings
         "bodies", "zip(bodies, sub)",  # the five arrays of a Bodies tuple
-        "mem.items()", "zip(old, new)",  # the per-slot memory arrays
+        "mem.items()", "zip(old, new)", "MEMORY",  # the per-slot memory arrays
     }
     trees = [ast.parse(Path(inspect.getfile(m)).read_text())
              for m in (control.attraction, control.limit_cycle, control.law, control.selection)]

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .vectors import dot, matvec
+
 
 def influence_radius(r_obstacle, r_robot, delta):
     """Radius R_I = R_O + R_R + Delta (m) of the obstacle's circle of influence [P Sec. III-B]."""
@@ -119,22 +121,22 @@ def compensated_setpoint(rel, rel_velocity, s, r_c, v_robot, v_obstacle, mu=1.0,
     Returns (theta_s rad, omega_s rad/s, speed |u| m/s).
     """
     f = cycle_field(rel, s, r_c, mu, normalized)
-    f_dot = np.einsum("...ij,...j->...i", cycle_jacobian(rel, s, r_c, mu, normalized), rel_velocity)
+    f_dot = matvec(cycle_jacobian(rel, s, r_c, mu, normalized), rel_velocity)
     norm = np.hypot(f[..., 0], f[..., 1])
     singular = norm < 1e-12
     safe = np.where(singular, 1.0, norm)[..., None]
     f_hat = np.where(singular[..., None], 0.0, f / safe)
-    f_hat_dot = (f_dot - f_hat * np.einsum("...i,...i->...", f_hat, f_dot)[..., None]) / safe
+    f_hat_dot = (f_dot - f_hat * dot(f_hat, f_dot)[..., None]) / safe
     v = np.asarray(v_robot, dtype=float)[..., None]
     u = v * f_hat + v_obstacle
     u_dot = v * f_hat_dot
-    speed2 = np.einsum("...i,...i->...", u, u)
+    speed2 = dot(u, u)
     # u = 0 (robot at rest next to a static obstacle, or cancelling a moving one) has no
     # direction: fall back to the bare field, eq. (19), and its rate.
     still = speed2 < 1e-18
     u = np.where(still[..., None], f_hat, u)
     u_dot = np.where(still[..., None], f_hat_dot, u_dot)
-    u2 = np.where(still, np.maximum(np.einsum("...i,...i->...", u, u), 1e-300), speed2)
+    u2 = np.where(still, np.maximum(dot(u, u), 1e-300), speed2)
     theta_s = np.arctan2(u[..., 1], u[..., 0])
     omega_s = np.where(singular, 0.0, (u[..., 0] * u_dot[..., 1] - u[..., 1] * u_dot[..., 0]) / u2)
     return theta_s, omega_s, np.sqrt(speed2)

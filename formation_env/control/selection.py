@@ -17,6 +17,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .limit_cycle import avoidance_direction, cycle_radius, influence_radius, obstacle_frame
+from .vectors import dot, norm
 
 
 class Bodies(NamedTuple):
@@ -88,10 +89,6 @@ class Selection(NamedTuple):
     hold_until: np.ndarray
 
 
-def _dot(a, b):
-    return np.einsum("...i,...i->...", a, b)
-
-
 def segment_hits_disk(p, q, centre, radius):
     """Whether the closed segment [p, q] meets the closed disk (centre, radius): bool (...).
 
@@ -100,11 +97,11 @@ def segment_hits_disk(p, q, centre, radius):
     (p = q) reduces to a point-in-disk test.
     """
     pq = q - p
-    len2 = _dot(pq, pq)
-    t = np.clip(_dot(centre - p, pq) / np.where(len2 > 0.0, len2, 1.0), 0.0, 1.0)
+    len2 = dot(pq, pq)
+    t = np.clip(dot(centre - p, pq) / np.where(len2 > 0.0, len2, 1.0), 0.0, 1.0)
     closest = p + t[..., None] * pq
     gap = closest - centre
-    return _dot(gap, gap) <= np.square(radius)
+    return dot(gap, gap) <= np.square(radius)
 
 
 def cluster_obstacles(bodies, r_robot, delta, passes=2):
@@ -173,7 +170,7 @@ def _merge_pass(xy, radius, vel, mask, is_robot, r_robot, delta):
     static = mask & ~is_robot
     r_i = influence_radius(radius, r_robot[:, None], delta)
     diff = xy[:, None, :, :] - xy[:, :, None, :]  # (R,M,M,2): from member a to member b
-    dist = np.linalg.norm(diff, axis=-1)
+    dist = norm(diff)
     pair = static[:, :, None] & static[:, None, :]
     adj = pair & (dist < r_i[:, :, None] + r_i[:, None, :])
     hit = np.flatnonzero((adj & ~eye).any((-1, -2)))
@@ -192,13 +189,15 @@ def _merge_pass(xy, radius, vel, mask, is_robot, r_robot, delta):
     xa = np.take_along_axis(xy, a[..., None], -2)  # (R,K,2): the pair's centres per member k
     xb = np.take_along_axis(xy, b[..., None], -2)
     ra, rb = np.take_along_axis(radius, a, -1), np.take_along_axis(radius, b, -1)
-    d_ab = np.linalg.norm(xb - xa, axis=-1)
+    d_ab = norm(xb - xa)
     u = np.where((d_ab > 0.0)[..., None], (xb - xa) / np.where(d_ab > 0.0, d_ab, 1.0)[..., None], 0.0)
     centre = 0.5 * ((xa - ra[..., None] * u) + (xb + rb[..., None] * u))
-    to_members = np.linalg.norm(xy[:, None, :, :] - centre[:, :, None, :], axis=-1)
+    to_members = norm(xy[:, None, :, :] - centre[:, :, None, :])
     enclosing = np.where(reach, to_members + radius[:, None, :], -np.inf).max(-1)
     count = reach.sum(-1)
-    mean_vel = np.einsum("...km,...mi->...ki", reach.astype(float), vel) / np.maximum(count, 1)[..., None]
+    # A running sum in member order (cumsum), which a compiled loop reproduces; einsum's order is not fixed.
+    summed = np.cumsum(np.where(reach[..., None], vel[:, None, :, :], 0.0), axis=-2)[..., -1, :]
+    mean_vel = summed / np.maximum(count, 1)[..., None]
     rep = np.argmax(reach, axis=-1)  # lowest-index member of each group
     grouped = static & (count > 1)
     keep = ~grouped | (rep == np.arange(m))

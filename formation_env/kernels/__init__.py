@@ -1,7 +1,7 @@
 """Optional compiled kernels (numba) for the per-step hot path, with results identical to numpy.
 
 One submodule per numpy module it mirrors: world, observations, structure, assignment, step
-(action scaling and reward).
+(action scaling and reward), reference (the reference controller, policies/reference.py).
 
 Installed with the `fast` extra (`pip install formation-env[fast]`); without numba, or with the
 environment variable ``FORMATION_ENV_NUMBA=0``, every caller runs its numpy code instead.
@@ -24,6 +24,7 @@ import warnings
 
 import numpy as np
 
+from . import reference
 from ._numba import available, jit, numba
 from .assignment import distance_error, priority_assignment
 from .observations import observe
@@ -31,7 +32,7 @@ from .step import controls, reward
 from .structure import advance_targets, node_motion
 from .world import step_world
 
-__all__ = ["available", "enabled", "numba", "advance_targets", "controls", "distance_error", "node_motion",
+__all__ = ["available", "enabled", "numba", "reference", "advance_targets", "controls", "distance_error", "node_motion",
            "observe", "priority_assignment", "reward", "step_world"]
 
 

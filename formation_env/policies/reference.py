@@ -18,6 +18,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from .. import kernels
 from ..control import (
     Memory,
     ReferenceParams,
@@ -34,10 +35,14 @@ from ..control import (
     turn_rate,
 )
 from ..control.selection import Bodies
+from ..control.vectors import dot, norm
 from ..observations import HEAD, NEIGHBOUR
 from ..world import integrate_unicycle, wrap_angle
 from .base import BatchPolicy, unit_action
 
+# The memory's arrays in the order the compiled kernels take them.
+MEMORY = ("body_vel", "theta_s", "repulsive", "node_index", "node_xy", "node_vel", "shadowed", "frozen", "present",
+          "progress")  # after the Memory fields
 MODES = ("idle", "attraction", "avoidance")  # diagnostics "mode" codes -1, 0, 1
 PHASES = ("none", "attractive", "repulsive")  # diagnostics "phase" codes 0, 1, 2
 
@@ -87,6 +92,11 @@ class ReferencePolicy(BatchPolicy):
             raise ValueError(f"ReferenceParams v_max={p.v_max}, omega_max={p.omega_max} exceed the scenario's "
                              f"action range v_max={self.v_limit}, omega_max={self.omega_limit}")
         self._head = {name: i for i, (name, _, _) in enumerate(HEAD)}
+        self._gains = (None, None)  # (params, their kernels.reference.Gains)
+        heads = ("speed", "turn_rate", "radius", "progress", "has_node", "node_index", "node_x", "node_y", "node_vx",
+                 "node_vy")
+        self._heads = tuple(self._head[k] for k in heads) + (self.layout.obstacle_slice.start,
+                                                             self.layout.robot_slice.start)
         self.memory = None
         self.diagnostics_batch = {}
 
@@ -142,12 +152,14 @@ class ReferencePolicy(BatchPolicy):
         (v, omega) = (0, 0)."""
         obs = np.asarray(obs, dtype=float)
         b, n = obs.shape[:2]
+        if self.memory is None or self.memory["present"].shape != (b, n):
+            self.memory = self._fresh((b, n))
+        if kernels.enabled:
+            return self._act_compiled(obs)
         p = self.params
         dt = p.dt
         o = self._parse(obs)
         present = o["radius"] > 0.0
-        if self.memory is None or self.memory["present"].shape != (b, n):
-            self.memory = self._fresh((b, n))
         mem = self.memory
         # A world whose progress went back has restarted (vector envs reset worlds on their own).
         restarted = o["progress"].max(-1) < mem["progress"]
@@ -161,23 +173,23 @@ class ReferencePolicy(BatchPolicy):
         )
         node_pred = into_new_frame(mem["node_xy"] + mem["node_vel"] * dt, shift, rotation)
         has = o["has_node"] & present
-        node_moved = np.linalg.norm(o["node_xy"] - node_pred, axis=-1) > p.node_jump
+        node_moved = norm(o["node_xy"] - node_pred) > p.node_jump
         node_switch = (o["node_index"] != mem["node_index"]) | node_moved
 
         sel = select(o["node_xy"], has, o["bodies"], o["radius"], sel_mem, p)
         target = sel.target_xy
-        v_t = np.where(sel.shadowed, 0.0, np.linalg.norm(o["node_vel"], axis=-1))
+        v_t = np.where(sel.shadowed, 0.0, norm(o["node_vel"]))
         theta_t = o["node_heading"]
 
         # Attraction set-point, eq. (12), with omega_S by finite difference.
-        d_target = np.linalg.norm(target, axis=-1)
+        d_target = norm(target)
         v_att = np.clip(linear_speed(d_target, v_t, p.v_max, p.sigma), 0.0, p.v_max)
         th_att, _, frozen, unreachable = attraction_setpoint(target, theta_t, v_t, v_att, p.eps_d)
         w_att = np.where(frozen, 0.0, setpoint_rate(th_att, mem["theta_s"], o["omega"] * dt, dt))
 
         # Avoidance set-point, eq. (19), with the analytic omega_S of the limit cycle.
         rel = -sel.body_xy
-        d_av = np.linalg.norm(rel, axis=-1) if p.speed_to_obstacle else d_target
+        d_av = norm(rel) if p.speed_to_obstacle else d_target
         v_field = np.clip(linear_speed(d_av, v_t, p.v_max, p.sigma), 0.0, p.v_max)
         v_obs = self._compensation(rel, sel.body_vel, sel.body_is_robot)
         s = np.where(sel.avoiding, sel.s, 1)  # placeholders where not avoiding, masked out below
@@ -212,6 +224,35 @@ class ReferencePolicy(BatchPolicy):
         self._record(has, sel, theta_s, theta_tilde, omega_s, v, omega, unreachable)
         return unit_action(v, omega, self.v_limit, self.omega_limit, self.allow_reverse)
 
+    def _act_compiled(self, obs):
+        """act_batch through kernels.reference: the same actions, memory and diagnostics bit for
+        bit; numpy computes the exp, arcsin and atan2 values in between, on arrays of the same
+        layout as in the numpy path (its SIMD loops depend on it)."""
+        kr = kernels.reference
+        b, n = obs.shape[:2]
+        if self._gains[0] is not self.params:
+            self._gains = (self.params, kr.Gains.from_params(self.params))
+        g, k_o, k_r = self._gains[1], self.layout.obstacles, self.layout.robots
+        mem = (*self.memory["sel"], *(self.memory[k] for k in MEMORY))
+        nxt = self._fresh((b, n))
+        out = (*nxt["sel"], *(nxt[k] for k in MEMORY))
+        w = kr.arrays(kr.WORK, b, n)
+        work = tuple(w.values())
+        kr.select(obs, self._heads, k_o, k_r, mem, out, work, g)
+        np.arctan2(obs[..., self._head["node_sin"]], obs[..., self._head["node_cos"]], out=w["theta_t"])
+        np.arctan2(w["target"][..., 1], w["target"][..., 0], out=w["gamma"])
+        np.exp(w["x_att"], out=w["e_att"])
+        np.exp(w["x_av"], out=w["e_av"])
+        kr.fields(out, work, g)
+        np.arcsin(w["asin_arg"], out=w["asin"])
+        np.arctan2(w["u"][..., 1], w["u"][..., 0], out=w["theta_u"])
+        self.diagnostics_batch = kr.arrays(kr.DIAGNOSTICS, b, n)
+        actions = np.empty((b, n, 2), np.float32)
+        kr.law(obs, self._heads, k_o, k_r, mem, out, work, g, (self.v_limit, self.omega_limit, self.allow_reverse),
+               tuple(self.diagnostics_batch.values()), actions)
+        self.memory = {"sel": Memory(*out[:len(Memory._fields)]), **dict(zip(MEMORY, out[len(Memory._fields):]))}
+        return actions
+
     def _compensation(self, rel, vel, is_robot):
         """Velocity (B,N,2) m/s added to the field's desired velocity. An obstacle that does not
         react gets full compensation. A robot reacts to us in turn, and copying its whole velocity
@@ -223,9 +264,9 @@ class ReferencePolicy(BatchPolicy):
             return np.zeros_like(vel)
         if p.robot_compensation == "full":
             return vel
-        dist = np.linalg.norm(rel, axis=-1, keepdims=True)
+        dist = norm(rel)[..., None]
         r_hat = rel / np.where(dist > 0.0, dist, 1.0)
-        approach = np.maximum(np.einsum("...i,...i->...", vel, r_hat), 0.0)[..., None] * r_hat
+        approach = np.maximum(dot(vel, r_hat), 0.0)[..., None] * r_hat
         robot = approach if p.robot_compensation == "approach" else np.zeros_like(vel)
         return np.where(is_robot[..., None], robot, vel)
 
@@ -233,11 +274,11 @@ class ReferencePolicy(BatchPolicy):
         """Speed barrier against every observed body (robot frame: heading = +x). Robots share
         the gap (each closes at most half of it), moving obstacles are credited their own speed
         away from the robot."""
-        dist = np.linalg.norm(bodies.xy, axis=-1)
+        dist = norm(bodies.xy)
         safe = np.where(dist > 0.0, dist, 1.0)
         bearing_cos = np.where(bodies.mask, bodies.xy[..., 0] / safe, 0.0)
         gap = dist - bodies.radius - r_robot[..., None] - self.params.barrier_margin
-        away = np.einsum("...i,...i->...", bodies.vel, bodies.xy) / safe
+        away = dot(bodies.vel, bodies.xy) / safe
         share = np.where(bodies.is_robot, 0.5, 1.0)
         return clearance_speed(v, bearing_cos, share * gap, self.params.barrier, np.where(bodies.is_robot, 0.0, away))
 
