@@ -126,7 +126,9 @@ def _cluster(cx, cy, rad, vx, vy, mask, k_o, r_robot, g, adj, reach, nx, ny, nra
                 link = False
                 if mask[a] and mask[b]:
                     dx, dy = cx[b] - cx[a], cy[b] - cy[a]
-                    link = math.sqrt(dx * dx + dy * dy) < (rad[a] + r_robot + g.delta) + (rad[b] + r_robot + g.delta)
+                    bound = (rad[a] + r_robot + g.delta) + (rad[b] + r_robot + g.delta)
+                    # sqrt(dx^2 + dy^2) >= |dx| (and |dy|) holds after rounding too
+                    link = abs(dx) < bound and abs(dy) < bound and math.sqrt(dx * dx + dy * dy) < bound
                 adj[a, b] = adj[b, a] = link
                 hit = hit or link
         if not hit:
@@ -195,7 +197,7 @@ def select(obs, heads, k_o, k_r, mem, out, work, g):
     history = m_switch_times.shape[2]
     dt = g.dt
     cx, cy, rad, vx, vy = np.empty(kk), np.empty(kk), np.empty(kk), np.empty(kk), np.empty(kk)
-    mask, ri, dist, considered = np.empty(kk, np.bool_), np.empty(kk), np.empty(kk), np.empty(kk, np.bool_)
+    mask, ri, considered = np.empty(kk, np.bool_), np.empty(kk), np.empty(kk, np.bool_)
     adj, reach = np.empty((k_o, k_o), np.bool_), np.empty((k_o, k_o), np.bool_)
     nx, ny, nrad, nvx, nvy, nmask = (np.empty(k_o), np.empty(k_o), np.empty(k_o), np.empty(k_o), np.empty(k_o),
                                      np.empty(k_o, np.bool_))
@@ -254,10 +256,15 @@ def select(obs, heads, k_o, k_r, mem, out, work, g):
                 cx[j], cy[j], rad[j], vx[j], vy[j] = ob[at + 1], ob[at + 2], ob[at + 3], ob[at + 4], ob[at + 5]
             if g.clusters and k_o >= 2:
                 _cluster(cx, cy, rad, vx, vy, mask, k_o, r_robot, g, adj, reach, nx, ny, nrad, nvx, nvy, nmask)
+            # hypot(x, y) >= max(|x|, |y|) for any faithfully rounded hypot, so a body whose |x| or
+            # |y| alone exceeds a bound is beyond it: such tests skip the hypot, with the same outcome.
             for j in range(kk):
                 ri[j] = rad[j] + r_robot + g.delta
-                dist[j] = math.hypot(cx[j], cy[j]) if mask[j] else np.inf  # read only where considered
-                considered[j] = mask[j] and (j < k_o or (g.avoid_robots and dist[j] < ri[j] + g.robot_range))
+                considered[j] = mask[j]
+                if j >= k_o and mask[j]:
+                    reach_ = ri[j] + g.robot_range
+                    considered[j] = (g.avoid_robots and abs(cx[j]) < reach_ and abs(cy[j]) < reach_
+                                     and math.hypot(cx[j], cy[j]) < reach_)
 
             # shadow target: the deepest static circle of influence holding the node
             shadowed = False
@@ -265,7 +272,7 @@ def select(obs, heads, k_o, k_r, mem, out, work, g):
                 deepest, kd = -np.inf, 0
                 for j in range(k_o):
                     ox, oy = tx - cx[j], ty - cy[j]
-                    # a body with |dx| or |dy| >= R_I has depth <= 0 and cannot be the deepest positive one
+                    # |dx| or |dy| >= R_I: depth <= 0, never the deepest positive one
                     if considered[j] and abs(ox) < ri[j] and abs(oy) < ri[j]:
                         depth = ri[j] - math.hypot(ox, oy)
                         if depth > deepest:
@@ -289,13 +296,16 @@ def select(obs, heads, k_o, k_r, mem, out, work, g):
                 gx, gy = (0.0 + t * pqx) - cx[j], (0.0 + t * pqy) - cy[j]
                 if gx * gx + gy * gy <= ri[j] * ri[j]:
                     hindered = True
-                    if dist[j] - ri[j] < best:
-                        closest, best = j, dist[j] - ri[j]
+                    clearance = math.hypot(cx[j], cy[j]) - ri[j]
+                    if clearance < best:
+                        closest, best = j, clearance
             # the latched body, found again by its predicted position
             matched, best = 0, np.inf
-            for j in range(kk):
-                if considered[j] and (j >= k_o) == was_robot and was_avoiding:
-                    d = math.hypot(cx[j] - pbx, cy[j] - pby)
+            for j in range(kk if was_avoiding else 0):
+                dx, dy = cx[j] - pbx, cy[j] - pby
+                if (considered[j] and (j >= k_o) == was_robot and abs(dx) <= g.match_tolerance
+                        and abs(dy) <= g.match_tolerance):
+                    d = math.hypot(dx, dy)
                     if d < best:
                         matched, best = j, d
             if not best <= g.match_tolerance:
