@@ -380,8 +380,7 @@ def run(quick=False, tiny=False, peers=True, log=print):
     res["vector"] = []
     for b in p["vec_b"]:
         for n, m in p["vec_nm"]:
-            steps = max(3, p["vec_steps"] if b <= 1024 else p["vec_steps"] // 4)
-            r = bench_vector(b, n, m, steps if b > 1 else p["par_steps"], reps)
+            r = bench_vector(b, n, m, p["vec_steps"] if b > 1 else p["par_steps"], reps)  # B > 1: the same steps
             res["vector"].append(r)
             log(f"  vector B={b:5d} N={n:2d} M={m:2d}: {r['ms_per_step']:9.3f} ms/step {r['agent_steps_per_s'] / 1e6:7.3f} M agent-steps/s")
     # The same later in the episode: robots then touch far more often (more overlap resolving).
@@ -393,8 +392,9 @@ def run(quick=False, tiny=False, peers=True, log=print):
             f"{r['agent_steps_per_s'] / 1e6:7.3f} M agent-steps/s")
     res["scaling"] = []
     for b in p["scaling_b"]:
-        steps = max(3, min(100, 20000 // (b * 4)))
-        r = bench_vector(b, 4, 4, steps, reps)
+        # The same episode steps for every B: robots touch more as an episode goes on, so
+        # shorter windows for larger B would time them on easier steps.
+        r = bench_vector(b, 4, 4, p["vec_steps"], reps)
         res["scaling"].append(r)
     log("  scaling 4x4: " + ", ".join(f"B={r['B']}: {r['agent_steps_per_s'] / 1e6:.3f}M" for r in res["scaling"]))
 
