@@ -166,8 +166,11 @@ class FormationParallelEnv(ParallelEnv):
                 arr = np.array(acts, dtype=float)
                 top = np.abs(arr).max()  # NaN and inf fail both tests below
                 if top <= 1.0 + 1e-6:
+                    arr = arr if top <= 1.0 else np.clip(arr, -1.0, 1.0)
+                    if len(acts) == len(self.possible_agents) and list(actions) == self.possible_agents:
+                        return arr[None]  # every slot, in slot order: the array is the batch
                     out = np.zeros((1, len(self.possible_agents), 2))
-                    out[0, [self._slot[a] for a in actions]] = arr if top <= 1.0 else np.clip(arr, -1.0, 1.0)
+                    out[0, [self._slot[a] for a in actions]] = arr
                     return out
         unknown = [a for a in actions if a not in self.agents]
         if unknown:
@@ -200,7 +203,7 @@ class FormationParallelEnv(ParallelEnv):
 
     def _infos(self, agents):
         sim = self.sim
-        t = float(sim.time[0])
+        t = float(sim.step_count[0] * sim.dt)  # sim.time[0] without the (B,) array
         node = sim.assigned[0].tolist()
         err = sim.distance_error[0].tolist()
         robot, obstacle, wall = (c[0].tolist() for c in (sim.contacts_robot, sim.contacts_obstacle, sim.contacts_wall))

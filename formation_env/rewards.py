@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from . import kernels
@@ -40,13 +42,19 @@ def reward(sim, controls):
     return np.where(sim.present | sim.terminated, r, 0.0)
 
 
+@functools.lru_cache(maxsize=64)
+def _weights(w):
+    """The weights of RewardWeights w as the kernel takes them (floats)."""
+    return tuple(map(float, (w.distance, w.collision, w.contact, w.turning, w.precision, w.proximity)))
+
+
 def _compiled(sim, controls, w):
     """`reward` through kernels.reward; exp and the gap clip (when weighted) come from numpy."""
     e = sim.distance_error
     precision = np.where(sim.assigned >= 0, np.exp(-e / w.precision_scale), 0.0) if w.precision else e
     proximity = np.clip(1.0 - sim.world.nearest_gap() / w.proximity_margin, 0.0, 1.0) if w.proximity else e
     out = np.empty(e.shape)
-    kernels.reward(tuple(map(float, (w.distance, w.collision, w.contact, w.turning, w.precision, w.proximity))), e, sim.contacts_robot,
-                   sim.contacts_obstacle, sim.contacts_wall, sim.world.touching, np.ascontiguousarray(controls[..., 1]),
+    kernels.reward(_weights(w), e, sim.contacts_robot,
+                   sim.contacts_obstacle, sim.contacts_wall, sim.world.touching, controls,
                    sim.scenario.omega_max, precision, proximity, sim.dt, w.per_second, sim.present | sim.terminated, out)
     return out

@@ -172,7 +172,7 @@ class Simulation:
             if not np.array_equal(formation, self.formation_index):
                 self._update_formation()
         else:  # nothing is due anywhere: _events would change nothing
-            self.terminated = np.zeros_like(self.present)
+            self.terminated = np.zeros(self.present.shape, bool)
         self._update_nodes()
         self._assign(all_worlds)
         self.contacts_robot, self.contacts_obstacle, self.contacts_wall = contacts.robot, contacts.obstacle, contacts.wall

@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 from gymnasium import spaces
 
+from . import kernels
 from .scenarios import get_scenario
 from .simulation import Simulation
 
@@ -62,19 +63,21 @@ class FormationVectorEnv:
             raise ValueError(f"actions must have shape {shape} (worlds, robot slots, 2), got {a.shape}")
         if a.dtype.kind not in "fiu":
             raise ValueError(f"actions must be real numbers, got dtype {a.dtype}")
-        live = sim.present[..., None]
-        x = np.where(live, a, 0.0)  # absent slots' actions are ignored, whatever they hold
-        # One pass for the common case: max |x| <= 1 (+ rounding) fails for NaN and inf as well.
-        top = np.abs(x).max()
+        # Absent slots' actions are ignored, whatever they hold (the action scaling zeroes them).
+        # One pass for the common case: max |a| <= 1 (+ rounding) fails for NaN and inf as well.
+        if kernels.enabled:
+            top = kernels.action_bound(a, sim.present)
+        else:
+            top = np.abs(np.where(sim.present[..., None], a, 0.0)).max()
         if not top <= 1.0 + 1e-6:
-            live = np.broadcast_to(live, shape)
+            live = np.broadcast_to(sim.present[..., None], shape)
             bad = live & ~np.isfinite(a)
             if bad.any():
                 w, i, _ = np.argwhere(bad)[0]
                 raise ValueError(f"actions[{w}, {i}] contains NaN or inf: {a[w, i]}")
-            w, i, _ = np.argwhere(live & (np.abs(x) > 1.0 + 1e-6))[0]
+            w, i, _ = np.argwhere(live & (np.abs(a) > 1.0 + 1e-6))[0]
             raise ValueError(f"actions[{w}, {i}] must lie in [-1, 1], got {a[w, i]}")
-        sim.step(x if top <= 1.0 else np.clip(x, -1.0, 1.0))
+        sim.step(a if top <= 1.0 else np.clip(a, -1.0, 1.0))
         observed = sim.present | sim.terminated
         obs = sim.observations()
         rewards = sim.reward.astype(np.float32)
@@ -82,11 +85,13 @@ class FormationVectorEnv:
         ended = sim.truncated
         truncated = ended[:, None] & observed
         done = ended | ~(sim.present.any(-1) | sim.pending)
+        collisions = np.empty(sim.contacts_robot.shape + (3,), np.int64)  # cheaper than np.stack
+        collisions[..., 0], collisions[..., 1], collisions[..., 2] = sim.contacts_robot, sim.contacts_obstacle, sim.contacts_wall
         info = {
             "done": done,
             "distance_error": sim.distance_error.copy(),
             "node": sim.assigned.copy(),
-            "collisions": np.stack([sim.contacts_robot, sim.contacts_obstacle, sim.contacts_wall], -1),
+            "collisions": collisions,
         }
         if done.any():
             worlds = np.flatnonzero(done)

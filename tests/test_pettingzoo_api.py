@@ -2,6 +2,7 @@
 
 import sys
 
+import numpy as np
 import pytest
 from pettingzoo.test import (
     api_test,
@@ -77,3 +78,17 @@ def test_leaving_robot_terminates_and_never_returns():
         if terminated_at is not None:
             assert "robot_1" not in env.agents
     assert terminated_at == pytest.approx(30.0)
+
+
+def test_action_dict_order_does_not_matter():
+    def run(order):
+        env = formation_env.parallel_env("paper_obstacles")
+        env.reset(seed=2)
+        out = []
+        for k in range(30):
+            acts = {a: np.array([0.5, 0.3 * np.sin(k + i)], np.float32) for i, a in enumerate(env.agents)}
+            obs, rew, *_ = env.step(dict(order(list(acts.items()))))
+            out += [obs[a].tobytes() for a in sorted(obs)] + [rew[a] for a in sorted(rew)]
+        return out
+
+    assert run(list) == run(lambda items: items[::-1])

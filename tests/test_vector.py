@@ -55,3 +55,36 @@ def test_bad_vector_actions():
     a[1, 2, 0] = np.nan
     with pytest.raises(ValueError, match=r"actions\[1, 2\]"):
         venv.step(a)
+
+
+@pytest.mark.parametrize("compiled", [False, True])
+def test_vector_actions_of_absent_slots_are_ignored(compiled):
+    """Absent slots may hold anything (NaN, out of range): the episode is the one with zeros there;
+    a present slot out of range is named in the error. Both engines validate alike."""
+    from formation_env import kernels
+
+    if compiled and not kernels.available:
+        pytest.skip("numba is not installed")
+    old, kernels.enabled = kernels.enabled, compiled
+    try:
+        def run(fill):
+            venv = formation_env.vector_env("paper_diamond", num_worlds=2, seed=0)  # R4 joins at 40 s
+            obs, info = venv.reset()
+            a = np.full((2, venv.num_slots, 2), 0.5, np.float32)
+            out = []
+            for _ in range(20):
+                a[~info["active"]] = fill
+                obs, rew, *_, info = venv.step(a)
+                out += [obs, rew]
+            return venv, out
+
+        _, zeros = run(0.0)
+        for fill in (np.nan, 7.0):
+            venv, other = run(fill)
+            assert all(x.tobytes() == y.tobytes() for x, y in zip(zeros, other))
+        a = np.zeros((2, venv.num_slots, 2))
+        a[0, 1, 1] = 1.5
+        with pytest.raises(ValueError, match=r"actions\[0, 1\] must lie in \[-1, 1\]"):
+            venv.step(a)
+    finally:
+        kernels.enabled = old

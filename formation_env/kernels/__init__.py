@@ -28,11 +28,11 @@ from . import reference
 from ._numba import available, jit, numba
 from .assignment import distance_error, priority_assignment
 from .observations import observe
-from .step import controls, reward
+from .step import action_bound, controls, reward
 from .structure import advance_targets, node_motion
 from .world import step_world
 
-__all__ = ["available", "enabled", "numba", "reference", "advance_targets", "controls", "distance_error", "node_motion",
+__all__ = ["available", "enabled", "numba", "reference", "action_bound", "advance_targets", "controls", "distance_error", "node_motion",
            "observe", "priority_assignment", "reward", "step_world"]
 
 

@@ -21,11 +21,27 @@ def controls(actions, present, v_max, omega_max, allow_reverse, out):
 
 
 @jit
-def reward(weights, error, contacts_robot, contacts_obstacle, contacts_wall, touching, omega, omega_max,
+def action_bound(actions, present):
+    """max |a| (>= 0) over the actions (B, N, 2) of present (B, N) slots; NaN if one is NaN."""
+    top = 0.0
+    nb, n = present.shape
+    for b in range(nb):
+        for i in range(n):
+            if present[b, i]:
+                for k in range(2):
+                    x = abs(float(actions[b, i, k]))
+                    if x != x:
+                        return x
+                    top = max(top, x)
+    return top
+
+
+@jit
+def reward(weights, error, contacts_robot, contacts_obstacle, contacts_wall, touching, controls, omega_max,
            precision_term, proximity_term, dt, per_second, counted, out):
     """rewards.reward into out (B, N), operation for operation: weights = (distance, collision,
     contact, turning, precision, proximity); error (B, N) m; contact event counts (B, N) int;
-    touching (B, N) bool; omega (B, N) rad/s; precision_term = where(has node, exp(-e / scale),
+    touching (B, N) bool; controls (B, N, 2) (v m/s, omega rad/s); precision_term = where(has node, exp(-e / scale),
     0) and proximity_term = clip(1 - gap / margin, 0, 1) (B, N), from numpy, read only when
     their weight is nonzero; counted (B, N): present or just terminated (others get 0)."""
     w_distance, w_collision, w_contact, w_turning, w_precision, w_proximity = weights
@@ -38,7 +54,7 @@ def reward(weights, error, contacts_robot, contacts_obstacle, contacts_wall, tou
             if w_contact:
                 r = r - w_contact * (1.0 if touching[b, i] else 0.0)
             if w_turning:
-                r = r - w_turning * abs(omega[b, i]) / omega_max
+                r = r - w_turning * abs(controls[b, i, 1]) / omega_max
             if w_precision:
                 r = r + w_precision * precision_term[b, i]
             if w_proximity:
