@@ -343,15 +343,15 @@ def _plan(quick, tiny):
     if tiny:  # the smoke test: seconds, not minutes
         return dict(par_n=(3,), par_m=(0, 4), vec_b=(1, 8), vec_nm=((4, 4),), scaling_b=(1, 8), par_steps=20,
                     vec_steps=5, repeats=2, reset_b=8, mem_b=8, big_n=8, peer_envs=8, mid_b=8, mid_warmup=20, floor_b=8,
-                    sb3_configs=SB3_CONFIGS[1:], sb3_steps=8)
+                    sb3_configs=SB3_CONFIGS[1:], sb3_steps=8, pair_rounds=1)
     if quick:
         return dict(par_n=(3, 4, 8), par_m=(0, 4), vec_b=(1, 32, 1024), vec_nm=((4, 4), (10, 10)),
                     scaling_b=(1, 32, 256, 1024), par_steps=100, vec_steps=10, repeats=3, reset_b=256, mem_b=1024,
                     big_n=64, peer_envs=1024, mid_b=1024, mid_warmup=200, floor_b=1024,
-                    sb3_configs=SB3_CONFIGS[:1], sb3_steps=32)
+                    sb3_configs=SB3_CONFIGS[:1], sb3_steps=32, pair_rounds=2)
     return dict(par_n=PARALLEL_N, par_m=PARALLEL_M, vec_b=VECTOR_B, vec_nm=VECTOR_NM, scaling_b=SCALING_B,
                 par_steps=150, vec_steps=20, repeats=7, reset_b=1024, mem_b=8192, big_n=64, peer_envs=1024,
-                mid_b=1024, mid_warmup=200, floor_b=1024, sb3_configs=SB3_CONFIGS, sb3_steps=128)
+                mid_b=1024, mid_warmup=200, floor_b=1024, sb3_configs=SB3_CONFIGS, sb3_steps=128, pair_rounds=5)
 
 
 def run(quick=False, tiny=False, peers=True, log=print):
@@ -440,10 +440,53 @@ def run(quick=False, tiny=False, peers=True, log=print):
         log(f"  SB3 PPO {config}: " + (r["skipped"] if "skipped" in r else
             f"collection {r['collection_steps_per_s'] / 1e3:.1f} k steps/s, update {r['update_s']:.2f} s, "
             f"end to end {r['end_to_end_steps_per_s'] / 1e3:.1f} k steps/s"))
+    res["paired"] = paired_ratios(p, reps, peers and "skipped" not in res["peers"], log)
     res["goals"] = goals(res)
     res["meta"]["load_avg_end"] = os.getloadavg()
     log(format_goals(res["goals"]))
     return res
+
+
+def paired_ratios(p, repeats, peers, log=print):
+    """Each goal's ratio (ours / the peer, floor or larger B it is measured against) from
+    `p["pair_rounds"]` pairs measured back to back, ours first. This machine's speed drifts by up
+    to 1.7x within minutes, so two figures taken minutes apart in one run can be off by as much;
+    within a pair (seconds) the drift mostly cancels. Returns {name: {"ours": [...], "ref": [...],
+    "ratios": [...], "ratio": median}}, agent-steps/s."""
+    ps, vs, ne = p["par_steps"], p["vec_steps"], p["peer_envs"]
+    big = max(p["vec_b"])
+    vector = lambda b, n, m: bench_vector(b, n, m, vs, repeats)["agent_steps_per_s"]  # noqa: E731
+    pairs = {
+        "parallel_vs_floor": (lambda: bench_parallel(4, 4, ps, repeats)["agent_steps_per_s"],
+                              lambda: bench_floor_parallel(4, 4, ps, repeats)["agent_steps_per_s"]),
+        "vector_vs_floor": (lambda: vector(p["floor_b"], 4, 4),
+                            lambda: bench_floor_vector(p["floor_b"], 4, 4, vs, repeats)["agent_steps_per_s"]),
+    }
+    if 32 in p["vec_b"] and big > 32:  # the band: B = 32 against the faster of 1024 and the largest B
+        pairs["b32_vs_best"] = (lambda: vector(32, 4, 4), lambda: max(vector(b, 4, 4) for b in {min(1024, big), big}))
+    if peers:
+        pairs["parallel_vs_mpe2"] = (pairs["parallel_vs_floor"][0],
+                                     lambda: bench_mpe2("simple_formation_v1", ps, repeats).get("agent_steps_per_s"))
+        pairs["vector_vs_vmas"] = (lambda: vector(ne, 4, 4),
+                                   lambda: bench_vmas("navigation", ne, vs, repeats, n_agents=4).get("agent_steps_per_s"))
+        pairs["vector10_vs_vmas10"] = (lambda: vector(ne, 10, 10),
+                                       lambda: bench_vmas("navigation", ne, vs, repeats, n_agents=10).get("agent_steps_per_s"))
+    def guarded(ref):
+        try:
+            return ref()
+        except Exception:  # noqa: BLE001 - a peer failing must not stop the run
+            return None
+
+    out = {}
+    for name, (ours, ref) in pairs.items():
+        rows = [(ours(), guarded(ref)) for _ in range(p["pair_rounds"])]
+        if any(r is None for _, r in rows):  # a peer that failed or is missing
+            continue
+        ratios = [a / b for a, b in rows]
+        out[name] = {"ours": [a for a, _ in rows], "ref": [b for _, b in rows], "ratios": ratios,
+                     "ratio": statistics.median(ratios)}
+        log(f"  paired {name}: ratio {out[name]['ratio']:.3f} (rounds {', '.join(f'{r:.3f}' for r in ratios)})")
+    return out
 
 
 def _find(rows, **key):
@@ -457,32 +500,48 @@ def goals(res):
     """The issue-5 goals as rows {goal, measured, target, ratio, met} (ratio = measured/target)."""
     out = []
 
-    def add(goal, measured, target, higher_is_better=True):
-        if measured is None or target is None:
+    paired = res.get("paired", {})
+
+    def add(goal, measured, target, pair=None, factor=1.0):
+        """A goal row; with `pair` (a key of res["paired"]) measured, target and ratio come from
+        the paired rounds (medians; target = factor x the reference)."""
+        if pair in paired:
+            q = paired[pair]
+            measured, target = statistics.median(q["ours"]), factor * statistics.median(q["ref"])
+            ratio = q["ratio"] / factor
+        elif measured is None or target is None:
             out.append({"goal": goal, "measured": None, "target": target, "ratio": None, "met": None})
             return
-        ratio = measured / target if higher_is_better else target / measured
-        out.append({"goal": goal, "measured": measured, "target": target, "ratio": ratio, "met": ratio >= 1.0})
+        else:
+            ratio = measured / target
+        out.append({"goal": goal, "measured": measured, "target": target, "ratio": ratio, "met": ratio >= 1.0,
+                    "paired": pair in paired})
 
     par = _find(res["parallel"], N=4, M=4)
     peers = res.get("peers", {})
     mpe = peers.get("mpe2_simple_formation_v1", {}).get("agent_steps_per_s") or PEER_MPE2
     floor_p = res["floor"]["parallel"]["agent_steps_per_s"]
-    add("parallel 4x4 >= 4x MPE2 simple_formation_v1 (agent-steps/s)", par and par["agent_steps_per_s"], 4 * mpe)
-    add("parallel 4x4 within 3x of bare numpy + dict plumbing", par and par["agent_steps_per_s"], floor_p / 3)
+    add("parallel 4x4 >= 4x MPE2 simple_formation_v1 (agent-steps/s)", par and par["agent_steps_per_s"], 4 * mpe,
+        "parallel_vs_mpe2", 4.0)
+    add("parallel 4x4 within 3x of bare numpy + dict plumbing", par and par["agent_steps_per_s"], floor_p / 3,
+        "parallel_vs_floor", 1 / 3)
     vec4 = _find(res["vector"], B=1024, N=4, M=4)
     # A VMAS number counts only when measured at the same 1024 worlds; else the issue's figure.
     nav = peers.get("vmas_navigation_4_agents_1024_envs", {}).get("agent_steps_per_s") or PEER_VMAS_NAV
     nav10 = peers.get("vmas_navigation_10_agents_1024_envs", {}).get("agent_steps_per_s") or PEER_VMAS_NAV10
     floor4 = _find(res["floor"]["vector"], N=4, M=4)
-    add("vector 1024x4x4 >= 5x VMAS navigation", vec4 and vec4["agent_steps_per_s"], 5 * nav)
-    add("vector 1024x4x4 within 3x of bare numpy floor", vec4 and vec4["agent_steps_per_s"], floor4 and floor4["agent_steps_per_s"] / 3)
+    add("vector 1024x4x4 >= 5x VMAS navigation", vec4 and vec4["agent_steps_per_s"], 5 * nav, "vector_vs_vmas", 5.0)
+    add("vector 1024x4x4 within 3x of bare numpy floor", vec4 and vec4["agent_steps_per_s"],
+        floor4 and floor4["agent_steps_per_s"] / 3, "vector_vs_floor", 1 / 3)
     vec10 = _find(res["vector"], B=1024, N=10, M=10)
-    add("vector 1024x10x10 >= 5x VMAS navigation 10 agents", vec10 and vec10["agent_steps_per_s"], 5 * nav10)
+    add("vector 1024x10x10 >= 5x VMAS navigation 10 agents", vec10 and vec10["agent_steps_per_s"], 5 * nav10,
+        "vector10_vs_vmas10", 5.0)
     sc = [r for r in res["scaling"] if 32 <= r["B"] <= 8192]
     if len(sc) >= 2:
         rates = [r["agent_steps_per_s"] for r in sc]
         add(f"per-world throughput within 2x from B={sc[0]['B']} to B={sc[-1]['B']} (min/max rate)", min(rates) / max(rates), 0.5)
+        if "b32_vs_best" in paired:  # the same, as paired rounds of B = 32 against the best large B
+            add("  paired: B=32 vs the faster of B=1024 and the largest B", None, None, "b32_vs_best", 0.5)
     ref = _find(res.get("reference_policy", []), B=1024, N=4, M=4)
     add("reference policy act_batch 1024x4 >= 1 M robot-steps/s", ref and ref["robot_steps_per_s"], 1e6)
     big = res.get("parallel_big")
@@ -491,12 +550,13 @@ def goals(res):
 
 
 def format_goals(rows):
-    lines = ["", f"{'goal':70s} {'measured':>12s} {'target':>12s} {'ratio':>7s}  met"]
+    lines = ["", f"{'goal':70s} {'measured':>12s} {'target':>12s} {'ratio':>7s}  met  (p: paired rounds)"]
     for g in rows:
         m = "-" if g["measured"] is None else f"{g['measured']:12.4g}"
         t = "-" if g["target"] is None else f"{g['target']:12.4g}"
         r = "-" if g["ratio"] is None else f"{g['ratio']:7.2f}"
-        lines.append(f"{g['goal'][:70]:70s} {m:>12s} {t:>12s} {r:>7s}  {'yes' if g['met'] else 'no' if g['met'] is not None else '-'}")
+        met = "yes" if g["met"] else "no" if g["met"] is not None else "-"
+        lines.append(f"{g['goal'][:70]:70s} {m:>12s} {t:>12s} {r:>7s}  {met:3s}  {'p' if g.get('paired') else ''}")
     return "\n".join(lines)
 
 

@@ -33,6 +33,10 @@ def test_quick_benchmark_writes_well_formed_json(tmp_path):
         assert "skipped" in row or (row["collection_steps_per_s"] > 0 and row["residual"])
     for goal in res["goals"]:
         assert {"goal", "measured", "target", "ratio", "met"} <= set(goal)
+    assert {"parallel_vs_floor", "vector_vs_floor"} <= set(res["paired"])  # no peers: no peer pairs
+    for pair in res["paired"].values():
+        assert len(pair["ours"]) == len(pair["ref"]) == len(pair["ratios"]) >= 1 and pair["ratio"] > 0
+    assert any(g.get("paired") for g in res["goals"])
     try:
         import matplotlib  # noqa: F401
     except ImportError:
