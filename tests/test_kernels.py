@@ -82,6 +82,8 @@ CONTROLLER_CASES = [  # (scenario, vector_env kwargs, steps): joins, leaves, res
     ("paper_diamond", dict(num_worlds=1), 1000),
     ("breakdown", dict(num_worlds=1), 700),
     (_moving_cluster, dict(num_worlds=1), 600),
+    ("random", dict(num_worlds=4, num_robots=3, num_obstacles=0), 150),  # empty obstacle blocks
+    ("paper_obstacles", dict(num_worlds=2, observed_obstacles=1, observed_robots=0), 300),  # no robot blocks
 ]
 PARAMS = [  # every switch of ReferenceParams that changes a branch of the kernels
     {},
