@@ -182,7 +182,7 @@ def _cluster(cx, cy, rad, vx, vy, mask, k_o, r_robot, g, adj, reach, nx, ny, nra
 @jit
 def select(obs, heads, k_o, k_r, mem, out, work, g):
     """The memory update and set-point selection of one period for observations obs (B, N, D)
-    float64 with k_o obstacle and k_r robot blocks; heads = column indices (speed, turn_rate,
+    (float32 or float64, read as float64) with k_o obstacle and k_r robot blocks; heads = column indices (speed, turn_rate,
     radius, progress, has_node, node_index, node_x, node_y, node_vx, node_vy, first obstacle
     block, first robot block). Reads mem, writes the selection's part of out (the next memory)
     and work."""
@@ -202,6 +202,7 @@ def select(obs, heads, k_o, k_r, mem, out, work, g):
     nx, ny, nrad, nvx, nvy, nmask = (np.empty(k_o), np.empty(k_o), np.empty(k_o), np.empty(k_o), np.empty(k_o),
                                      np.empty(k_o, np.bool_))
     times = np.empty(history)
+    ob = np.empty(obs.shape[2])
     for w in range(nb):
         progress = -np.inf
         for i in range(n):
@@ -209,7 +210,7 @@ def select(obs, heads, k_o, k_r, mem, out, work, g):
         o_progress[w] = progress
         restarted = progress < m_progress[w]
         for i in range(n):
-            ob = obs[w, i]
+            ob[:] = obs[w, i]  # float64, as numpy's path computes, whatever obs holds
             v, omega, r_robot = ob[c_v], ob[c_w], ob[c_rad]
             present = r_robot > 0.0
             new = present and (not m_present[w, i] or restarted)
@@ -437,9 +438,10 @@ def law(obs, heads, k_o, k_r, mem, out, work, g, limits, diag, actions):
     nb, n = v_t.shape
     kk = k_o + k_r
     dt = g.dt
+    ob = np.empty(obs.shape[2])
     for w in range(nb):
         for i in range(n):
-            ob = obs[w, i]
+            ob[:] = obs[w, i]
             new = fresh[w, i]
             avoid = body[w, i] >= 0
             # attraction set-point, eq. (12) (control.attraction.attraction_setpoint)

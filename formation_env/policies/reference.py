@@ -150,12 +150,13 @@ class ReferencePolicy(BatchPolicy):
     def act_batch(self, obs):
         """Unit actions (B, N, 2) float32 for observations (B, N, obs_dim); absent slots get
         (v, omega) = (0, 0)."""
-        obs = np.asarray(obs, dtype=float)
+        obs = np.asarray(obs)
         b, n = obs.shape[:2]
         if self.memory is None or self.memory["present"].shape != (b, n):
             self.memory = self._fresh((b, n))
-        if kernels.enabled:
+        if kernels.enabled and obs.dtype in (np.float32, np.float64):
             return self._act_compiled(obs)
+        obs = obs.astype(float, copy=False)
         p = self.params
         dt = p.dt
         o = self._parse(obs)
@@ -225,21 +226,25 @@ class ReferencePolicy(BatchPolicy):
         return unit_action(v, omega, self.v_limit, self.omega_limit, self.allow_reverse)
 
     def _act_compiled(self, obs):
-        """act_batch through kernels.reference: the same actions, memory and diagnostics bit for
-        bit; numpy computes the exp, arcsin and atan2 values in between, on arrays of the same
-        layout as in the numpy path (its SIMD loops depend on it)."""
+        """act_batch through kernels.reference for float32 or float64 obs: the same actions,
+        memory and diagnostics bit for bit; numpy computes the exp, arcsin and atan2 values in
+        between, on arrays of the same layout as in the numpy path (its SIMD loops depend on it)."""
         kr = kernels.reference
         b, n = obs.shape[:2]
         if self._gains[0] is not self.params:
             self._gains = (self.params, kr.Gains.from_params(self.params))
         g, k_o, k_r = self._gains[1], self.layout.obstacles, self.layout.robots
         mem = (*self.memory["sel"], *(self.memory[k] for k in MEMORY))
-        nxt = self._fresh((b, n))
-        out = (*nxt["sel"], *(nxt[k] for k in MEMORY))
+        out = tuple(map(np.empty_like, mem))  # the kernels write every element
         w = kr.arrays(kr.WORK, b, n)
         work = tuple(w.values())
         kr.select(obs, self._heads, k_o, k_r, mem, out, work, g)
-        np.arctan2(obs[..., self._head["node_sin"]], obs[..., self._head["node_cos"]], out=w["theta_t"])
+        sin, cos = self._head["node_sin"], self._head["node_cos"]
+        wide = obs
+        if obs.dtype != np.float64:  # the two columns as float64, laid out as in the numpy path's copy
+            wide = np.empty(obs.shape)
+            wide[..., sin], wide[..., cos] = obs[..., sin], obs[..., cos]
+        np.arctan2(wide[..., sin], wide[..., cos], out=w["theta_t"])
         np.arctan2(w["target"][..., 1], w["target"][..., 0], out=w["gamma"])
         np.exp(w["x_att"], out=w["e_att"])
         np.exp(w["x_av"], out=w["e_av"])
