@@ -126,7 +126,8 @@ def test_compiled_reference_controller_equals_numpy(controller_frames, overrides
                 out = {}
                 for compiled, policy in policies.items():
                     kernels.enabled = compiled
-                    out[compiled] = [policy.act_batch(obs), *policy.diagnostics_batch.values(),
+                    given = obs.astype(np.float64) if compiled and t % 2 else obs  # both dtypes, one memory
+                    out[compiled] = [policy.act_batch(given), *policy.diagnostics_batch.values(),
                                      *policy.memory["sel"], *(v for k, v in policy.memory.items() if k != "sel")]
                     assert list(policy.diagnostics_batch) == list(policies[False].diagnostics_batch)
                 _assert_same_bits(out[False], out[True])
