@@ -462,8 +462,8 @@ def paired_ratios(p, repeats, peers, log=print):
         "vector_vs_floor": (lambda: vector(p["floor_b"], 4, 4),
                             lambda: bench_floor_vector(p["floor_b"], 4, 4, vs, repeats)["agent_steps_per_s"]),
     }
-    if 32 in p["vec_b"] and big > 32:  # the band: B = 32 against the faster of 1024 and the largest B
-        pairs["b32_vs_best"] = (lambda: vector(32, 4, 4), lambda: max(vector(b, 4, 4) for b in {min(1024, big), big}))
+    for b in sorted({min(1024, big), big} - {32}) if 32 in p["vec_b"] else ():  # the band, one pair per larger B
+        pairs[f"b32_vs_b{b}"] = (lambda: vector(32, 4, 4), lambda b=b: vector(b, 4, 4))
     if peers:
         pairs["parallel_vs_mpe2"] = (pairs["parallel_vs_floor"][0],
                                      lambda: bench_mpe2("simple_formation_v1", ps, repeats).get("agent_steps_per_s"))
@@ -540,8 +540,8 @@ def goals(res):
     if len(sc) >= 2:
         rates = [r["agent_steps_per_s"] for r in sc]
         add(f"per-world throughput within 2x from B={sc[0]['B']} to B={sc[-1]['B']} (min/max rate)", min(rates) / max(rates), 0.5)
-        if "b32_vs_best" in paired:  # the same, as paired rounds of B = 32 against the best large B
-            add("  paired: B=32 vs the faster of B=1024 and the largest B", None, None, "b32_vs_best", 0.5)
+        for key in sorted((k for k in paired if k.startswith("b32_vs_b")), key=lambda k: int(k[8:])):
+            add(f"  paired: B=32 vs B={key[8:]}", None, None, key, 0.5)  # the band holds if every row does
     ref = _find(res.get("reference_policy", []), B=1024, N=4, M=4)
     add("reference policy act_batch 1024x4 >= 1 M robot-steps/s", ref and ref["robot_steps_per_s"], 1e6)
     big = res.get("parallel_big")

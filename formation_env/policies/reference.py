@@ -241,8 +241,8 @@ class ReferencePolicy(BatchPolicy):
         kr.select(obs, self._heads, k_o, k_r, mem, out, work, g)
         sin, cos = self._head["node_sin"], self._head["node_cos"]
         wide = obs
-        if obs.dtype != np.float64:  # the two columns as float64, laid out as in the numpy path's copy
-            wide = np.empty(obs.shape)
+        if obs.dtype != np.float64:  # the two columns as float64, laid out as the numpy path's astype copy
+            wide = np.empty_like(obs, dtype=np.float64)
             wide[..., sin], wide[..., cos] = obs[..., sin], obs[..., cos]
         np.arctan2(wide[..., sin], wide[..., cos], out=w["theta_t"])
         np.arctan2(w["target"][..., 1], w["target"][..., 0], out=w["gamma"])
