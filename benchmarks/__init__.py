@@ -465,12 +465,14 @@ def paired_ratios(p, repeats, peers, log=print):
     for b in sorted({min(1024, big), big} - {32}) if 32 in p["vec_b"] else ():  # the band, one pair per larger B
         pairs[f"b32_vs_b{b}"] = (lambda: vector(32, 4, 4), lambda b=b: vector(b, 4, 4))
     if peers:
+        rate = "agent_steps_per_s"  # a skipped peer's dict has none: the pair is dropped
         pairs["parallel_vs_mpe2"] = (pairs["parallel_vs_floor"][0],
-                                     lambda: bench_mpe2("simple_formation_v1", ps, repeats).get("agent_steps_per_s"))
+                                     lambda: bench_mpe2("simple_formation_v1", ps, repeats).get(rate))
         pairs["vector_vs_vmas"] = (lambda: vector(ne, 4, 4),
-                                   lambda: bench_vmas("navigation", ne, vs, repeats, n_agents=4).get("agent_steps_per_s"))
+                                   lambda: bench_vmas("navigation", ne, vs, repeats, n_agents=4).get(rate))
         pairs["vector10_vs_vmas10"] = (lambda: vector(ne, 10, 10),
-                                       lambda: bench_vmas("navigation", ne, vs, repeats, n_agents=10).get("agent_steps_per_s"))
+                                       lambda: bench_vmas("navigation", ne, vs, repeats, n_agents=10).get(rate))
+
     def guarded(ref):
         try:
             return ref()

@@ -86,7 +86,8 @@ class FormationVectorEnv:
         truncated = ended[:, None] & observed
         done = ended | ~(sim.present.any(-1) | sim.pending)
         collisions = np.empty(sim.contacts_robot.shape + (3,), np.int64)  # cheaper than np.stack
-        collisions[..., 0], collisions[..., 1], collisions[..., 2] = sim.contacts_robot, sim.contacts_obstacle, sim.contacts_wall
+        collisions[..., 0], collisions[..., 1] = sim.contacts_robot, sim.contacts_obstacle
+        collisions[..., 2] = sim.contacts_wall
         info = {
             "done": done,
             "distance_error": sim.distance_error.copy(),

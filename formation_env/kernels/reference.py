@@ -182,9 +182,9 @@ def _cluster(cx, cy, rad, vx, vy, mask, k_o, r_robot, g, adj, reach, nx, ny, nra
 @jit
 def select(obs, heads, k_o, k_r, mem, out, work, g):
     """The memory update and set-point selection of one period for observations obs (B, N, D)
-    (float32 or float64, read as float64) with k_o obstacle and k_r robot blocks; heads = column indices (speed, turn_rate,
-    radius, progress, has_node, node_index, node_x, node_y, node_vx, node_vy, first obstacle
-    block, first robot block). Reads mem, writes the selection's part of out (the next memory)
+    (float32 or float64, read as float64) with k_o obstacle and k_r robot blocks; heads = column
+    indices (speed, turn_rate, radius, progress, has_node, node_index, node_x, node_y, node_vx,
+    node_vy, first obstacle block, first robot block). Reads mem, writes the selection's part of out (the next memory)
     and work."""
     (m_avoiding, m_body_xy, m_body_is_robot, m_r_i, m_s, m_switch_times, m_hold_until, m_time, m_body_vel,
      m_theta_s, m_repulsive, m_node_index, m_node_xy, m_node_vel, m_shadowed, m_frozen, m_present, m_progress) = mem
@@ -263,9 +263,9 @@ def select(obs, heads, k_o, k_r, mem, out, work, g):
                 ri[j] = rad[j] + r_robot + g.delta
                 considered[j] = mask[j]
                 if j >= k_o and mask[j]:
-                    reach_ = ri[j] + g.robot_range
-                    considered[j] = (g.avoid_robots and abs(cx[j]) < reach_ and abs(cy[j]) < reach_
-                                     and math.hypot(cx[j], cy[j]) < reach_)
+                    bound = ri[j] + g.robot_range
+                    considered[j] = (g.avoid_robots and abs(cx[j]) < bound and abs(cy[j]) < bound
+                                     and math.hypot(cx[j], cy[j]) < bound)
 
             # shadow target: the deepest static circle of influence holding the node
             shadowed = False
