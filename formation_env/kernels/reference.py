@@ -33,12 +33,12 @@ from .world import _wrap
 
 _F, _B, _I = np.float64, np.bool_, np.int64
 # What the kernels hand each other, per robot slot (B, N): name, dtype, trailing shape. select
-# fills up to x_av, numpy theta_t to e_av, fields up to speed, numpy the rest.
+# fills up to x_av, numpy theta_t to e_av, fields up to v_obs, numpy the rest.
 WORK = (("fresh", _B, ()), ("has", _B, ()), ("node_switch", _B, ()), ("body", _I, ()), ("held", _B, ()),
         ("switched", _B, ()), ("r_c", _F, ()), ("v_t", _F, ()), ("target", _F, (2,)), ("x_att", _F, ()),
         ("x_av", _F, ()), ("theta_t", _F, ()), ("gamma", _F, ()), ("e_att", _F, ()), ("e_av", _F, ()),
         ("v_att", _F, ()), ("v_field", _F, ()), ("d_s", _F, ()), ("unreachable", _B, ()), ("asin_arg", _F, ()),
-        ("u", _F, (2,)), ("speed", _F, ()), ("asin", _F, ()), ("theta_u", _F, ()))
+        ("u", _F, (2,)), ("speed", _F, ()), ("v_obs", _F, (2,)), ("asin", _F, ()), ("theta_u", _F, ()))
 # ReferencePolicy.diagnostics_batch, in its order
 DIAGNOSTICS = (("mode", _I, ()), ("obstacle", _I, ()), ("obstacle_is_robot", _B, ()), ("obstacle_xy", _F, (2,)),
                ("direction", _I, ()), ("phase", _I, ()), ("setpoint", _F, ()), ("lyapunov", _F, ()),
@@ -395,7 +395,7 @@ def fields(out, work, g):
     """After select and numpy's exp and gamma: the speeds of eq. (20a), the argument of eq. (12)'s
     arcsin and the velocity u whose direction is eq. (19)'s set-point, into work."""
     (fresh, has, node_switch, body, held, switched, r_c, v_t, target, x_att, x_av, theta_t, gamma, e_att, e_av,
-     v_att, v_field, d_s, unreachable, asin_arg, u, speed) = work[:22]
+     v_att, v_field, d_s, unreachable, asin_arg, u, speed, v_obs) = work[:23]
     body_xy, body_is_robot, s_out, body_vel = out[1], out[2], out[4], out[8]
     nb, n = v_t.shape
     for w in range(nb):
@@ -410,6 +410,7 @@ def fields(out, work, g):
             v_att[w, i], v_field[w, i] = va, vf
             relx, rely = -body_xy[w, i, 0], -body_xy[w, i, 1]
             ox, oy = _compensation(relx, rely, body_vel[w, i, 0], body_vel[w, i, 1], body_is_robot[w, i], g)
+            v_obs[w, i, 0], v_obs[w, i, 1] = ox, oy
             avoiding = body[w, i] >= 0
             fx, fy = _field(relx, rely, float(s_out[w, i]) if avoiding else 1.0, r_c[w, i] if avoiding else 1.0, g)[:2]
             nrm = math.hypot(fx, fy)
@@ -430,7 +431,7 @@ def law(obs, heads, k_o, k_r, mem, out, work, g, limits, diag, actions):
     (o_avoiding, o_body_xy, o_body_is_robot, o_r_i, o_s, o_switch_times, o_hold_until, o_time, o_body_vel,
      o_theta_s, o_repulsive, o_node_index, o_node_xy, o_node_vel, o_shadowed, o_frozen, o_present, o_progress) = out
     (fresh, has, node_switch, body, held, switched, r_c, v_t, target, x_att, x_av, theta_t, gamma, e_att, e_av,
-     v_att, v_field, d_s, unreachable, asin_arg, u, speed, asin, theta_u) = work
+     v_att, v_field, d_s, unreachable, asin_arg, u, speed, v_obs, asin, theta_u) = work
     (d_mode, d_obstacle, d_obstacle_is_robot, d_obstacle_xy, d_direction, d_phase, d_setpoint, d_lyapunov,
      d_omega_s, d_v, d_omega, d_shadowed, d_held, d_unreachable) = diag
     c_v, c_w, c_rad, c_prog, c_has, c_idx, c_nx, c_ny, c_nvx, c_nvy, c_obst, c_rob = heads
@@ -479,7 +480,7 @@ def law(obs, heads, k_o, k_r, mem, out, work, g, limits, diag, actions):
             # the set-point's rate along the robot's motion this period (compensated_setpoint)
             relx, rely = -o_body_xy[w, i, 0], -o_body_xy[w, i, 1]
             bvx, bvy = o_body_vel[w, i, 0], o_body_vel[w, i, 1]
-            ox, oy = _compensation(relx, rely, bvx, bvy, o_body_is_robot[w, i], g)
+            ox, oy = v_obs[w, i, 0], v_obs[w, i, 1]
             s = float(o_s[w, i]) if avoid else 1.0
             fx, fy, x, y, gg, unit = _field(relx, rely, s, r_c[w, i] if avoid else 1.0, g)
             rvx, rvy = v - bvx, 0.0 - bvy
