@@ -261,7 +261,7 @@ class Simulation:
         if kernels.enabled and sc.assignment == "priority":
             new = np.empty_like(self.assigned)
             kernels.priority_assignment(self.world.pose, self.node_pos, self.node_mask, self.present, self.priority,
-                                        self.assigned, float(sc.hysteresis), new)
+                                        self.assigned, float(sc.hysteresis), new, batch=new.shape)
         else:
             new = assign(sc.assignment, self.robot_node_distances(), self.present, self.node_mask,
                          self.priority, self.assigned, sc.hysteresis)

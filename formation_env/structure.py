@@ -66,7 +66,7 @@ def node_states(target, distance, angle):
     if kernels.enabled:
         b, k = distance.shape
         pos, vel, moving = np.empty((b, k, 2)), np.empty((b, k, 2)), np.empty((b, k), bool)
-        kernels.node_motion(target, distance, angle, pos, vel, moving)
+        kernels.node_motion(target, distance, angle, pos, vel, moving, batch=(b, k))
         return pos, vel, np.where(moving, np.arctan2(vel[..., 1], vel[..., 0]), target[:, 2, None])
     x, y, th, v, om = (target[:, i, None] for i in range(5))
     a = th + angle

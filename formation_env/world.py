@@ -437,10 +437,14 @@ class World:
         and events as the numpy path, without building the step's geometry (it is computed on
         demand, `geometry()`)."""
         const = self._constants()
-        rr, ro, rw, touching, robot, obstacle, wall = kernels.step_world(
-            self.pose, self.velocity, controls, self.radius, self.active, self.obstacle_pos, self.obstacle_radius,
-            self.obstacle_mask, const["lo"], const["hi"], const["walls"], dt, _PROJECTION_PASSES, _OVERLAP_TOL,
-            CONTACT_GAP, *self._touch)
+        (b, n), m = self.active.shape, self.obstacle_radius.shape[1]
+        rr, ro, rw = np.zeros((n, n, b), bool), np.zeros((n, m, b), bool), np.zeros((n, b), bool)
+        touching = np.zeros((b, n), bool)
+        robot, obstacle, wall = np.zeros((b, n), np.int64), np.zeros((b, n), np.int64), np.zeros((b, n), np.int64)
+        kernels.step_world(self.pose, self.velocity, controls, self.radius, self.active, self.obstacle_pos,
+                           self.obstacle_radius, self.obstacle_mask, const["lo"], const["hi"], const["walls"], dt,
+                           _PROJECTION_PASSES, _OVERLAP_TOL, CONTACT_GAP, *self._touch, rr, ro, rw, touching, robot,
+                           obstacle, wall, batch=(b, n))
         self._geometry = None
         self.t += dt
         self._set_touching(rr, ro, rw, touching)

@@ -58,6 +58,40 @@ def test_compiled_episode_equals_numpy_episode(name, kw, steps):
     _assert_same_bits(_run(False, name, kw, steps), _run(True, name, kw, steps))
 
 
+@pytest.mark.parametrize("name, kw, steps", [CASES[0], CASES[1], CASES[2], CASES[3]], ids=lambda c: str(c)[:12])
+def test_threaded_kernels_equal_numpy(monkeypatch, name, kw, steps):
+    """Worlds shared out among threads (odd shares too: 3 worlds on 2 threads) give the same bits."""
+    from formation_env.kernels import _numba
+
+    if not _numba.threads_usable():
+        pytest.skip("numba has one thread here, or no OpenMP / TBB threading layer")
+    monkeypatch.setattr(_numba, "THREADED_FROM", 0)
+    _assert_same_bits(_run(False, name, kw, steps), _run(True, name, kw, steps))
+
+
+def test_observation_kernel_writes_every_entry():
+    """The compiled observations start from uninitialised memory: padding slots are written too."""
+    venv = formation_env.vector_env("random", num_worlds=3, seed=1, num_robots=2, num_obstacles=1,
+                                    observed_obstacles=3, observed_robots=3)
+    venv.reset()
+    sim, lay, wd = venv.sim, venv.sim.layout, venv.sim.world
+    for _ in range(5):
+        venv.step(np.full((3, 2, 2), 0.5))
+    old = kernels.enabled
+    kernels.enabled = False
+    try:
+        expected = lay.build(sim)
+    finally:
+        kernels.enabled = old
+    out = np.full(expected.shape, np.nan, np.float32)
+    progress = np.minimum(sim.step_count / sim.max_cycles, 1.0)
+    kernels.observe(out, wd.pose, wd.velocity, wd.radius, wd.active, progress, sim.assigned, sim.node_pos,
+                    sim.node_vel, sim.node_heading, lay.obstacles, lay.obstacle_slice.start, wd.obstacle_pos,
+                    wd.obstacle_vel, wd.obstacle_radius, wd.obstacle_mask, lay.robots, lay.robot_slice.start,
+                    sim.present | sim.terminated, batch=(3, 2))
+    assert out.tobytes() == expected.tobytes()
+
+
 def test_compiled_equals_numpy_under_the_reference_controller():
     args = ("paper_obstacles", dict(num_worlds=2), 400)
     _assert_same_bits(_run(False, *args, policy="reference"), _run(True, *args, policy="reference"))
@@ -166,3 +200,26 @@ def test_every_kernel_is_compiled():
                      if inspect.isfunction(fn) and fn.__module__ == module.__name__]
         assert set(functions) <= python_helpers, f"not compiled: {set(functions) - python_helpers}"
         assert any(isinstance(fn, kernels.numba.core.registry.CPUDispatcher) for fn in vars(module).values())
+
+
+def _episode_bits(num_worlds):
+    venv = formation_env.vector_env("random", num_worlds=num_worlds, seed=0, num_robots=4, num_obstacles=4)
+    obs, _ = venv.reset()
+    for _ in range(3):
+        obs, *_ = venv.step(np.full((num_worlds, 4, 2), 0.2))
+    return obs.tobytes()
+
+
+def test_forked_child_of_a_threaded_process_runs():
+    """GNU OpenMP kills a forked child that enters it: a child of a process that used threads
+    stays on one thread (the evaluation's worker pool forks)."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    from formation_env.kernels import _numba
+
+    if not _numba.threads_usable():
+        pytest.skip("numba has one thread here, or no OpenMP / TBB threading layer")
+    here = _episode_bits(128)  # 512 robots: threaded
+    with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("fork")) as pool:
+        assert pool.submit(_episode_bits, 128).result(timeout=300) == here

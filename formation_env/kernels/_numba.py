@@ -1,6 +1,12 @@
-"""numba if installed, and the one set of compile options every kernel uses."""
+"""numba if installed, the one set of compile options every kernel uses, and threaded kernels."""
 
 from __future__ import annotations
+
+import os
+import threading
+import types
+
+import numpy as np
 
 try:
     import numba
@@ -8,9 +14,86 @@ except ImportError:  # the numpy paths are complete on their own
     numba = None
 
 available = numba is not None
+prange = numba.prange if available else range
+
+# Robots in a batch from which a threaded kernel shares its worlds out among numba's threads:
+# below it, handing work to the threads costs more than they save (benchmarks/README.md).
+THREADED_FROM = 256
+# Threading layers whose hand-over is cheap and which other threads may enter too. numba's
+# workqueue takes ~0.1 ms per parallel call on small VMs, slower than one thread.
+_GOOD_LAYERS = ("omp", "tbb")
+_OPTIONS = {"cache": True, "nogil": True, "error_model": "numpy"}
 
 
 def jit(fn):
     """fn compiled with numba (cached on disk; division by zero as in numpy), or fn as it is
     without numba."""
-    return numba.njit(cache=True, nogil=True, error_model="numpy")(fn) if available else fn
+    return numba.njit(**_OPTIONS)(fn) if available else fn
+
+
+if available:
+    @numba.njit(parallel=True, cache=True)
+    def _probe(out):
+        for i in prange(len(out)):
+            out[i] = i
+
+
+_threads = {"pid": None, "layer": None}
+
+
+def threads_usable():
+    """Whether the threaded builds may run here: numba has > 1 thread (NUMBA_NUM_THREADS=1 or
+    numba.set_num_threads(1) turn threads off), its threading layer is OpenMP or TBB (found by
+    one small parallel call, made from the main thread), and this is the process that made it.
+    A forked child of that process stays on one thread: GNU OpenMP kills a forked child that
+    enters it (the evaluation's worker pool forks)."""
+    if not available or numba.get_num_threads() < 2:
+        return False
+    if _threads["pid"] is None:
+        if threading.current_thread() is not threading.main_thread():
+            return False
+        _probe(np.empty(2))
+        _threads["pid"], _threads["layer"] = os.getpid(), numba.threading_layer()
+    return _threads["pid"] == os.getpid() and _threads["layer"] in _GOOD_LAYERS
+
+
+class _Threaded:
+    """A kernel fn(*args, first, stop) that computes worlds first..stop-1 of a batch, callable as
+    kernel(*args, batch=(B, N)) for B worlds of N robots (or nodes): on the calling thread, or
+    in shares of the worlds looped over with `prange` on numba's threads. Each world is
+    computed by the same code either way, so both give the same bits."""
+
+    def __init__(self, fn):
+        self.serial = numba.njit(**_OPTIONS)(fn)
+        self.parallel = numba.njit(parallel=True, **_OPTIONS)(_shares(self.serial, fn))
+        self.__doc__, self.__name__ = fn.__doc__, fn.__name__
+
+    def __call__(self, *args, batch):
+        """Run on batch = (B, N): threaded from THREADED_FROM robots (B * N) when
+        `threads_usable()`."""
+        if batch[0] * batch[1] >= THREADED_FROM and threads_usable():
+            return self.parallel(numba.get_num_threads(), batch[0], *args)
+        return self.serial(*args, 0, batch[0])
+
+
+def _shares(kernel, fn):
+    """The loop that hands `kernel` (compiled fn) its share of the worlds, one part per thread."""
+
+    def shares(parts, nb, *args):
+        for part in prange(parts):
+            kernel(*args, part * nb // parts, (part + 1) * nb // parts)
+
+    # numba's disk cache names a function by file and qualified name and checks that file's
+    # stamp: take fn's, so editing fn's module recompiles this loop around it too.
+    code = fn.__code__
+    shares.__code__ = shares.__code__.replace(co_filename=code.co_filename, co_firstlineno=code.co_firstlineno)
+    shares.__qualname__ = fn.__qualname__ + "_shares"
+    shares.__module__ = fn.__module__
+    return shares
+
+
+def threaded(fn):
+    """fn(*args, first, stop) as a `_Threaded` kernel; without numba, fn over all worlds."""
+    if available:
+        return _Threaded(fn)
+    return lambda *args, batch: fn(*args, 0, batch[0])

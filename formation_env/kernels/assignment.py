@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._numba import jit
+from ._numba import jit, threaded
 
 
 @jit
@@ -14,19 +14,19 @@ def _node_distance(pose, node_pos, b, i, k):
     return np.sqrt(dx * dx + dy * dy)
 
 
-@jit
-def priority_assignment(pose, node_pos, node_mask, present, priority, previous, hysteresis, out):
+@threaded
+def priority_assignment(pose, node_pos, node_mask, present, priority, previous, hysteresis, out, first, stop):
     """The paper's Algorithm 1 into out (B, N) int64 (-1: no node), equal to
     assignment.priority_assignment: present robots, best priority (lowest value) first, take
     their nearest free node, ties to the lower node index; a robot's previous node counts
     `hysteresis` m nearer. Serial dictatorship, which the numpy code computes as the unique
     stable matching. pose (B, N, 3), node_pos (B, K, 2), node_mask (B, K), present (B, N),
-    priority, previous (B, N)."""
-    nb, n = present.shape
+    priority, previous (B, N). Worlds first..stop-1."""
+    n = present.shape[1]
     k = node_mask.shape[1]
     order = np.empty(n, np.int64)
     taken = np.empty(k, np.bool_)
-    for b in range(nb):
+    for b in range(first, stop):
         count = 0
         for i in range(n):  # present robots in priority order (insertion sort; priorities distinct)
             out[b, i] = -1

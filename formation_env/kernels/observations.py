@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._numba import jit
+from ._numba import jit, threaded
 
 
 @jit
@@ -40,11 +40,12 @@ def _block(out, b, i, at, valid, x, y, radius, vx, vy, c, s):
     out[b, i, at + 5] = (vy * c - vx * s) * keep
 
 
-@jit
+@threaded
 def observe(out, pose, velocity, radius, active, progress, assigned, node_pos, node_vel, node_heading,
             obstacles, obstacle_start, obstacle_pos, obstacle_vel, obstacle_radius, obstacle_mask, robots,
-            robot_start, observed):
-    """Fill out (B, N, size) float32, zeroed, exactly as ObservationLayout.build's numpy path.
+            robot_start, observed, first, stop):
+    """Fill out (B, N, size) float32 (any contents) exactly as ObservationLayout.build's numpy
+    path, for worlds first..stop-1.
 
     World arrays as in World: pose (B, N, 3), velocity (B, N, 2), radius, active (B, N),
     obstacle_pos, obstacle_vel (B, M, 2), obstacle_radius, obstacle_mask (B, M). progress (B,),
@@ -56,17 +57,18 @@ def observe(out, pose, velocity, radius, active, progress, assigned, node_pos, n
     Offsets, lengths and radius sums are recomputed here with the operations World uses
     (`world.length`, r_i + r_j), which is cheaper than reading its batch-last geometry.
     """
-    nb, n = radius.shape
-    m = obstacle_radius.shape[1]
+    n, m = radius.shape[1], obstacle_radius.shape[1]
     ko, kr = min(obstacles, m), min(robots, n)
     order = np.empty(max(ko, kr, 1), np.int64)
     kept = np.empty(max(ko, kr, 1))
     gap_o, gap_r = np.empty(m), np.empty(n)
-    cos_th, sin_th = np.cos(pose[:, :, 2]), np.sin(pose[:, :, 2])
-    for b in range(nb):
+    cos_th, sin_th = np.empty(n), np.empty(n)
+    for b in range(first, stop):
+        for i in range(n):  # sin and cos of one angle together (one libm sincos)
+            cos_th[i], sin_th[i] = np.cos(pose[b, i, 2]), np.sin(pose[b, i, 2])
         for i in range(n):
             x, y, r = pose[b, i, 0], pose[b, i, 1], radius[b, i]
-            c, s = cos_th[b, i], sin_th[b, i]
+            c, s = cos_th[i], sin_th[i]
             a = assigned[b, i]
             has = a >= 0
             node = max(a, 0)  # node 0 stands in, then zeroed, as in numpy
@@ -102,7 +104,12 @@ def observe(out, pose, velocity, radius, active, progress, assigned, node_pos, n
                     j = order[slot]
                     v = velocity[b, j, 0]
                     _block(out, b, i, robot_start + 6 * slot, j != i and active[b, j], -(x - pose[b, j, 0]),
-                           -(y - pose[b, j, 1]), radius[b, j], v * cos_th[b, j], v * sin_th[b, j], c, s)
+                           -(y - pose[b, j, 1]), radius[b, j], v * cos_th[j], v * sin_th[j], c, s)
+            # slots past the bodies there are: zero padding (`out` comes uninitialised)
+            for col in range(obstacle_start + 6 * ko, obstacle_start + 6 * obstacles):
+                out[b, i, col] = 0.0
+            for col in range(robot_start + 6 * (kr if n > 1 else 0), robot_start + 6 * robots):
+                out[b, i, col] = 0.0
             if not observed[b, i]:
-                out[b, i] *= 0.0
-    return out
+                for col in range(out.shape[2]):
+                    out[b, i, col] *= 0.0

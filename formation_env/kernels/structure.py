@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._numba import jit
+from ._numba import jit, threaded
 from .world import _arc
 
 
@@ -12,16 +12,18 @@ from .world import _arc
 def advance_targets(target, dt):
     """In place: each main target (B, 5) = (x, y, theta, v, omega) along its arc over dt s."""
     for b in range(target.shape[0]):
-        _arc(target[b, :3], target[b, 3], target[b, 4], dt)
+        target[b, 0], target[b, 1], target[b, 2] = _arc(target[b, 0], target[b, 1], target[b, 2], target[b, 3],
+                                                        target[b, 4], dt)
 
 
-@jit
-def node_motion(target, distance, angle, pos, vel, moving):
+@threaded
+def node_motion(target, distance, angle, pos, vel, moving, first, stop):
     """Node positions pos (B, K, 2) m, velocities vel (B, K, 2) m/s and whether each moves
     (B, K) bool, from the main target (B, 5) and the shape distance, angle (B, K), operation
-    for operation as structure.node_states (whose headings need numpy's arctan2)."""
-    nb, k = distance.shape
-    for b in range(nb):
+    for operation as structure.node_states (whose headings need numpy's arctan2). Worlds
+    first..stop-1."""
+    k = distance.shape[1]
+    for b in range(first, stop):
         x, y, th, v, om = target[b, 0], target[b, 1], target[b, 2], target[b, 3], target[b, 4]
         vc, vs = v * np.cos(th), v * np.sin(th)
         for j in range(k):

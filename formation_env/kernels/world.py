@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._numba import jit
+from ._numba import jit, threaded
 
 
 @jit
@@ -14,84 +14,78 @@ def _wrap(a):
 
 
 @jit
-def _arc(pose, v, omega, dt):
-    """In place, pose (3,) = (x m, y m, theta rad) along the exact unicycle arc of (v m/s,
-    omega rad/s) over dt s, operation for operation as world.integrate_unicycle."""
+def _arc(x, y, theta, v, omega, dt):
+    """The pose (x m, y m, theta rad) after the exact unicycle arc of (v m/s, omega rad/s) over
+    dt s, operation for operation as world.integrate_unicycle. Scalars in and out: a view of a
+    pose array per robot would touch the array's shared reference count, which threads contend."""
     half = 0.5 * omega * dt
     zero = 1.0 if half == 0.0 else 0.0
     chord = v * dt * (np.sin(half) / (half + zero) + zero)
-    theta = pose[2]
-    pose[0] = pose[0] + chord * np.cos(theta + half)
-    pose[1] = pose[1] + chord * np.sin(theta + half)
-    pose[2] = _wrap(theta + 2.0 * half)
+    return x + chord * np.cos(theta + half), y + chord * np.sin(theta + half), _wrap(theta + 2.0 * half)
 
 
 @jit
-def integrate(pose, velocity, controls, active, dt):
-    """In place, as World.step's numpy path: active robots of pose (B, N, 3) move along the exact
-    unicycle arc of controls (B, N, 2) = (v m/s, omega rad/s) over dt s, and velocity (B, N, 2)
-    takes their controls."""
-    nb, n = active.shape
-    for b in range(nb):
-        for i in range(n):
-            if active[b, i]:
-                _arc(pose[b, i], controls[b, i, 0], controls[b, i, 1], dt)
-                velocity[b, i, 0], velocity[b, i, 1] = controls[b, i, 0], controls[b, i, 1]
+def _integrate(pose, velocity, controls, active, dt, b):
+    """In place, as World.step's numpy path: the active robots of world b of pose (B, N, 3) move
+    along the exact unicycle arc of controls (B, N, 2) = (v m/s, omega rad/s) over dt s, and
+    velocity (B, N, 2) takes their controls."""
+    for i in range(active.shape[1]):
+        if active[b, i]:
+            v, omega = controls[b, i, 0], controls[b, i, 1]
+            pose[b, i, 0], pose[b, i, 1], pose[b, i, 2] = _arc(pose[b, i, 0], pose[b, i, 1], pose[b, i, 2], v, omega, dt)
+            velocity[b, i, 0], velocity[b, i, 1] = controls[b, i, 0], controls[b, i, 1]
 
 
 @jit
-def touching(pose, radius, active, obstacle_pos, obstacle_radius, obstacle_mask, lo, hi, walls, gap,
-             rr, ro, rw):
-    """Pairwise contact flags at pose (B, N, 3), OR-ed into rr (N, N, B), ro (N, M, B), rw (N, B)
-    bool: a pair counts as World's masked sums say (both robots active, i != j; robot active and
-    obstacle real; an active robot and the arena) and touches when its overlap depth
+def _touching(pose, radius, active, obstacle_pos, obstacle_radius, obstacle_mask, lo, hi, walls, gap,
+              rr, ro, rw, b):
+    """Pairwise contact flags of world b at pose (B, N, 3), OR-ed into rr (N, N, B), ro (N, M, B),
+    rw (N, B) bool: a pair counts as World's masked sums say (both robots active, i != j; robot
+    active and obstacle real; an active robot and the arena) and touches when its overlap depth
     r_i + r_j - |z_i - z_j| (or the wall depth from the bounds lo, hi (B, N, 2)) exceeds -gap m.
-    With gap = 0 this flags the attempted overlaps of World.step. Returns (B,) bool: any flag
-    set in that world by this call."""
-    nb, n = active.shape
+    With gap = 0 this flags the attempted overlaps of World.step. Returns whether it set any."""
+    n = active.shape[1]
     m = obstacle_radius.shape[1]
-    hit = np.zeros(nb, np.bool_)
-    for b in range(nb):
-        for i in range(n):
-            if not active[b, i]:
-                continue
-            x, y, r = pose[b, i, 0], pose[b, i, 1], radius[b, i]
-            for j in range(i + 1, n):
-                if active[b, j]:
-                    dx, dy = x - pose[b, j, 0], y - pose[b, j, 1]
-                    if (r + radius[b, j]) - np.sqrt(dx * dx + dy * dy) > -gap:
-                        rr[i, j, b] = rr[j, i, b] = hit[b] = True
-            for j in range(m):
-                if obstacle_mask[b, j]:
-                    dx, dy = x - obstacle_pos[b, j, 0], y - obstacle_pos[b, j, 1]
-                    if (r + obstacle_radius[b, j]) - np.sqrt(dx * dx + dy * dy) > -gap:
-                        ro[i, j, b] = hit[b] = True
-            if walls:
-                depth = max(max(lo[b, i, 0] - x, x - hi[b, i, 0]), max(lo[b, i, 1] - y, y - hi[b, i, 1]))
-                if depth > -gap:
-                    rw[i, b] = hit[b] = True
+    hit = False
+    for i in range(n):
+        if not active[b, i]:
+            continue
+        x, y, r = pose[b, i, 0], pose[b, i, 1], radius[b, i]
+        for j in range(i + 1, n):
+            if active[b, j]:
+                dx, dy = x - pose[b, j, 0], y - pose[b, j, 1]
+                if (r + radius[b, j]) - np.sqrt(dx * dx + dy * dy) > -gap:
+                    rr[i, j, b] = rr[j, i, b] = hit = True
+        for j in range(m):
+            if obstacle_mask[b, j]:
+                dx, dy = x - obstacle_pos[b, j, 0], y - obstacle_pos[b, j, 1]
+                if (r + obstacle_radius[b, j]) - np.sqrt(dx * dx + dy * dy) > -gap:
+                    ro[i, j, b] = hit = True
+        if walls:
+            depth = max(max(lo[b, i, 0] - x, x - hi[b, i, 0]), max(lo[b, i, 1] - y, y - hi[b, i, 1]))
+            if depth > -gap:
+                rw[i, b] = hit = True
     return hit
 
 
 @jit
-def contact_events(rr, ro, rw, prev_rr, prev_ro, prev_rw, robot, obstacle, wall, any_touch):
-    """Contact events that started now, as World._contact_events: robot, obstacle, wall (B, N)
-    int64 (zeroed) count the pairs of rr (N, N, B), ro (N, M, B), rw (N, B) set now and not in
-    the prev_* flags; any_touch (B, N) bool is set where robot i touches anything."""
-    n, m, nb = ro.shape
-    for b in range(nb):
-        for i in range(n):
-            for j in range(n):
-                if rr[i, j, b]:
-                    any_touch[b, i] = True
-                    robot[b, i] += not prev_rr[i, j, b]
-            for j in range(m):
-                if ro[i, j, b]:
-                    any_touch[b, i] = True
-                    obstacle[b, i] += not prev_ro[i, j, b]
-            if rw[i, b]:
+def _contact_events(rr, ro, rw, prev_rr, prev_ro, prev_rw, robot, obstacle, wall, any_touch, b):
+    """Contact events of world b that started now, as World._contact_events: robot, obstacle,
+    wall (B, N) int64 (zeroed) count the pairs of rr (N, N, B), ro (N, M, B), rw (N, B) set now
+    and not in the prev_* flags; any_touch (B, N) bool is set where robot i touches anything."""
+    n, m = ro.shape[:2]
+    for i in range(n):
+        for j in range(n):
+            if rr[i, j, b]:
                 any_touch[b, i] = True
-                wall[b, i] = not prev_rw[i, b]
+                robot[b, i] += not prev_rr[i, j, b]
+        for j in range(m):
+            if ro[i, j, b]:
+                any_touch[b, i] = True
+                obstacle[b, i] += not prev_ro[i, j, b]
+        if rw[i, b]:
+            any_touch[b, i] = True
+            wall[b, i] = not prev_rw[i, b]
 
 
 @jit
@@ -136,90 +130,85 @@ def _add_push(mx, my, i, ox, oy, reach):
 
 
 @jit
-def resolve(pose, start_xy, worlds, radius, active, obstacle_pos, obstacle_radius, obstacle_mask, lo, hi,
-            walls, passes, tol):
-    """World._resolve for `worlds` (indices), in place on pose (B, N, 3): Jacobi projection
-    passes, then robots still overlapping by more than tol m go back to start_xy (B, N, 2).
+def _resolve(pose, start, b, radius, active, obstacle_pos, obstacle_radius, obstacle_mask, lo, hi, walls,
+             passes, tol, zx, zy, mx, my, stuck):
+    """World._resolve for world b, in place on pose (B, N, 3): Jacobi projection passes, then
+    robots still overlapping by more than tol m go back to their start (N, 2) m. zx, zy, mx, my,
+    stuck: scratch of length N.
 
     Every operation as in numpy, down to the signs of zeros: centres enter as as_complex builds
     them (x + re(1j y)), every robot of a world takes its (possibly zero) move each pass, and a
     world stops at the first pass that changes nothing."""
     n, m = radius.shape[1], obstacle_radius.shape[1]
-    zx, zy = np.empty(n), np.empty(n)
-    mx, my = np.empty(n), np.empty(n)
-    stuck = np.empty(n, np.bool_)
-    for b in worlds:
-        for i in range(n):
-            zx[i] = pose[b, i, 0] + (0.0 * pose[b, i, 1] - 0.0)
-            zy[i] = pose[b, i, 1]
-        busy = True
-        for _ in range(passes):
-            busy = False
-            if m:  # obstacles are immovable: the robot takes the whole correction
-                for i in range(n):
-                    mx[i] = my[i] = 0.0
-                    for j in range(m):
-                        if active[b, i] and obstacle_mask[b, j]:
-                            busy |= _add_push(mx, my, i, zx[i] - obstacle_pos[b, j, 0], zy[i] - obstacle_pos[b, j, 1],
-                                              radius[b, i] + obstacle_radius[b, j])
-                for i in range(n):
-                    zx[i] = zx[i] + mx[i]
-                    zy[i] = zy[i] + my[i]
-            for i in range(n):  # two robots share it equally
+    for i in range(n):
+        zx[i] = pose[b, i, 0] + (0.0 * pose[b, i, 1] - 0.0)
+        zy[i] = pose[b, i, 1]
+    busy = True
+    for _ in range(passes):
+        busy = False
+        if m:  # obstacles are immovable: the robot takes the whole correction
+            for i in range(n):
                 mx[i] = my[i] = 0.0
-                for j in range(n):
-                    if j != i and active[b, i] and active[b, j]:
-                        busy |= _add_push(mx, my, i, zx[i] - zx[j], zy[i] - zy[j], radius[b, i] + radius[b, j])
+                for j in range(m):
+                    if active[b, i] and obstacle_mask[b, j]:
+                        busy |= _add_push(mx, my, i, zx[i] - obstacle_pos[b, j, 0], zy[i] - obstacle_pos[b, j, 1],
+                                          radius[b, i] + obstacle_radius[b, j])
             for i in range(n):
-                zx[i] = zx[i] + 0.5 * mx[i]
-                zy[i] = zy[i] + 0.5 * my[i]
-            if walls:
-                for i in range(n):
-                    cx = min(max(zx[i], lo[b, i, 0]), hi[b, i, 0])
-                    cy = min(max(zy[i], lo[b, i, 1]), hi[b, i, 1])
-                    cx, cy = cx + (0.0 * cy - 0.0), cy + 0.0  # clip(x) + 1j * clip(y), as numpy adds it
-                    busy |= cx != zx[i] or cy != zy[i]
-                    zx[i], zy[i] = cx, cy
-            if not busy:
-                break
-        if busy:
-            for i in range(n):
-                stuck[i] = _overlaps(zx, zy, b, i, radius, active, obstacle_pos, obstacle_radius, obstacle_mask,
-                                     lo, hi, walls, tol)
-            while stuck.any():
-                for i in range(n):
-                    if stuck[i]:
-                        zx[i], zy[i] = start_xy[b, i, 0], start_xy[b, i, 1]
-                for i in range(n):
-                    away = zx[i] != start_xy[b, i, 0] or zy[i] != start_xy[b, i, 1]
-                    stuck[i] = away and _overlaps(zx, zy, b, i, radius, active, obstacle_pos, obstacle_radius,
-                                                  obstacle_mask, lo, hi, walls, tol)
+                zx[i] = zx[i] + mx[i]
+                zy[i] = zy[i] + my[i]
+        for i in range(n):  # two robots share it equally
+            mx[i] = my[i] = 0.0
+            for j in range(n):
+                if j != i and active[b, i] and active[b, j]:
+                    busy |= _add_push(mx, my, i, zx[i] - zx[j], zy[i] - zy[j], radius[b, i] + radius[b, j])
         for i in range(n):
-            pose[b, i, 0], pose[b, i, 1] = zx[i], zy[i]
+            zx[i] = zx[i] + 0.5 * mx[i]
+            zy[i] = zy[i] + 0.5 * my[i]
+        if walls:
+            for i in range(n):
+                cx = min(max(zx[i], lo[b, i, 0]), hi[b, i, 0])
+                cy = min(max(zy[i], lo[b, i, 1]), hi[b, i, 1])
+                cx, cy = cx + (0.0 * cy - 0.0), cy + 0.0  # clip(x) + 1j * clip(y), as numpy adds it
+                busy |= cx != zx[i] or cy != zy[i]
+                zx[i], zy[i] = cx, cy
+        if not busy:
+            break
+    if busy:
+        for i in range(n):
+            stuck[i] = _overlaps(zx, zy, b, i, radius, active, obstacle_pos, obstacle_radius, obstacle_mask,
+                                 lo, hi, walls, tol)
+        while stuck.any():
+            for i in range(n):
+                if stuck[i]:
+                    zx[i], zy[i] = start[i, 0], start[i, 1]
+            for i in range(n):
+                away = zx[i] != start[i, 0] or zy[i] != start[i, 1]
+                stuck[i] = away and _overlaps(zx, zy, b, i, radius, active, obstacle_pos, obstacle_radius,
+                                              obstacle_mask, lo, hi, walls, tol)
+    for i in range(n):
+        pose[b, i, 0], pose[b, i, 1] = zx[i], zy[i]
 
 
-@jit
-def step_world(pose, velocity, controls, radius, active, obstacle_pos, obstacle_radius, obstacle_mask, lo, hi,
-               walls, dt, passes, tol, gap, prev_rr, prev_ro, prev_rw):
-    """World.step after the obstacles moved, in one call: integrate, flag the attempted
-    overlaps, resolve the worlds that have one, flag the contacts (depth > -gap m) and count
-    the new ones against the previous flags prev_rr (N, N, B), prev_ro (N, M, B), prev_rw (N, B).
-
-    Returns the new flags rr, ro, rw (same shapes), touching (B, N) bool and the contact event
-    counts robot, obstacle, wall (B, N) int64; pose and velocity are updated in place.
-    """
-    nb, n = active.shape
-    m = obstacle_radius.shape[1]
-    start_xy = pose[:, :, :2].copy()
-    integrate(pose, velocity, controls, active, dt)
-    rr, ro, rw = np.zeros((n, n, nb), np.bool_), np.zeros((n, m, nb), np.bool_), np.zeros((n, nb), np.bool_)
-    clash = touching(pose, radius, active, obstacle_pos, obstacle_radius, obstacle_mask, lo, hi, walls, 0.0, rr, ro, rw)
-    worlds = np.flatnonzero(clash)
-    if len(worlds):
-        resolve(pose, start_xy, worlds, radius, active, obstacle_pos, obstacle_radius, obstacle_mask, lo, hi,
-                walls, passes, tol)
-    touching(pose, radius, active, obstacle_pos, obstacle_radius, obstacle_mask, lo, hi, walls, gap, rr, ro, rw)
-    robot, obstacle, wall = np.zeros((nb, n), np.int64), np.zeros((nb, n), np.int64), np.zeros((nb, n), np.int64)
-    any_touch = np.zeros((nb, n), np.bool_)
-    contact_events(rr, ro, rw, prev_rr, prev_ro, prev_rw, robot, obstacle, wall, any_touch)
-    return rr, ro, rw, any_touch, robot, obstacle, wall
+@threaded
+def step_world(pose, velocity, controls, radius, active, obstacle_pos, obstacle_radius, obstacle_mask, lo, hi, walls,
+               dt, passes, tol, gap, prev_rr, prev_ro, prev_rw, rr, ro, rw, any_touch, robot, obstacle, wall, first,
+               stop):
+    """World.step after the obstacles moved, for worlds first..stop-1, each on its own:
+    integrate, flag the attempted overlaps, resolve them if any, flag the contacts (depth >
+    -gap m) and count the new ones against the previous flags prev_rr (N, N, B), prev_ro
+    (N, M, B), prev_rw (N, B). Into zeroed outputs: the new flags rr, ro, rw (same shapes),
+    any_touch (B, N) bool and the contact event counts robot, obstacle, wall (B, N) int64; pose
+    and velocity are updated in place."""
+    n = active.shape[1]
+    start = np.empty((n, 2))
+    zx, zy, mx, my, stuck = np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n, np.bool_)
+    for b in range(first, stop):
+        for i in range(n):
+            start[i, 0], start[i, 1] = pose[b, i, 0], pose[b, i, 1]
+        _integrate(pose, velocity, controls, active, dt, b)
+        if _touching(pose, radius, active, obstacle_pos, obstacle_radius, obstacle_mask, lo, hi, walls, 0.0,
+                     rr, ro, rw, b):
+            _resolve(pose, start, b, radius, active, obstacle_pos, obstacle_radius, obstacle_mask, lo, hi, walls,
+                     passes, tol, zx, zy, mx, my, stuck)
+        _touching(pose, radius, active, obstacle_pos, obstacle_radius, obstacle_mask, lo, hi, walls, gap, rr, ro, rw, b)
+        _contact_events(rr, ro, rw, prev_rr, prev_ro, prev_rw, robot, obstacle, wall, any_touch, b)
