@@ -363,9 +363,10 @@ def run(quick=False, tiny=False, peers=True, log=print):
                     "load_avg_start": os.getloadavg(), "quick": quick, "tiny": tiny, "repeats": reps,
                     "parallel_steps": p["par_steps"], "vector_steps": p["vec_steps"],
                     "engine": f"numba {kernels.numba.__version__} kernels" if kernels.enabled else "numpy",
+                    "threads": _threads(),
                     "started": time.strftime("%Y-%m-%d %H:%M:%S")}}
     log(f"formation_env benchmarks ({'tiny' if tiny else 'quick' if quick else 'full'}), median of {reps} runs, "
-        f"engine: {res['meta']['engine']}")
+        f"engine: {res['meta']['engine']}, threads: {res['meta']['threads']}")
 
     res["parallel"] = []
     for n in p["par_n"]:
@@ -447,6 +448,30 @@ def run(quick=False, tiny=False, peers=True, log=print):
     return res
 
 
+def _threads():
+    """How many threads the threaded kernels use here (1: none), and numba's threading layer."""
+    from formation_env.kernels import _numba
+
+    if not (kernels.enabled and _numba.threads_usable()):
+        return {"threads": 1, "layer": _numba._threads["layer"]}
+    return {"threads": kernels.numba.get_num_threads(), "layer": _numba._threads["layer"],
+            "from_robots": _numba.THREADED_FROM}
+
+
+@contextlib.contextmanager
+def one_thread():
+    """The kernels on the calling thread only (numba.set_num_threads(1)) inside the block."""
+    if not kernels.available:
+        yield
+        return
+    before = kernels.numba.get_num_threads()
+    kernels.numba.set_num_threads(1)
+    try:
+        yield
+    finally:
+        kernels.numba.set_num_threads(before)
+
+
 def paired_ratios(p, repeats, peers, log=print):
     """Each goal's ratio (ours / the peer, floor or larger B it is measured against) from
     `p["pair_rounds"]` pairs measured back to back, ours first. This machine's speed drifts by up
@@ -464,6 +489,9 @@ def paired_ratios(p, repeats, peers, log=print):
     }
     for b in sorted({min(1024, big), big} - {32}) if 32 in p["vec_b"] else ():  # the band, one pair per larger B
         pairs[f"b32_vs_b{b}"] = (lambda: vector(32, 4, 4), lambda b=b: vector(b, 4, 4))
+    if _threads()["threads"] > 1:  # the same pairs with the kernels on one thread
+        for name in [k for k in pairs if k == "vector_vs_floor" or k.startswith("b32_vs_b")]:
+            pairs[name + "_1t"] = tuple(_on_one_thread(f) for f in pairs[name])
     if peers:
         rate = "agent_steps_per_s"  # a skipped peer's dict has none: the pair is dropped
         pairs["parallel_vs_mpe2"] = (pairs["parallel_vs_floor"][0],
@@ -489,6 +517,13 @@ def paired_ratios(p, repeats, peers, log=print):
                      "ratio": statistics.median(ratios)}
         log(f"  paired {name}: ratio {out[name]['ratio']:.3f} (rounds {', '.join(f'{r:.3f}' for r in ratios)})")
     return out
+
+
+def _on_one_thread(fn):
+    def run():
+        with one_thread():
+            return fn()
+    return run
 
 
 def _find(rows, **key):
@@ -535,6 +570,8 @@ def goals(res):
     add("vector 1024x4x4 >= 5x VMAS navigation", vec4 and vec4["agent_steps_per_s"], 5 * nav, "vector_vs_vmas", 5.0)
     add("vector 1024x4x4 within 3x of bare numpy floor", vec4 and vec4["agent_steps_per_s"],
         floor4 and floor4["agent_steps_per_s"] / 3, "vector_vs_floor", 1 / 3)
+    if "vector_vs_floor_1t" in paired:
+        add("  same, kernels on 1 thread", None, None, "vector_vs_floor_1t", 1 / 3)
     vec10 = _find(res["vector"], B=1024, N=10, M=10)
     add("vector 1024x10x10 >= 5x VMAS navigation 10 agents", vec10 and vec10["agent_steps_per_s"], 5 * nav10,
         "vector10_vs_vmas10", 5.0)
@@ -542,8 +579,9 @@ def goals(res):
     if len(sc) >= 2:
         rates = [r["agent_steps_per_s"] for r in sc]
         add(f"per-world throughput within 2x from B={sc[0]['B']} to B={sc[-1]['B']} (min/max rate)", min(rates) / max(rates), 0.5)
-        for key in sorted((k for k in paired if k.startswith("b32_vs_b")), key=lambda k: int(k[8:])):
-            add(f"  paired: B=32 vs B={key[8:]}", None, None, key, 0.5)  # the band holds if every row does
+        for key in sorted((k for k in paired if k.startswith("b32_vs_b")), key=lambda k: (k.endswith("_1t"), len(k), k)):
+            b, one = key[8:].removesuffix("_1t"), key.endswith("_1t")
+            add(f"  paired: B=32 vs B={b}" + (", kernels on 1 thread" if one else ""), None, None, key, 0.5)
     ref = _find(res.get("reference_policy", []), B=1024, N=4, M=4)
     add("reference policy act_batch 1024x4 >= 1 M robot-steps/s", ref and ref["robot_steps_per_s"], 1e6)
     big = res.get("parallel_big")
