@@ -90,7 +90,7 @@ class ObservationLayout:
         wd = sim.world
         b, n = wd.active.shape
         progress = np.minimum(sim.step_count / sim.max_cycles, 1.0)
-        observed = sim.present | sim.terminated
+        observed = sim.observed
         if kernels.enabled:  # the kernel writes every entry
             out = np.empty((b, n, self.size), np.float32)
             kernels.observe(out, wd.pose, wd.velocity, wd.radius, wd.active, progress, sim.assigned, sim.node_pos,

@@ -39,7 +39,7 @@ def reward(sim, controls):
         r = r - w.proximity * np.clip(1.0 - sim.world.nearest_gap() / w.proximity_margin, 0.0, 1.0)
     if w.per_second:
         r = r * sim.dt
-    return np.where(sim.present | sim.terminated, r, 0.0)
+    return np.where(sim.observed, r, 0.0)
 
 
 @functools.lru_cache(maxsize=64)
@@ -56,5 +56,5 @@ def _compiled(sim, controls, w):
     out = np.empty(e.shape)
     kernels.reward(_weights(w), e, sim.contacts_robot, sim.contacts_obstacle, sim.contacts_wall, sim.world.touching,
                    controls, sim.scenario.omega_max, precision, proximity, sim.dt, w.per_second,
-                   sim.present | sim.terminated, out)
+                   sim.observed, out)
     return out

@@ -37,6 +37,9 @@ class Simulation:
         self.max_cycles = scenario.cycles
         self.layout = ObservationLayout(scenario.observed_obstacles, scenario.observed_robots)
         self.world = None
+        self._all_worlds = np.arange(num_worlds)
+        self._nobody = np.zeros((num_worlds, self.dims[0]), bool)
+        self._nobody.flags.writeable = False  # `terminated` on steps without events: shared, never written
 
     # --- episode start -------------------------------------------------------------------
     def reset(self, layouts, worlds=None):
@@ -62,9 +65,12 @@ class Simulation:
         self.contacts_robot[w] = 0
         self.contacts_obstacle[w] = 0
         self.contacts_wall[w] = 0
+        self.terminated = self.terminated.copy()  # it may be the shared `_nobody`
         self.terminated[w] = False
+        self.observed = self.present | self.terminated
         self.reward[w] = 0.0
         self.distance_error = self._distance_error()
+        self._follow = bool(self.is_waypoints.any())  # some main target steers to waypoints
 
     def _allocate(self, layouts):
         b = self.num_worlds
@@ -163,18 +169,19 @@ class Simulation:
         theirs. Updates observations-to-be, rewards, contacts and events in place."""
         controls = self.controls(unit_actions, self.present)
         contacts = self.world.step(controls, self.dt)
-        advance_target(self.target, self.waypoints, self.waypoint_index, self.is_waypoints, self.max_turn_rate, self.dt)
+        advance_target(self.target, self.waypoints, self.waypoint_index, self.is_waypoints, self.max_turn_rate, self.dt,
+                       self._follow)
         self.step_count += 1
-        all_worlds = np.arange(self.num_worlds)
         if (self.step_count >= self._next_event).any():
             formation = self.formation_index
-            self.terminated = self._events(all_worlds)
+            self.terminated = self._events(self._all_worlds)
             if not np.array_equal(formation, self.formation_index):
                 self._update_formation()
         else:  # nothing is due anywhere: _events would change nothing
-            self.terminated = np.zeros(self.present.shape, bool)
+            self.terminated = self._nobody
+        self.observed = self.present | self.terminated  # (B, N): present, or left this step
         self._update_nodes()
-        self._assign(all_worlds)
+        self._assign(self._all_worlds)
         self.contacts_robot, self.contacts_obstacle, self.contacts_wall = contacts.robot, contacts.obstacle, contacts.wall
         self.distance_error = self._distance_error()
         self.reward = reward(self, controls)

@@ -99,14 +99,14 @@ def target_turn_rate(target, waypoints, waypoint_index, is_waypoints, max_turn_r
     return np.where(is_waypoints & ~done, steer, np.where(is_waypoints, 0.0, target[:, 4]))
 
 
-def advance_target(target, waypoints, waypoint_index, is_waypoints, max_turn_rate, dt):
+def advance_target(target, waypoints, waypoint_index, is_waypoints, max_turn_rate, dt, follow=None):
     """Move the main target (B, 5) in place over dt along its trajectory; updates waypoint_index.
 
     The pose follows an exact arc at the step's (v, omega); for waypoint trajectories omega is
     re-chosen at the start of each step (see `target_turn_rate`) and after the last waypoint
-    the target carries straight on.
+    the target carries straight on. follow: is_waypoints.any(), if the caller knows it.
     """
-    follow = is_waypoints.any()
+    follow = is_waypoints.any() if follow is None else follow
     if follow:  # otherwise every world keeps its constant rate target[:, 4]
         target[:, 4] = target_turn_rate(target, waypoints, waypoint_index, is_waypoints, max_turn_rate)
     if kernels.enabled:

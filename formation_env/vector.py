@@ -78,7 +78,7 @@ class FormationVectorEnv:
             w, i, _ = np.argwhere(live & (np.abs(a) > 1.0 + 1e-6))[0]
             raise ValueError(f"actions[{w}, {i}] must lie in [-1, 1], got {a[w, i]}")
         sim.step(a if top <= 1.0 else np.clip(a, -1.0, 1.0))
-        observed = sim.present | sim.terminated
+        observed = sim.observed
         obs = sim.observations()
         rewards = sim.reward.astype(np.float32)
         terminated = sim.terminated.copy()
