@@ -76,17 +76,21 @@ class _Threaded:
         return self.serial(*args, 0, batch[0])
 
 
+def _shares_of(parts, nb, *args):
+    """The loop that hands `_kernel` its share of the worlds, one part per thread (a template:
+    `_shares` gives each kernel its own copy)."""
+    for part in prange(parts):
+        _kernel(*args, part * nb // parts, (part + 1) * nb // parts)  # noqa: F821 - a global of each copy
+
+
 def _shares(kernel, fn):
-    """The loop that hands `kernel` (compiled fn) its share of the worlds, one part per thread."""
-
-    def shares(parts, nb, *args):
-        for part in prange(parts):
-            kernel(*args, part * nb // parts, (part + 1) * nb // parts)
-
+    """`_shares_of` for `kernel` (fn compiled), with `kernel` a global rather than a closure
+    variable: numba's disk cache cannot key a closure over a dispatcher, and would compile it
+    again in every process."""
     # numba's disk cache names a function by file and qualified name and checks that file's
     # stamp: take fn's, so editing fn's module recompiles this loop around it too.
-    code = fn.__code__
-    shares.__code__ = shares.__code__.replace(co_filename=code.co_filename, co_firstlineno=code.co_firstlineno)
+    code = _shares_of.__code__.replace(co_filename=fn.__code__.co_filename, co_firstlineno=fn.__code__.co_firstlineno)
+    shares = types.FunctionType(code, {"_kernel": kernel, "prange": prange}, fn.__name__ + "_shares")
     shares.__qualname__ = fn.__qualname__ + "_shares"
     shares.__module__ = fn.__module__
     return shares
