@@ -223,3 +223,26 @@ def test_forked_child_of_a_threaded_process_runs():
     here = _episode_bits(128)  # 512 robots: threaded
     with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("fork")) as pool:
         assert pool.submit(_episode_bits, 128).result(timeout=300) == here
+
+
+def test_threaded_kernels_load_from_the_disk_cache():
+    """A second process loads the threaded builds instead of compiling them (~10 s) again."""
+    import subprocess
+    import sys
+
+    from formation_env.kernels import _numba
+
+    if not _numba.threads_usable():
+        pytest.skip("numba has one thread here, or no OpenMP / TBB threading layer")
+    script = (
+        "import numpy as np, formation_env\n"
+        "from formation_env import kernels\n"
+        "v = formation_env.vector_env('random', num_worlds=128, seed=0, num_robots=4, num_obstacles=4)\n"
+        "v.reset(); v.step(np.zeros((128, 4, 2)))\n"
+        "ks = (kernels.step_world, kernels.observe, kernels.node_motion, kernels.priority_assignment)\n"
+        "print(sum(len(k.parallel.stats.cache_misses) for k in ks), sum(len(k.parallel.stats.cache_hits) for k in ks))\n"
+    )
+    for _ in range(2):  # the first run may have to compile and save them
+        out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True).stdout
+    misses, hits = map(int, out.split())
+    assert (misses, hits) == (0, 4)
