@@ -449,27 +449,25 @@ def run(quick=False, tiny=False, peers=True, log=print):
 
 
 def _threads():
-    """How many threads the threaded kernels use here (1: none), and numba's threading layer."""
+    """Whether the kernels run threaded by default here, and numba's thread count."""
     from formation_env.kernels import _numba
 
-    if not (kernels.enabled and _numba.threads_usable()):
-        return {"threads": 1, "layer": _numba._threads["layer"]}
-    return {"threads": kernels.numba.get_num_threads(), "layer": _numba._threads["layer"],
+    return {"threaded": bool(kernels.enabled and _numba._threads["on"]),
+            "numba_threads": kernels.numba.get_num_threads() if kernels.available else 1,
             "from_robots": _numba.THREADED_FROM}
 
 
 @contextlib.contextmanager
-def one_thread():
-    """The kernels on the calling thread only (numba.set_num_threads(1)) inside the block."""
-    if not kernels.available:
-        yield
-        return
-    before = kernels.numba.get_num_threads()
-    kernels.numba.set_num_threads(1)
+def threads_on():
+    """The threaded kernels switched on (`kernels.set_threaded`) inside the block."""
+    from formation_env.kernels import _numba
+
+    before = _numba._threads["on"]
+    kernels.set_threaded(True)
     try:
         yield
     finally:
-        kernels.numba.set_num_threads(before)
+        kernels.set_threaded(before)
 
 
 def paired_ratios(p, repeats, peers, log=print):
@@ -489,9 +487,6 @@ def paired_ratios(p, repeats, peers, log=print):
     }
     for b in sorted({min(1024, big), big} - {32}) if 32 in p["vec_b"] else ():  # the band, one pair per larger B
         pairs[f"b32_vs_b{b}"] = (lambda: vector(32, 4, 4), lambda b=b: vector(b, 4, 4))
-    if _threads()["threads"] > 1:  # the same pairs with the kernels on one thread
-        for name in [k for k in pairs if k == "vector_vs_floor" or k.startswith("b32_vs_b")]:
-            pairs[name + "_1t"] = tuple(_on_one_thread(f) for f in pairs[name])
     if peers:
         rate = "agent_steps_per_s"  # a skipped peer's dict has none: the pair is dropped
         pairs["parallel_vs_mpe2"] = (pairs["parallel_vs_floor"][0],
@@ -500,6 +495,12 @@ def paired_ratios(p, repeats, peers, log=print):
                                    lambda: bench_vmas("navigation", ne, vs, repeats, n_agents=4).get(rate))
         pairs["vector10_vs_vmas10"] = (lambda: vector(ne, 10, 10),
                                        lambda: bench_vmas("navigation", ne, vs, repeats, n_agents=10).get(rate))
+
+    if kernels.available and kernels.numba.get_num_threads() > 1 and not _threads()["threaded"]:
+        # The same pairs with threads switched on, last: once GNU OpenMP has run in a process,
+        # torch runs slower in it, which would handicap VMAS and SB3 measured after it.
+        for name in [k for k in pairs if k == "vector_vs_floor" or k.startswith("b32_vs_b")]:
+            pairs[name + "_threads"] = tuple(_threaded(f) for f in pairs[name])
 
     def guarded(ref):
         try:
@@ -519,9 +520,9 @@ def paired_ratios(p, repeats, peers, log=print):
     return out
 
 
-def _on_one_thread(fn):
+def _threaded(fn):
     def run():
-        with one_thread():
+        with threads_on():
             return fn()
     return run
 
@@ -570,8 +571,8 @@ def goals(res):
     add("vector 1024x4x4 >= 5x VMAS navigation", vec4 and vec4["agent_steps_per_s"], 5 * nav, "vector_vs_vmas", 5.0)
     add("vector 1024x4x4 within 3x of bare numpy floor", vec4 and vec4["agent_steps_per_s"],
         floor4 and floor4["agent_steps_per_s"] / 3, "vector_vs_floor", 1 / 3)
-    if "vector_vs_floor_1t" in paired:
-        add("  same, kernels on 1 thread", None, None, "vector_vs_floor_1t", 1 / 3)
+    if "vector_vs_floor_threads" in paired:
+        add("  same, threads on (FORMATION_ENV_THREADED=1)", None, None, "vector_vs_floor_threads", 1 / 3)
     vec10 = _find(res["vector"], B=1024, N=10, M=10)
     add("vector 1024x10x10 >= 5x VMAS navigation 10 agents", vec10 and vec10["agent_steps_per_s"], 5 * nav10,
         "vector10_vs_vmas10", 5.0)
@@ -579,9 +580,9 @@ def goals(res):
     if len(sc) >= 2:
         rates = [r["agent_steps_per_s"] for r in sc]
         add(f"per-world throughput within 2x from B={sc[0]['B']} to B={sc[-1]['B']} (min/max rate)", min(rates) / max(rates), 0.5)
-        for key in sorted((k for k in paired if k.startswith("b32_vs_b")), key=lambda k: (k.endswith("_1t"), len(k), k)):
-            b, one = key[8:].removesuffix("_1t"), key.endswith("_1t")
-            add(f"  paired: B=32 vs B={b}" + (", kernels on 1 thread" if one else ""), None, None, key, 0.5)
+        for key in sorted((k for k in paired if k.startswith("b32_vs_b")), key=lambda k: (k.endswith("_threads"), len(k), k)):
+            b, on = key[8:].removesuffix("_threads"), key.endswith("_threads")
+            add(f"  paired: B=32 vs B={b}" + (", threads on" if on else ""), None, None, key, 0.5)
     ref = _find(res.get("reference_policy", []), B=1024, N=4, M=4)
     add("reference policy act_batch 1024x4 >= 1 M robot-steps/s", ref and ref["robot_steps_per_s"], 1e6)
     big = res.get("parallel_big")

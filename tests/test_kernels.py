@@ -63,6 +63,7 @@ def test_threaded_kernels_equal_numpy(monkeypatch, name, kw, steps):
     """Worlds shared out among threads (odd shares too: 3 worlds on 2 threads) give the same bits."""
     from formation_env.kernels import _numba
 
+    monkeypatch.setitem(_numba._threads, "on", True)
     if not _numba.threads_usable():
         pytest.skip("numba has one thread here, or no OpenMP / TBB threading layer")
     monkeypatch.setattr(_numba, "THREADED_FROM", 0)
@@ -90,6 +91,20 @@ def test_observation_kernel_writes_every_entry():
                     wd.obstacle_vel, wd.obstacle_radius, wd.obstacle_mask, lay.robots, lay.robot_slice.start,
                     sim.present | sim.terminated, batch=(3, 2))
     assert out.tobytes() == expected.tobytes()
+
+
+def test_threads_are_off_unless_asked():
+    """Off by default: GNU OpenMP, once run, slows torch in the same process."""
+    import os
+    import subprocess
+    import sys
+
+    script = ("import numpy as np, formation_env\nfrom formation_env.kernels import _numba\n"
+              "v = formation_env.vector_env('random', num_worlds=128, seed=0, num_robots=4, num_obstacles=4)\n"
+              "v.reset(); v.step(np.zeros((128, 4, 2)))\nprint(_numba._threads['layer'])\n")
+    env = {k: v for k, v in os.environ.items() if k != "FORMATION_ENV_THREADED"}
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True, env=env).stdout
+    assert out.strip() == "None"  # no parallel call was made: no threading layer loaded
 
 
 def test_compiled_equals_numpy_under_the_reference_controller():
@@ -210,7 +225,7 @@ def _episode_bits(num_worlds):
     return obs.tobytes()
 
 
-def test_forked_child_of_a_threaded_process_runs():
+def test_forked_child_of_a_threaded_process_runs(monkeypatch):
     """GNU OpenMP kills a forked child that enters it: a child of a process that used threads
     stays on one thread (the evaluation's worker pool forks)."""
     import multiprocessing
@@ -218,6 +233,7 @@ def test_forked_child_of_a_threaded_process_runs():
 
     from formation_env.kernels import _numba
 
+    monkeypatch.setitem(_numba._threads, "on", True)
     if not _numba.threads_usable():
         pytest.skip("numba has one thread here, or no OpenMP / TBB threading layer")
     here = _episode_bits(128)  # 512 robots: threaded
@@ -225,13 +241,15 @@ def test_forked_child_of_a_threaded_process_runs():
         assert pool.submit(_episode_bits, 128).result(timeout=300) == here
 
 
-def test_threaded_kernels_load_from_the_disk_cache():
+def test_threaded_kernels_load_from_the_disk_cache(monkeypatch):
     """A second process loads the threaded builds instead of compiling them (~10 s) again."""
+    import os
     import subprocess
     import sys
 
     from formation_env.kernels import _numba
 
+    monkeypatch.setitem(_numba._threads, "on", True)
     if not _numba.threads_usable():
         pytest.skip("numba has one thread here, or no OpenMP / TBB threading layer")
     script = (
@@ -243,6 +261,7 @@ def test_threaded_kernels_load_from_the_disk_cache():
         "print(sum(len(k.parallel.stats.cache_misses) for k in ks), sum(len(k.parallel.stats.cache_hits) for k in ks))\n"
     )
     for _ in range(2):  # the first run may have to compile and save them
-        out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True).stdout
+        out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True,
+                             env={**os.environ, "FORMATION_ENV_THREADED": "1"}).stdout
     misses, hits = map(int, out.split())
     assert (misses, hits) == (0, 4)

@@ -25,7 +25,7 @@ import warnings
 import numpy as np
 
 from . import reference
-from ._numba import available, jit, numba
+from ._numba import available, jit, numba, set_threaded
 from .assignment import distance_error, priority_assignment
 from .observations import observe
 from .step import action_bound, controls, reward
@@ -33,7 +33,7 @@ from .structure import advance_targets, node_motion
 from .world import step_world
 
 __all__ = ["available", "enabled", "numba", "reference", "action_bound", "advance_targets", "controls", "distance_error", "node_motion",
-           "observe", "priority_assignment", "reward", "step_world"]
+           "observe", "priority_assignment", "reward", "set_threaded", "step_world"]
 
 
 @jit

@@ -38,16 +38,24 @@ if available:
             out[i] = i
 
 
-_threads = {"pid": None, "layer": None}
+# Threads are opt-in: FORMATION_ENV_THREADED=1 or `kernels.set_threaded(True)`. Once GNU OpenMP
+# has run in a process, torch (which links the same runtime) runs 1.5-3x slower in it, and
+# training mixes the two (benchmarks/README.md).
+_threads = {"on": os.environ.get("FORMATION_ENV_THREADED", "0") == "1", "pid": None, "layer": None}
+
+
+def set_threaded(on):
+    """Let the world kernels share large batches out among numba's threads (True), or not."""
+    _threads["on"] = bool(on)
 
 
 def threads_usable():
-    """Whether the threaded builds may run here: numba has > 1 thread (NUMBA_NUM_THREADS=1 or
-    numba.set_num_threads(1) turn threads off), its threading layer is OpenMP or TBB (found by
-    one small parallel call, made from the main thread), and this is the process that made it.
-    A forked child of that process stays on one thread: GNU OpenMP kills a forked child that
-    enters it (the evaluation's worker pool forks)."""
-    if not available or numba.get_num_threads() < 2:
+    """Whether the threaded builds may run here: threads are switched on (`set_threaded`),
+    numba has > 1 thread (NUMBA_NUM_THREADS, numba.set_num_threads), its threading layer is
+    OpenMP or TBB (found by one small parallel call, made from the main thread), and this is the
+    process that made it. A forked child of that process stays on one thread: GNU OpenMP kills
+    a forked child that enters it (the evaluation's worker pool forks)."""
+    if not (available and _threads["on"]) or numba.get_num_threads() < 2:
         return False
     if _threads["pid"] is None:
         if threading.current_thread() is not threading.main_thread():
