@@ -452,8 +452,10 @@ def _threads():
     """Whether the kernels run threaded by default here, and numba's thread count."""
     from formation_env.kernels import _numba
 
+    # numba.config, not numba.get_num_threads(): that call starts numba's threading layer (GNU
+    # OpenMP), which slows torch in this process from then on
     return {"threaded": bool(kernels.enabled and _numba._threads["on"]),
-            "numba_threads": kernels.numba.get_num_threads() if kernels.available else 1,
+            "numba_threads": kernels.numba.config.NUMBA_NUM_THREADS if kernels.available else 1,
             "from_robots": _numba.THREADED_FROM}
 
 
@@ -496,7 +498,7 @@ def paired_ratios(p, repeats, peers, log=print):
         pairs["vector10_vs_vmas10"] = (lambda: vector(ne, 10, 10),
                                        lambda: bench_vmas("navigation", ne, vs, repeats, n_agents=10).get(rate))
 
-    if kernels.available and kernels.numba.get_num_threads() > 1 and not _threads()["threaded"]:
+    if kernels.enabled and _threads()["numba_threads"] > 1 and not _threads()["threaded"]:
         # The same pairs with threads switched on, last: once GNU OpenMP has run in a process,
         # torch runs slower in it, which would handicap VMAS and SB3 measured after it.
         for name in [k for k in pairs if k == "vector_vs_floor" or k.startswith("b32_vs_b")]:

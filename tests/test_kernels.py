@@ -94,17 +94,20 @@ def test_observation_kernel_writes_every_entry():
 
 
 def test_threads_are_off_unless_asked():
-    """Off by default: GNU OpenMP, once run, slows torch in the same process."""
+    """Off by default, and nothing starts numba's threads (the env, the benchmark's bookkeeping):
+    GNU OpenMP, once started, slows torch in the same process."""
     import os
     import subprocess
     import sys
 
-    script = ("import numpy as np, formation_env\nfrom formation_env.kernels import _numba\n"
+    script = ("import numpy as np, formation_env, benchmarks\nimport numba.np.ufunc.parallel as par\n"
               "v = formation_env.vector_env('random', num_worlds=128, seed=0, num_robots=4, num_obstacles=4)\n"
-              "v.reset(); v.step(np.zeros((128, 4, 2)))\nprint(_numba._threads['layer'])\n")
+              "v.reset(); v.step(np.zeros((128, 4, 2))); benchmarks._threads()\nprint(par._is_initialized)\n")
     env = {k: v for k, v in os.environ.items() if k != "FORMATION_ENV_THREADED"}
-    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True, env=env).stdout
-    assert out.strip() == "None"  # no parallel call was made: no threading layer loaded
+    root = __import__("pathlib").Path(__file__).resolve().parents[1]  # where `benchmarks` is importable
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True, env=env,
+                         cwd=root).stdout
+    assert out.strip() == "False"  # numba's threading layer (GNU OpenMP here) never started
 
 
 def test_compiled_equals_numpy_under_the_reference_controller():

@@ -55,7 +55,7 @@ def threads_usable():
     OpenMP or TBB (found by one small parallel call, made from the main thread), and this is the
     process that made it. A forked child of that process stays on one thread: GNU OpenMP kills
     a forked child that enters it (the evaluation's worker pool forks)."""
-    if not (available and _threads["on"]) or numba.get_num_threads() < 2:
+    if not (available and _threads["on"]) or numba.get_num_threads() < 2:  # the call starts numba's threads
         return False
     if _threads["pid"] is None:
         if threading.current_thread() is not threading.main_thread():
