@@ -16,8 +16,7 @@ def _wrap(a):
 @jit
 def _arc(x, y, theta, v, omega, dt):
     """The pose (x m, y m, theta rad) after the exact unicycle arc of (v m/s, omega rad/s) over
-    dt s, operation for operation as world.integrate_unicycle. Scalars in and out: a view of a
-    pose array per robot would touch the array's shared reference count, which threads contend."""
+    dt s, operation for operation as world.integrate_unicycle; scalars in and out."""
     half = 0.5 * omega * dt
     zero = 1.0 if half == 0.0 else 0.0
     chord = v * dt * (np.sin(half) / (half + zero) + zero)
