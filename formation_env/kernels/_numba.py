@@ -39,7 +39,7 @@ if available:
 
 
 # Threads are opt-in: FORMATION_ENV_THREADED=1 or `kernels.set_threaded(True)`. Once GNU OpenMP
-# has run in a process, torch (which links the same runtime) runs 1.5-3x slower in it, and
+# has run in a process, torch runs 1.5-3x slower in it (measured, cause not pinned down), and
 # training mixes the two (benchmarks/README.md).
 _threads = {"on": os.environ.get("FORMATION_ENV_THREADED", "0") == "1", "pid": None, "layer": None}
 
