@@ -8,22 +8,14 @@ from ._numba import jit, threaded
 
 
 @jit
-def _nearest(gap, k, order, kept):
-    """order[:k] = indices of the k smallest of gap (J,), nearest first, ties to the lower
-    index: numpy's stable argsort, cut at k. kept: scratch of length >= k."""
-    held = 0
-    for j in range(len(gap)):
-        g = gap[j]
-        if held == k and not g < kept[k - 1]:
-            continue
-        pos = min(held, k - 1)
-        while pos > 0 and g < kept[pos - 1]:  # strict: an equal gap stays after the lower index
-            kept[pos] = kept[pos - 1]
-            order[pos] = order[pos - 1]
-            pos -= 1
-        kept[pos] = g
-        order[pos] = j
-        held = min(held + 1, k)
+def _rank(gap, j):
+    """Place of gap[j] among gap (J,) nearest first, ties to the lower index: where numpy's
+    stable argsort puts j. Counted rather than sorted: a data-dependent insertion sort
+    mispredicts branches on every robot (this count made the kernel ~1.3x faster)."""
+    g, rank = gap[j], 0
+    for l in range(len(gap)):
+        rank += (gap[l] < g) | ((gap[l] == g) & (l < j))
+    return rank
 
 
 @jit
@@ -59,8 +51,6 @@ def observe(out, pose, velocity, radius, active, progress, assigned, node_pos, n
     """
     n, m = radius.shape[1], obstacle_radius.shape[1]
     ko, kr = min(obstacles, m), min(robots, n)
-    order = np.empty(max(ko, kr, 1), np.int64)
-    kept = np.empty(max(ko, kr, 1))
     gap_o, gap_r = np.empty(m), np.empty(n)
     cos_th, sin_th = np.empty(n), np.empty(n)
     for b in range(first, stop):
@@ -88,23 +78,23 @@ def observe(out, pose, velocity, radius, active, progress, assigned, node_pos, n
                 for j in range(m):
                     ox, oy = x - obstacle_pos[b, j, 0], y - obstacle_pos[b, j, 1]
                     gap_o[j] = np.sqrt(ox * ox + oy * oy) - (r + obstacle_radius[b, j]) if obstacle_mask[b, j] else np.inf
-                _nearest(gap_o, ko, order, kept)
-                for slot in range(ko):
-                    j = order[slot]
-                    _block(out, b, i, obstacle_start + 6 * slot, obstacle_mask[b, j], -(x - obstacle_pos[b, j, 0]),
-                           -(y - obstacle_pos[b, j, 1]), obstacle_radius[b, j], obstacle_vel[b, j, 0],
-                           obstacle_vel[b, j, 1], c, s)
+                for j in range(m):  # each body straight into its slot, if it has one
+                    slot = _rank(gap_o, j)
+                    if slot < ko:
+                        _block(out, b, i, obstacle_start + 6 * slot, obstacle_mask[b, j], -(x - obstacle_pos[b, j, 0]),
+                               -(y - obstacle_pos[b, j, 1]), obstacle_radius[b, j], obstacle_vel[b, j, 0],
+                               obstacle_vel[b, j, 1], c, s)
             if kr and n > 1:
                 for j in range(n):
                     ox, oy = x - pose[b, j, 0], y - pose[b, j, 1]
                     seen = j != i and active[b, j]
                     gap_r[j] = np.sqrt(ox * ox + oy * oy) - (r + radius[b, j]) if seen else np.inf
-                _nearest(gap_r, kr, order, kept)
-                for slot in range(kr):
-                    j = order[slot]
-                    v = velocity[b, j, 0]
-                    _block(out, b, i, robot_start + 6 * slot, j != i and active[b, j], -(x - pose[b, j, 0]),
-                           -(y - pose[b, j, 1]), radius[b, j], v * cos_th[j], v * sin_th[j], c, s)
+                for j in range(n):
+                    slot = _rank(gap_r, j)
+                    if slot < kr:
+                        v = velocity[b, j, 0]
+                        _block(out, b, i, robot_start + 6 * slot, j != i and active[b, j], -(x - pose[b, j, 0]),
+                               -(y - pose[b, j, 1]), radius[b, j], v * cos_th[j], v * sin_th[j], c, s)
             # slots past the bodies there are: zero padding (`out` comes uninitialised)
             for col in range(obstacle_start + 6 * ko, obstacle_start + 6 * obstacles):
                 out[b, i, col] = 0.0

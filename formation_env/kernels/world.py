@@ -9,8 +9,18 @@ from ._numba import jit, threaded
 
 @jit
 def _wrap(a):
-    """world.wrap_angle of one angle (rad): Python's float % rounds as np.mod does."""
-    return np.pi - (np.pi - a) % (2.0 * np.pi)
+    """world.wrap_angle of one angle (rad): Python's float % rounds as np.mod does. The
+    remainder is exact, so for the angles a step produces (pi - a within (-2 pi, 4 pi)) it is
+    taken by one subtraction or addition, as np.mod's fmod and sign fix-up give it (Sterbenz:
+    b - period is exact for b in [period, 2 period]); libm's fmod costs ~8 ns."""
+    b, period = np.pi - a, 2.0 * np.pi
+    if 0.0 < b < period:
+        return np.pi - b
+    if period <= b < 2.0 * period:
+        return np.pi - (b - period)
+    if -period < b < 0.0:
+        return np.pi - (b + period)
+    return np.pi - b % period
 
 
 @jit
@@ -36,6 +46,14 @@ def _integrate(pose, velocity, controls, active, dt, b):
 
 
 @jit
+def _near(d2, reach):
+    """False only if bodies whose centres are sqrt(d2) m apart surely do not come within
+    reach >= 0 m (their radius sum plus the gap): then r - sqrt(d2) > -gap is false too and
+    the square root can be skipped. The 1e-6 margin dwarfs every rounding on both sides."""
+    return d2 <= reach * reach * 1.000001
+
+
+@jit
 def _touching(pose, radius, active, obstacle_pos, obstacle_radius, obstacle_mask, lo, hi, walls, gap,
               rr, ro, rw, b):
     """Pairwise contact flags of world b at pose (B, N, 3), OR-ed into rr (N, N, B), ro (N, M, B),
@@ -53,12 +71,14 @@ def _touching(pose, radius, active, obstacle_pos, obstacle_radius, obstacle_mask
         for j in range(i + 1, n):
             if active[b, j]:
                 dx, dy = x - pose[b, j, 0], y - pose[b, j, 1]
-                if (r + radius[b, j]) - np.sqrt(dx * dx + dy * dy) > -gap:
+                d2, reach = dx * dx + dy * dy, r + radius[b, j]
+                if _near(d2, reach + gap) and reach - np.sqrt(d2) > -gap:
                     rr[i, j, b] = rr[j, i, b] = hit = True
         for j in range(m):
             if obstacle_mask[b, j]:
                 dx, dy = x - obstacle_pos[b, j, 0], y - obstacle_pos[b, j, 1]
-                if (r + obstacle_radius[b, j]) - np.sqrt(dx * dx + dy * dy) > -gap:
+                d2, reach = dx * dx + dy * dy, r + obstacle_radius[b, j]
+                if _near(d2, reach + gap) and reach - np.sqrt(d2) > -gap:
                     ro[i, j, b] = hit = True
         if walls:
             depth = max(max(lo[b, i, 0] - x, x - hi[b, i, 0]), max(lo[b, i, 1] - y, y - hi[b, i, 1]))
@@ -110,21 +130,29 @@ def _overlaps(zx, zy, b, i, radius, active, obstacle_pos, obstacle_radius, obsta
 
 
 @jit
-def _add_push(mx, my, i, ox, oy, reach):
+def _add_push(mx, my, i, ox, oy, reach, j=-1):
     """If robot i overlaps a body at offset (ox, oy) m (robot - body) with radius sum `reach` m,
     add its push out of the overlap to (mx[i], my[i]): the depth along the offset, +x when the
-    centres coincide (world._pushes). Returns whether it did."""
+    centres coincide (world._pushes). If that body is robot j >= 0, add j's push too: from j's
+    side the offset is exactly -(ox, oy), so its push is the exact negation (mx[j] never holds
+    -0.0, so even the sign of a zero comes out as computing it afresh would). Returns whether
+    they overlap."""
     d = np.sqrt(ox * ox + oy * oy)
     depth = reach - d
     if not depth > 0.0:
         return False
     if d > 0.0:
         f = depth / d
-        mx[i] += ox * f
-        my[i] += oy * f
+        px, py = ox * f, oy * f
+        mx[i] += px
+        my[i] += py
+        if j >= 0:
+            mx[j] -= px
+            my[j] -= py
     else:
         mx[i] += depth
-        my[i] += 0.0
+        if j >= 0:
+            mx[j] += depth
     return True
 
 
@@ -155,11 +183,12 @@ def _resolve(pose, start, b, radius, active, obstacle_pos, obstacle_radius, obst
             for i in range(n):
                 zx[i] = zx[i] + mx[i]
                 zy[i] = zy[i] + my[i]
-        for i in range(n):  # two robots share it equally
+        for i in range(n):
             mx[i] = my[i] = 0.0
-            for j in range(n):
-                if j != i and active[b, i] and active[b, j]:
-                    busy |= _add_push(mx, my, i, zx[i] - zx[j], zy[i] - zy[j], radius[b, i] + radius[b, j])
+        for i in range(n):  # two robots share it equally; each pair once, in numpy's order of j
+            for j in range(i + 1, n):
+                if active[b, i] and active[b, j]:
+                    busy |= _add_push(mx, my, i, zx[i] - zx[j], zy[i] - zy[j], radius[b, i] + radius[b, j], j)
         for i in range(n):
             zx[i] = zx[i] + 0.5 * mx[i]
             zy[i] = zy[i] + 0.5 * my[i]
