@@ -80,11 +80,12 @@ def length(z):
     return np.sqrt(x * x + y * y)
 
 
-def _pushes(offset, sums):
+def _pushes(offset, sums, robots=False):
     """Summed push (N, W) complex on each robot, and which worlds (W,) had any: for offsets
     z_i - body_j (N, J, W) complex and radius sums (N, J, W) m (-inf: pair does not count),
-    each overlap depth along the unit offset. Coincident centres get a fixed +x normal, so the
-    push is deterministic.
+    each overlap depth along the unit offset. Coincident centres get a fixed normal, so the
+    push is deterministic: +x from an obstacle; between robots (`robots`: body j is robot j)
+    +x for the lower index and -x for the higher, so that the two come apart.
 
     Few pairs overlap, so only the depth test runs on every pair; the pushes are computed for
     the overlapping ones and summed per robot (bincount adds them in order of j, like a sum
@@ -98,8 +99,10 @@ def _pushes(offset, sums):
     d = dist.ravel()[hit]
     push = sums.ravel()[hit] - d
     apart = d > 0.0
-    step = np.where(apart, offset.ravel()[hit] * (push / np.where(apart, d, 1.0)), push)  # +x if coincident
     robot, world = np.divmod(hit, j * w)[0], hit % w
+    if robots:
+        push = np.where(apart | (robot < hit // w % j), push, -push)
+    step = np.where(apart, offset.ravel()[hit] * (push / np.where(apart, d, 1.0)), push)  # +-x if coincident
     at = robot * w + world  # flat (i, w)
     move = np.bincount(at, step.real, minlength=n * w) + 1j * np.bincount(at, step.imag, minlength=n * w)
     busy = np.zeros(w, bool)
@@ -363,7 +366,7 @@ class World:
                 zt = zt + move
                 busy |= pushed
             # two robots share it equally
-            pushed, move = _pushes(zt[:, None, :] - zt[None, :, :], part["rr"])
+            pushed, move = _pushes(zt[:, None, :] - zt[None, :, :], part["rr"], robots=True)
             zt = zt + 0.5 * move
             busy |= pushed
             if part["bounds"] is not None:

@@ -93,6 +93,45 @@ def test_observation_kernel_writes_every_entry():
     assert out.tobytes() == expected.tobytes()
 
 
+def _edge_world():
+    """One arena world built to hit the corners of overlap resolution: two robots on the same
+    centre, one on an obstacle's centre, a pile of three, robots at -0.0 (one inactive)."""
+    from formation_env.world import World
+
+    xy = [(0.0, 0.0), (0.0, 0.0), (1.0, 1.0), (-0.0, -0.5), (0.3, 0.3), (0.34, 0.3), (0.32, 0.33), (-0.0, -1.0)]
+    n = len(xy)
+    pose = np.array([(x, y, 0.1 * i) for i, (x, y) in enumerate(xy)])[None]
+    active = np.ones((1, n), bool)
+    active[0, 7] = False
+    return World(pose=pose, velocity=np.zeros((1, n, 2)), radius=np.full((1, n), 0.065), active=active,
+                 obstacle_pos=np.array([[[1.0, 1.0], [-0.05, -0.5]]]), obstacle_vel=np.zeros((1, 2, 2)),
+                 obstacle_radius=np.array([[0.1, 0.2]]), obstacle_mask=np.ones((1, 2), bool),
+                 arena=np.array([[-0.3, 2.0, -1.0, 2.0]]), t=np.zeros(1))
+
+
+def test_overlap_resolution_edge_cases_equal_numpy():
+    """Coincident centres (+x push for both robots of a pair), a robot on an obstacle's centre,
+    signs of zeros and the put-back fallback: the compiled step gives numpy's bits."""
+    controls = np.tile([0.1, 0.5], (1, 8, 1))
+    controls[0, :3] = 0.0  # still robots keep their centres exactly: the coincidences hold
+    runs = []
+    for compiled in (False, True):
+        old, kernels.enabled = kernels.enabled, compiled
+        try:
+            wd = _edge_world()
+            record = []
+            for _ in range(3):
+                ev = wd.step(controls, 0.05)
+                record += [wd.pose.copy(), wd.touching.copy(), ev.robot, ev.obstacle, ev.wall]
+            runs.append(record)
+        finally:
+            kernels.enabled = old
+    _assert_same_bits(*runs)
+    pose = runs[0][0][0]
+    assert np.isclose(pose[0, 0] - pose[1, 0], 0.13) and pose[0, 1] == pose[1, 1]  # apart along x
+    assert np.isclose(pose[2, 0] - 1.0, 0.165) and pose[2, 1] == 1.0  # off the obstacle's centre along +x
+
+
 def test_threads_are_off_unless_asked():
     """Off by default, and nothing starts numba's threads (the env, the benchmark's bookkeeping):
     GNU OpenMP, once started, slows torch in the same process."""

@@ -130,30 +130,19 @@ def _overlaps(zx, zy, b, i, radius, active, obstacle_pos, obstacle_radius, obsta
 
 
 @jit
-def _add_push(mx, my, i, ox, oy, reach, j=-1):
-    """If robot i overlaps a body at offset (ox, oy) m (robot - body) with radius sum `reach` m,
-    add its push out of the overlap to (mx[i], my[i]): the depth along the offset, +x when the
-    centres coincide (world._pushes). If that body is robot j >= 0, add j's push too: from j's
-    side the offset is exactly -(ox, oy), so its push is the exact negation (mx[j] never holds
-    -0.0, so even the sign of a zero comes out as computing it afresh would). Returns whether
-    they overlap."""
+def _push(ox, oy, reach):
+    """Push (px, py) m out of the overlap of a robot with a body at offset (ox, oy) m (robot -
+    body) and radius sum `reach` m: the depth along the offset, +x when the centres coincide
+    (world._pushes); (0, 0) if they do not overlap. Also returns whether they overlap. Adding a
+    zero push changes nothing: the sums it goes into start at +0.0 and so never hold -0.0."""
     d = np.sqrt(ox * ox + oy * oy)
     depth = reach - d
     if not depth > 0.0:
-        return False
+        return False, 0.0, 0.0
     if d > 0.0:
         f = depth / d
-        px, py = ox * f, oy * f
-        mx[i] += px
-        my[i] += py
-        if j >= 0:
-            mx[j] -= px
-            my[j] -= py
-    else:
-        mx[i] += depth
-        if j >= 0:
-            mx[j] += depth
-    return True
+        return True, ox * f, oy * f
+    return True, depth, 0.0
 
 
 @jit
@@ -175,20 +164,35 @@ def _resolve(pose, start, b, radius, active, obstacle_pos, obstacle_radius, obst
         busy = False
         if m:  # obstacles are immovable: the robot takes the whole correction
             for i in range(n):
-                mx[i] = my[i] = 0.0
-                for j in range(m):
-                    if active[b, i] and obstacle_mask[b, j]:
-                        busy |= _add_push(mx, my, i, zx[i] - obstacle_pos[b, j, 0], zy[i] - obstacle_pos[b, j, 1],
-                                          radius[b, i] + obstacle_radius[b, j])
-            for i in range(n):
-                zx[i] = zx[i] + mx[i]
-                zy[i] = zy[i] + my[i]
+                sx = sy = 0.0
+                if active[b, i]:
+                    for j in range(m):
+                        if obstacle_mask[b, j]:
+                            hit, px, py = _push(zx[i] - obstacle_pos[b, j, 0], zy[i] - obstacle_pos[b, j, 1],
+                                                   radius[b, i] + obstacle_radius[b, j])
+                            busy |= hit
+                            sx += px
+                            sy += py
+                zx[i] = zx[i] + sx
+                zy[i] = zy[i] + sy
         for i in range(n):
             mx[i] = my[i] = 0.0
-        for i in range(n):  # two robots share it equally; each pair once, in numpy's order of j
+        for i in range(n):  # two robots share it equally
+            if not active[b, i]:
+                continue
+            # Each pair once: from j's side the offset is exactly -(ox, oy), so its push is the
+            # exact negation (for coincident centres too: -x for the higher index); mx[i] still
+            # sums its pushes in numpy's order of j (those of rows < i came first).
+            sx, sy = mx[i], my[i]
             for j in range(i + 1, n):
-                if active[b, i] and active[b, j]:
-                    busy |= _add_push(mx, my, i, zx[i] - zx[j], zy[i] - zy[j], radius[b, i] + radius[b, j], j)
+                if active[b, j]:
+                    hit, px, py = _push(zx[i] - zx[j], zy[i] - zy[j], radius[b, i] + radius[b, j])
+                    busy |= hit
+                    sx += px
+                    sy += py
+                    mx[j] -= px
+                    my[j] -= py
+            mx[i], my[i] = sx, sy
         for i in range(n):
             zx[i] = zx[i] + 0.5 * mx[i]
             zy[i] = zy[i] + 0.5 * my[i]
