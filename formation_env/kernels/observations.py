@@ -52,17 +52,23 @@ def observe(out, pose, velocity, radius, active, progress, assigned, node_pos, n
     n, m = radius.shape[1], obstacle_radius.shape[1]
     ko, kr = min(obstacles, m), min(robots, n)
     gap_o, gap_r = np.empty(m), np.empty(n)
-    cos_th, sin_th = np.empty(n), np.empty(n)
+    # All the libm calls first, in a loop of their own (a call in the main loop makes it spill
+    # its registers): cos, sin of each heading and of each node heading relative to it.
+    trig = np.empty((stop - first, 4, n))
     for b in range(first, stop):
-        for i in range(n):  # sin and cos of one angle together (one libm sincos)
-            cos_th[i], sin_th[i] = np.cos(pose[b, i, 2]), np.sin(pose[b, i, 2])
+        for i in range(n):
+            t = trig[b - first]
+            t[0, i], t[1, i] = np.cos(pose[b, i, 2]), np.sin(pose[b, i, 2])  # one sincos
+            rel = node_heading[b, max(assigned[b, i], 0)] - pose[b, i, 2]  # node 0 stands in, then zeroed
+            t[2, i], t[3, i] = np.cos(rel), np.sin(rel)
+    for b in range(first, stop):
+        cos_th, sin_th, cos_rel, sin_rel = trig[b - first]
         for i in range(n):
             x, y, r = pose[b, i, 0], pose[b, i, 1], radius[b, i]
             c, s = cos_th[i], sin_th[i]
             a = assigned[b, i]
             has = a >= 0
-            node = max(a, 0)  # node 0 stands in, then zeroed, as in numpy
-            rel = node_heading[b, node] - pose[b, i, 2]
+            node = max(a, 0)
             dx, dy = node_pos[b, node, 0] - x, node_pos[b, node, 1] - y
             vx, vy = node_vel[b, node, 0], node_vel[b, node, 1]
             keep = 1.0 if has else 0.0
@@ -70,8 +76,8 @@ def observe(out, pose, velocity, radius, active, progress, assigned, node_pos, n
             out[b, i, 4], out[b, i, 5] = keep, a
             out[b, i, 6] = (dx * c + dy * s) * keep
             out[b, i, 7] = (dy * c - dx * s) * keep
-            out[b, i, 8] = np.cos(rel) * keep
-            out[b, i, 9] = np.sin(rel) * keep
+            out[b, i, 8] = cos_rel[i] * keep
+            out[b, i, 9] = sin_rel[i] * keep
             out[b, i, 10] = (vx * c + vy * s) * keep
             out[b, i, 11] = (vy * c - vx * s) * keep
             if ko:
