@@ -94,7 +94,7 @@ class ObservationLayout:
         if kernels.enabled:  # the kernel writes every entry
             out = np.empty((b, n, self.size), np.float32)
             kernels.observe(out, wd.pose, wd.velocity, wd.radius, wd.active, progress, sim.assigned, sim.node_pos,
-                            sim.node_vel, sim.node_heading, self.obstacles, self.obstacle_slice.start, wd.obstacle_pos,
+                            sim.node_vel, sim.node_dir, self.obstacles, self.obstacle_slice.start, wd.obstacle_pos,
                             wd.obstacle_vel, wd.obstacle_radius, wd.obstacle_mask, self.robots, self.robot_slice.start,
                             observed, batch=(b, n))
             return out
@@ -104,8 +104,8 @@ class ObservationLayout:
         a = sim.assigned.T
         # Assigned node of every robot, gathered from the (B, K) node arrays (node 0 when none).
         node = np.maximum(a, 0) + np.arange(b) * sim.node_pos.shape[1]
-        rel = sim.node_heading.ravel()[node] - th  # cos and sin are 2 pi periodic: no wrap needed
-        cos_rel, sin_rel = np.cos(rel), np.sin(rel)
+        # cos and sin of node heading minus own heading: the node's direction, robot frame
+        cos_rel, sin_rel = _rotate(sim.node_dir[..., 0].ravel()[node], sim.node_dir[..., 1].ravel()[node], c, s)
         g = wd.geometry()
         sums = wd.masked_sums()
         # a robot's world velocity is v (cos theta, sin theta)

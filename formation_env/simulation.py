@@ -248,7 +248,7 @@ class Simulation:
         self.node_mask = self.formation_mask[b, f]
 
     def _update_nodes(self):
-        self.node_pos, self.node_vel, self.node_heading = node_states(self.target, self.node_distance, self.node_angle)
+        self.node_pos, self.node_vel, self.node_dir = node_states(self.target, self.node_distance, self.node_angle)
         self._node_dist = None
 
     def _robot_node_dist(self):
@@ -290,6 +290,11 @@ class Simulation:
         a = self.assigned.T  # (N, B)
         flat = (np.arange(n)[:, None] * k + np.maximum(a, 0)) * b + np.arange(b)
         return np.where(a >= 0, d.ravel()[flat], 0.0).T
+
+    @property
+    def node_heading(self):
+        """(B, K) rad: each node's heading, the angle of `node_dir` (B, K, 2) = (cos, sin)."""
+        return np.arctan2(self.node_dir[..., 1], self.node_dir[..., 0])
 
     @property
     def time(self):

@@ -58,31 +58,34 @@ def shape_nodes(shape, num_nodes, spacing):
 
 
 def node_states(target, distance, angle):
-    """Node positions (B,K,2) m, velocities (B,K,2) m/s and headings (B,K) rad.
+    """Node positions (B, K, 2) m, velocities (B, K, 2) m/s and heading directions (B, K, 2)
+    (cos, sin) of the heading.
 
     target (B, 5) = (x, y, theta, v, omega) of the main target; distance, angle (B, K).
-    A node's heading is the direction of its velocity, or theta_T when it does not move.
+    A node heads along its velocity, v / |v|, or along theta_T when it does not move. The
+    direction rather than the angle: what uses it (the observations) wants cos and sin of the
+    heading relative to a robot's, which are then products and sums, with no arctan2, cos, sin.
     """
+    b, k = distance.shape
+    pos, vel, direction = np.empty((b, k, 2)), np.empty((b, k, 2)), np.empty((b, k, 2))
     if kernels.enabled:
-        b, k = distance.shape
-        pos, vel, moving = np.empty((b, k, 2)), np.empty((b, k, 2)), np.empty((b, k), bool)
-        kernels.node_motion(target, distance, angle, pos, vel, moving, batch=(b, k))
-        return pos, vel, np.where(moving, np.arctan2(vel[..., 1], vel[..., 0]), target[:, 2, None])
+        kernels.node_motion(target, distance, angle, pos, vel, direction, batch=(b, k))
+        return pos, vel, direction
     x, y, th, v, om = (target[:, i, None] for i in range(5))
     a = th + angle
     c, s = np.cos(a), np.sin(a)
-    b, k = a.shape
-    pos = np.empty((b, k, 2))
     pos[..., 0] = x + distance * c
     pos[..., 1] = y + distance * s
     w = om * distance  # m/s: speed of the node around the turning target
-    vel = np.empty((b, k, 2))
-    vel[..., 0] = v * np.cos(th) - w * s
-    vel[..., 1] = v * np.sin(th) + w * c
+    vx, vy = v * np.cos(th) - w * s, v * np.sin(th) + w * c
+    vel[..., 0], vel[..., 1] = vx, vy
     # |vel| > 1e-12 compared squared (no sqrt): only the boundary rounding can differ.
-    moving = vel[..., 0] ** 2 + vel[..., 1] ** 2 > 1e-24
-    heading = np.where(moving, np.arctan2(vel[..., 1], vel[..., 0]), th)
-    return pos, vel, heading
+    square = vx * vx + vy * vy
+    moving = square > 1e-24
+    speed = np.sqrt(np.where(moving, square, 1.0))
+    direction[..., 0] = np.where(moving, vx / speed, np.cos(th))
+    direction[..., 1] = np.where(moving, vy / speed, np.sin(th))
+    return pos, vel, direction
 
 
 def target_turn_rate(target, waypoints, waypoint_index, is_waypoints, max_turn_rate):

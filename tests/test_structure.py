@@ -20,7 +20,7 @@ def test_node_velocity_matches_finite_difference_while_turning():
     # the outer node moves faster than the target when the structure turns
     speeds = np.hypot(vel0[..., 0], vel0[..., 1])
     assert speeds.max() > 0.05 + 0.1 * 0.25 * 0.99
-    np.testing.assert_allclose(head0, np.arctan2(vel0[..., 1], vel0[..., 0]))
+    np.testing.assert_allclose(head0, vel0 / speeds[..., None])  # unit vectors along the velocity
 
 
 def test_arc_trajectory_is_exact_circle():

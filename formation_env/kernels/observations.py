@@ -33,7 +33,7 @@ def _block(out, b, i, at, valid, x, y, radius, vx, vy, c, s):
 
 
 @threaded
-def observe(out, pose, velocity, radius, active, progress, assigned, node_pos, node_vel, node_heading,
+def observe(out, pose, velocity, radius, active, progress, assigned, node_pos, node_vel, node_dir,
             obstacles, obstacle_start, obstacle_pos, obstacle_vel, obstacle_radius, obstacle_mask, robots,
             robot_start, observed, first, stop):
     """Fill out (B, N, size) float32 (any contents) exactly as ObservationLayout.build's numpy
@@ -41,7 +41,7 @@ def observe(out, pose, velocity, radius, active, progress, assigned, node_pos, n
 
     World arrays as in World: pose (B, N, 3), velocity (B, N, 2), radius, active (B, N),
     obstacle_pos, obstacle_vel (B, M, 2), obstacle_radius, obstacle_mask (B, M). progress (B,),
-    assigned (B, N) node or -1, node_pos, node_vel (B, K, 2), node_heading (B, K) rad,
+    assigned (B, N) node or -1, node_pos, node_vel, node_dir (B, K, 2) (node_dir: (cos, sin) of its heading),
     observed (B, N).
     obstacles, robots: neighbour slots of each kind (0: that kind is skipped), written from the
     vector indices obstacle_start, robot_start on (the layout's slices).
@@ -52,32 +52,30 @@ def observe(out, pose, velocity, radius, active, progress, assigned, node_pos, n
     n, m = radius.shape[1], obstacle_radius.shape[1]
     ko, kr = min(obstacles, m), min(robots, n)
     gap_o, gap_r = np.empty(m), np.empty(n)
-    # All the libm calls first, in a loop of their own (a call in the main loop makes it spill
-    # its registers): cos, sin of each heading and of each node heading relative to it.
-    trig = np.empty((stop - first, 4, n))
+    # The libm calls first, in a loop of their own (a call in the main loop makes it spill its
+    # registers): cos and sin of each heading, one sincos.
+    trig = np.empty((stop - first, 2, n))
     for b in range(first, stop):
         for i in range(n):
-            t = trig[b - first]
-            t[0, i], t[1, i] = np.cos(pose[b, i, 2]), np.sin(pose[b, i, 2])  # one sincos
-            rel = node_heading[b, max(assigned[b, i], 0)] - pose[b, i, 2]  # node 0 stands in, then zeroed
-            t[2, i], t[3, i] = np.cos(rel), np.sin(rel)
+            trig[b - first, 0, i], trig[b - first, 1, i] = np.cos(pose[b, i, 2]), np.sin(pose[b, i, 2])
     for b in range(first, stop):
-        cos_th, sin_th, cos_rel, sin_rel = trig[b - first]
+        cos_th, sin_th = trig[b - first]
         for i in range(n):
             x, y, r = pose[b, i, 0], pose[b, i, 1], radius[b, i]
             c, s = cos_th[i], sin_th[i]
             a = assigned[b, i]
             has = a >= 0
-            node = max(a, 0)
+            node = max(a, 0)  # node 0 stands in, then zeroed, as in numpy
             dx, dy = node_pos[b, node, 0] - x, node_pos[b, node, 1] - y
             vx, vy = node_vel[b, node, 0], node_vel[b, node, 1]
+            ux, uy = node_dir[b, node, 0], node_dir[b, node, 1]
             keep = 1.0 if has else 0.0
             out[b, i, 0], out[b, i, 1], out[b, i, 2], out[b, i, 3] = velocity[b, i, 0], velocity[b, i, 1], r, progress[b]
             out[b, i, 4], out[b, i, 5] = keep, a
             out[b, i, 6] = (dx * c + dy * s) * keep
             out[b, i, 7] = (dy * c - dx * s) * keep
-            out[b, i, 8] = cos_rel[i] * keep
-            out[b, i, 9] = sin_rel[i] * keep
+            out[b, i, 8] = (ux * c + uy * s) * keep  # cos, sin of node heading - own heading
+            out[b, i, 9] = (uy * c - ux * s) * keep
             out[b, i, 10] = (vx * c + vy * s) * keep
             out[b, i, 11] = (vy * c - vx * s) * keep
             if ko:
