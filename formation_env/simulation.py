@@ -18,7 +18,7 @@ from . import kernels
 from .assignment import assign
 from .observations import ObservationLayout
 from .rewards import reward
-from .structure import advance_target, node_states
+from .structure import advance_target, node_offsets, node_states
 from .world import World, as_complex, length
 
 _EPS_T = 1e-9
@@ -245,10 +245,11 @@ class Simulation:
         f = self.formation_index
         self.node_distance = self.formation_distance[b, f]
         self.node_angle = self.formation_angle[b, f]
+        self.node_offset = node_offsets(self.node_distance, self.node_angle)
         self.node_mask = self.formation_mask[b, f]
 
     def _update_nodes(self):
-        self.node_pos, self.node_vel, self.node_dir = node_states(self.target, self.node_distance, self.node_angle)
+        self.node_pos, self.node_vel, self.node_dir = node_states(self.target, self.node_offset)
         self._node_dist = None
 
     def _robot_node_dist(self):

@@ -57,34 +57,42 @@ def shape_nodes(shape, num_nodes, spacing):
     return np.hypot(xy[:, 0], xy[:, 1]), np.arctan2(xy[:, 1], xy[:, 0])
 
 
-def node_states(target, distance, angle):
+def node_offsets(distance, angle):
+    """Node positions (..., K, 2) m in the main target's frame (x along its heading): the
+    shape's (D_i cos Phi_i, D_i sin Phi_i) for distance D and angle Phi (..., K) m, rad."""
+    out = np.empty((*np.shape(distance), 2))
+    out[..., 0], out[..., 1] = distance * np.cos(angle), distance * np.sin(angle)
+    return out
+
+
+def node_states(target, offset):
     """Node positions (B, K, 2) m, velocities (B, K, 2) m/s and heading directions (B, K, 2)
     (cos, sin) of the heading.
 
-    target (B, 5) = (x, y, theta, v, omega) of the main target; distance, angle (B, K).
-    A node heads along its velocity, v / |v|, or along theta_T when it does not move. The
-    direction rather than the angle: what uses it (the observations) wants cos and sin of the
-    heading relative to a robot's, which are then products and sums, with no arctan2, cos, sin.
+    target (B, 5) = (x, y, theta, v, omega) of the main target; offset (B, K, 2) m: the nodes
+    in its frame (`node_offsets`), turned by theta each step, so a step takes one cos and sin
+    per world. A node heads along its velocity, v / |v|, or along theta_T when it does not
+    move. The direction rather than the angle: what uses it (the observations) wants cos and
+    sin of the heading relative to a robot's, which are then products and sums.
     """
-    b, k = distance.shape
+    b, k = offset.shape[:2]
     pos, vel, direction = np.empty((b, k, 2)), np.empty((b, k, 2)), np.empty((b, k, 2))
     if kernels.enabled:
-        kernels.node_motion(target, distance, angle, pos, vel, direction, batch=(b, k))
+        kernels.node_motion(target, offset, pos, vel, direction, batch=(b, k))
         return pos, vel, direction
     x, y, th, v, om = (target[:, i, None] for i in range(5))
-    a = th + angle
-    c, s = np.cos(a), np.sin(a)
-    pos[..., 0] = x + distance * c
-    pos[..., 1] = y + distance * s
-    w = om * distance  # m/s: speed of the node around the turning target
-    vx, vy = v * np.cos(th) - w * s, v * np.sin(th) + w * c
+    c, s = np.cos(th), np.sin(th)
+    rx = offset[..., 0] * c - offset[..., 1] * s  # the offset turned into the world frame
+    ry = offset[..., 0] * s + offset[..., 1] * c
+    pos[..., 0], pos[..., 1] = x + rx, y + ry
+    vx, vy = v * c - om * ry, v * s + om * rx  # target velocity + omega x offset
     vel[..., 0], vel[..., 1] = vx, vy
     # |vel| > 1e-12 compared squared (no sqrt): only the boundary rounding can differ.
     square = vx * vx + vy * vy
     moving = square > 1e-24
     speed = np.sqrt(np.where(moving, square, 1.0))
-    direction[..., 0] = np.where(moving, vx / speed, np.cos(th))
-    direction[..., 1] = np.where(moving, vy / speed, np.sin(th))
+    direction[..., 0] = np.where(moving, vx / speed, c)
+    direction[..., 1] = np.where(moving, vy / speed, s)
     return pos, vel, direction
 
 

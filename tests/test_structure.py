@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from formation_env.structure import advance_target, node_states, shape_nodes
+from formation_env.structure import advance_target, node_offsets, node_states, shape_nodes
 
 
 def test_node_velocity_matches_finite_difference_while_turning():
@@ -12,10 +12,10 @@ def test_node_velocity_matches_finite_difference_while_turning():
     d, phi = d[None], phi[None]
     wp, idx, is_wp = np.zeros((1, 1, 2)), np.zeros(1, np.int64), np.array([False])
     dt = 1e-4
-    pos0, vel0, head0 = node_states(target, d, phi)
+    pos0, vel0, head0 = node_states(target, node_offsets(d, phi))
     t2 = target.copy()
     advance_target(t2, wp, idx, is_wp, np.array([0.1]), dt)
-    pos1, _, _ = node_states(t2, d, phi)
+    pos1, _, _ = node_states(t2, node_offsets(d, phi))
     np.testing.assert_allclose((pos1 - pos0) / dt, vel0, atol=1e-5)
     # the outer node moves faster than the target when the structure turns
     speeds = np.hypot(vel0[..., 0], vel0[..., 1])
