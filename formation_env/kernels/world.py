@@ -238,9 +238,11 @@ def step_world(pose, velocity, controls, radius, active, obstacle_pos, obstacle_
         for i in range(n):
             start[i, 0], start[i, 1] = pose[b, i, 0], pose[b, i, 1]
         _integrate(pose, velocity, controls, active, dt, b)
-        if _touching(pose, radius, active, obstacle_pos, obstacle_radius, obstacle_mask, lo, hi, walls, 0.0,
-                     rr, ro, rw, b):
+        clash = _touching(pose, radius, active, obstacle_pos, obstacle_radius, obstacle_mask, lo, hi, walls, 0.0,
+                          rr, ro, rw, b)
+        if clash:
             _resolve(pose, start, b, radius, active, obstacle_pos, obstacle_radius, obstacle_mask, lo, hi, walls,
                      passes, tol, zx, zy, mx, my, stuck)
-        _touching(pose, radius, active, obstacle_pos, obstacle_radius, obstacle_mask, lo, hi, walls, gap, rr, ro, rw, b)
-        _contact_events(rr, ro, rw, prev_rr, prev_ro, prev_rw, robot, obstacle, wall, any_touch, b)
+        if _touching(pose, radius, active, obstacle_pos, obstacle_radius, obstacle_mask, lo, hi, walls, gap, rr, ro,
+                     rw, b) or clash:  # else no flag is set: no events, nobody touches (the outputs come zeroed)
+            _contact_events(rr, ro, rw, prev_rr, prev_ro, prev_rw, robot, obstacle, wall, any_touch, b)
