@@ -66,7 +66,7 @@ class FormationVectorEnv:
         # Absent slots' actions are ignored, whatever they hold (the action scaling zeroes them).
         # One pass for the common case: max |a| <= 1 (+ rounding) fails for NaN and inf as well.
         if kernels.enabled:
-            top = kernels.action_bound(a, sim.present)
+            top = kernels.action_bound(np.ascontiguousarray(a), sim.present)
         else:
             top = np.abs(np.where(sim.present[..., None], a, 0.0)).max()
         if not top <= 1.0 + 1e-6:
