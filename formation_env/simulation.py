@@ -220,6 +220,7 @@ class Simulation:
         # (B,) bool: a robot that has not joined yet may still join (present and departed change
         # only here, on the steps _events runs, so this stays exact between them)
         self.pending = (~self.present & ~self.departed & (self.join_step < self.leave_step)).any(-1)
+        self.alive = self.present.any(-1) | self.pending  # (B,) bool: a robot is here or may still come
 
     def _spawn(self, due):
         """Robots whose join time has come appear at their spawn pose if it is free; otherwise

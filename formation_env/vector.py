@@ -84,7 +84,7 @@ class FormationVectorEnv:
         terminated = sim.terminated.copy()
         ended = sim.truncated
         truncated = ended[:, None] & observed
-        done = ended | ~(sim.present.any(-1) | sim.pending)
+        done = ended | ~sim.alive
         collisions = np.empty(sim.contacts_robot.shape + (3,), np.int64)  # cheaper than np.stack
         collisions[..., 0], collisions[..., 1] = sim.contacts_robot, sim.contacts_obstacle
         collisions[..., 2] = sim.contacts_wall
