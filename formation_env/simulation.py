@@ -180,11 +180,24 @@ class Simulation:
         else:  # nothing is due anywhere: _events would change nothing
             self.terminated = self._nobody
         self.observed = self.present | self.terminated  # (B, N): present, or left this step
-        self._update_nodes()
-        self._assign(self._all_worlds)
+        if kernels.enabled and self.scenario.assignment == "priority":
+            self._nodes_assignment_errors()
+        else:
+            self._update_nodes()
+            self._assign(self._all_worlds)
+            self.distance_error = self._distance_error()
         self.contacts_robot, self.contacts_obstacle, self.contacts_wall = contacts.robot, contacts.obstacle, contacts.wall
-        self.distance_error = self._distance_error()
         self.reward = reward(self, controls)
+
+    def _nodes_assignment_errors(self):
+        """_update_nodes, _assign of every world and _distance_error in one kernel call."""
+        (b, k), n = self.node_mask.shape, self.assigned.shape[1]
+        self.node_pos, self.node_vel, self.node_dir = np.empty((b, k, 2)), np.empty((b, k, 2)), np.empty((b, k, 2))
+        assigned, self.distance_error = np.empty((b, n), np.int64), np.empty((b, n))
+        kernels.nodes_assignment_errors(self.target, self.node_offset, self.node_pos, self.node_vel, self.node_dir,
+                                        self.world.pose, self.node_mask, self.present, self.priority, self.assigned,
+                                        float(self.scenario.hysteresis), assigned, self.distance_error, batch=(b, n))
+        self.assigned, self._node_dist = assigned, None
 
     @property
     def truncated(self):

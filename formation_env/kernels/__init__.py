@@ -1,7 +1,8 @@
 """Optional compiled kernels (numba) for the per-step hot path, with results identical to numpy.
 
 One submodule per numpy module it mirrors: world, observations, structure, assignment, step
-(action scaling and reward), reference (the reference controller, policies/reference.py).
+(action scaling and reward), reference (the reference controller, policies/reference.py);
+simulation runs several of those per world in one call (Simulation.step).
 
 Installed with the `fast` extra (`pip install formation-env[fast]`); without numba, or with the
 environment variable ``FORMATION_ENV_NUMBA=0``, every caller runs its numpy code instead.
@@ -28,12 +29,13 @@ from . import reference
 from ._numba import available, jit, numba, set_threaded
 from .assignment import distance_error, priority_assignment
 from .observations import observe
+from .simulation import nodes_assignment_errors
 from .step import action_bound, controls, reward
 from .structure import advance_targets, node_motion
 from .world import step_world
 
 __all__ = ["available", "enabled", "numba", "reference", "action_bound", "advance_targets", "controls", "distance_error", "node_motion",
-           "observe", "priority_assignment", "reward", "set_threaded", "step_world"]
+           "nodes_assignment_errors", "observe", "priority_assignment", "reward", "set_threaded", "step_world"]
 
 
 @jit
