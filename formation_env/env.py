@@ -130,7 +130,7 @@ class FormationParallelEnv(ParallelEnv):
         if not self.agents:
             raise RuntimeError("step() called with no agents: call reset() first (the episode is over)")
         sim = self.sim
-        sim.step(self._action_array(actions))
+        new_obs = sim.step(self._action_array(actions), observe=True)
         was = self.agents
         # One tolist() per array, then plain Python lookups: cheaper than numpy scalar indexing.
         gone = sim.terminated[0].tolist()
@@ -140,7 +140,7 @@ class FormationParallelEnv(ParallelEnv):
         self._sync_agents()
         reported = was if len(self.agents) <= len(was) and set(self.agents) <= set(was) else \
             was + [a for a in self.agents if a not in was]
-        obs = self._observations(reported)
+        obs = self._observations(reported, new_obs)
         rew = sim.reward[0].tolist()
         rewards = {a: rew[slot[a]] for a in reported}
         terminations = {a: a in left for a in reported}
@@ -197,8 +197,9 @@ class FormationParallelEnv(ParallelEnv):
         self.agents = [a for a, p in zip(self.possible_agents, present) if p]
         self._agent_set = set(self.agents)
 
-    def _observations(self, agents):
-        obs = self.sim.observations()[0]
+    def _observations(self, agents, obs=None):
+        """{agent: observation}; obs (1, N, obs_dim): the step's, when it made them."""
+        obs = (self.sim.observations() if obs is None else obs)[0]
         return {a: obs[self._slot[a]] for a in agents}
 
     def _infos(self, agents):

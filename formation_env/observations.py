@@ -89,15 +89,16 @@ class ObservationLayout:
         """
         wd = sim.world
         b, n = wd.active.shape
-        progress = np.minimum(sim.step_count / sim.max_cycles, 1.0)
         observed = sim.observed
         if kernels.enabled:  # the kernel writes every entry
             out = np.empty((b, n, self.size), np.float32)
-            kernels.observe(out, wd.pose, wd.velocity, wd.radius, wd.active, progress, sim.assigned, sim.node_pos,
+            kernels.observe(out, wd.pose, wd.velocity, wd.radius, wd.active, sim.step_count, sim.max_cycles,
+                            sim.assigned, sim.node_pos,
                             sim.node_vel, sim.node_dir, self.obstacles, self.obstacle_slice.start, wd.obstacle_pos,
                             wd.obstacle_vel, wd.obstacle_radius, wd.obstacle_mask, self.robots, self.robot_slice.start,
                             observed, batch=(b, n))
             return out
+        progress = np.minimum(sim.step_count / sim.max_cycles, 1.0)
         out = np.zeros((b, n, self.size), np.float32)
         th = np.ascontiguousarray(wd.pose[..., 2].T)  # (N, B)
         c, s = np.cos(th), np.sin(th)

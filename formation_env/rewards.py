@@ -43,9 +43,12 @@ def reward(sim, controls):
 
 
 @functools.lru_cache(maxsize=64)
-def _weights(w):
-    """The weights of RewardWeights w as the kernel takes them (floats)."""
-    return tuple(map(float, (w.distance, w.collision, w.contact, w.turning, w.precision, w.proximity)))
+def reward_weights(w):
+    """The weights of RewardWeights w as the kernels take them: (distance, collision, contact,
+    turning, precision, proximity) float64, read-only (the array is shared)."""
+    out = np.array([w.distance, w.collision, w.contact, w.turning, w.precision, w.proximity], float)
+    out.flags.writeable = False
+    return out
 
 
 def _compiled(sim, controls, w):
@@ -54,7 +57,7 @@ def _compiled(sim, controls, w):
     precision = np.where(sim.assigned >= 0, np.exp(-e / w.precision_scale), 0.0) if w.precision else e
     proximity = np.clip(1.0 - sim.world.nearest_gap() / w.proximity_margin, 0.0, 1.0) if w.proximity else e
     out = np.empty(e.shape)
-    kernels.reward(_weights(w), e, sim.contacts_robot, sim.contacts_obstacle, sim.contacts_wall, sim.world.touching,
+    kernels.reward(reward_weights(w), e, sim.contacts_robot, sim.contacts_obstacle, sim.contacts_wall, sim.world.touching,
                    controls, sim.scenario.omega_max, precision, proximity, sim.dt, w.per_second,
                    sim.observed, out)
     return out

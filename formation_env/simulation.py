@@ -17,7 +17,7 @@ import numpy as np
 from . import kernels
 from .assignment import assign
 from .observations import ObservationLayout
-from .rewards import reward
+from .rewards import reward, reward_weights
 from .structure import advance_target, node_offsets, node_states
 from .world import World, as_complex, length
 
@@ -164,9 +164,11 @@ class Simulation:
         out[..., 0], out[..., 1] = v, w
         return out
 
-    def step(self, unit_actions):
+    def step(self, unit_actions, observe=False):
         """Advance every world one dt under actions (B, N, 2) in [-1, 1]; absent slots ignore
-        theirs. Updates observations-to-be, rewards, contacts and events in place."""
+        theirs. Updates rewards, contacts and events in place. observe: also return the
+        observations of the new state (B, N, obs_dim) float32, as `observations()` would give
+        them (with the compiled kernels, from the same call that places the nodes)."""
         controls = self.controls(unit_actions, self.present)
         contacts = self.world.step(controls, self.dt)
         advance_target(self.target, self.waypoints, self.waypoint_index, self.is_waypoints, self.max_turn_rate, self.dt,
@@ -180,24 +182,38 @@ class Simulation:
         else:  # nothing is due anywhere: _events would change nothing
             self.terminated = self._nobody
         self.observed = self.present | self.terminated  # (B, N): present, or left this step
-        if kernels.enabled and self.scenario.assignment == "priority":
-            self._nodes_assignment_errors()
-        else:
-            self._update_nodes()
-            self._assign(self._all_worlds)
-            self.distance_error = self._distance_error()
         self.contacts_robot, self.contacts_obstacle, self.contacts_wall = contacts.robot, contacts.obstacle, contacts.wall
+        if kernels.enabled and self.scenario.assignment == "priority":
+            return self._after_events(controls, observe)
+        self._update_nodes()
+        self._assign(self._all_worlds)
+        self.distance_error = self._distance_error()
         self.reward = reward(self, controls)
+        return self.observations() if observe else None
 
-    def _nodes_assignment_errors(self):
-        """_update_nodes, _assign of every world and _distance_error in one kernel call."""
+    def _after_events(self, controls, observe):
+        """The rest of `step` in one kernel call (kernels.after_events): nodes, assignment,
+        distance errors, rewards (unless a term needs numpy's exp or clip) and, if `observe`,
+        the observations, which it returns."""
         (b, k), n = self.node_mask.shape, self.assigned.shape[1]
+        sc, wd, lay = self.scenario, self.world, self.layout
+        w = sc.reward
         self.node_pos, self.node_vel, self.node_dir = np.empty((b, k, 2)), np.empty((b, k, 2)), np.empty((b, k, 2))
         assigned, self.distance_error = np.empty((b, n), np.int64), np.empty((b, n))
-        kernels.nodes_assignment_errors(self.target, self.node_offset, self.node_pos, self.node_vel, self.node_dir,
-                                        self.world.pose, self.node_mask, self.present, self.priority, self.assigned,
-                                        float(self.scenario.hysteresis), assigned, self.distance_error, batch=(b, n))
+        numpy_terms = bool(w.precision or w.proximity)
+        rewards = np.empty((0 if numpy_terms else b, n))
+        out = np.empty((b if observe else 0, n, lay.size), np.float32)
+        kernels.after_events(self.target, self.node_offset, self.node_pos, self.node_vel, self.node_dir, wd.pose,
+                             self.node_mask, self.present, self.priority, self.assigned, float(sc.hysteresis), assigned,
+                             self.distance_error, reward_weights(w), self.contacts_robot, self.contacts_obstacle,
+                             self.contacts_wall, wd.touching, controls, float(sc.omega_max), float(self.dt),
+                             bool(w.per_second), self.observed, rewards, out, wd.velocity, wd.radius, wd.active,
+                             self.step_count, self.max_cycles, lay.obstacles, lay.obstacle_slice.start, wd.obstacle_pos,
+                             wd.obstacle_vel, wd.obstacle_radius, wd.obstacle_mask, lay.robots, lay.robot_slice.start,
+                             batch=(b, n))
         self.assigned, self._node_dist = assigned, None
+        self.reward = reward(self, controls) if numpy_terms else rewards
+        return out if observe else None
 
     @property
     def truncated(self):

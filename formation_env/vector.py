@@ -77,9 +77,8 @@ class FormationVectorEnv:
                 raise ValueError(f"actions[{w}, {i}] contains NaN or inf: {a[w, i]}")
             w, i, _ = np.argwhere(live & (np.abs(a) > 1.0 + 1e-6))[0]
             raise ValueError(f"actions[{w}, {i}] must lie in [-1, 1], got {a[w, i]}")
-        sim.step(a if top <= 1.0 else np.clip(a, -1.0, 1.0))
+        obs = sim.step(a if top <= 1.0 else np.clip(a, -1.0, 1.0), observe=True)
         observed = sim.observed
-        obs = sim.observations()
         rewards = sim.reward.astype(np.float32)
         terminated = sim.terminated.copy()
         ended = sim.truncated

@@ -85,8 +85,8 @@ def test_observation_kernel_writes_every_entry():
     finally:
         kernels.enabled = old
     out = np.full(expected.shape, np.nan, np.float32)
-    progress = np.minimum(sim.step_count / sim.max_cycles, 1.0)
-    kernels.observe(out, wd.pose, wd.velocity, wd.radius, wd.active, progress, sim.assigned, sim.node_pos,
+    kernels.observe(out, wd.pose, wd.velocity, wd.radius, wd.active, sim.step_count, sim.max_cycles, sim.assigned,
+                    sim.node_pos,
                     sim.node_vel, sim.node_dir, lay.obstacles, lay.obstacle_slice.start, wd.obstacle_pos,
                     wd.obstacle_vel, wd.obstacle_radius, wd.obstacle_mask, lay.robots, lay.robot_slice.start,
                     sim.present | sim.terminated, batch=(3, 2))

@@ -36,15 +36,25 @@ def _block(out, b, i, at, valid, x, y, radius, vx, vy, c, s):
 
 
 @threaded
-def observe(out, pose, velocity, radius, active, progress, assigned, node_pos, node_vel, node_dir,
+def observe(out, pose, velocity, radius, active, step_count, max_cycles, assigned, node_pos, node_vel, node_dir,
             obstacles, obstacle_start, obstacle_pos, obstacle_vel, obstacle_radius, obstacle_mask, robots,
             robot_start, observed, first, stop):
+    """`observe_worlds` as a threaded kernel."""
+    observe_worlds(out, pose, velocity, radius, active, step_count, max_cycles, assigned, node_pos, node_vel,
+                   node_dir, obstacles, obstacle_start, obstacle_pos, obstacle_vel, obstacle_radius, obstacle_mask,
+                   robots, robot_start, observed, first, stop)
+
+
+@jit
+def observe_worlds(out, pose, velocity, radius, active, step_count, max_cycles, assigned, node_pos, node_vel,
+                   node_dir, obstacles, obstacle_start, obstacle_pos, obstacle_vel, obstacle_radius, obstacle_mask,
+                   robots, robot_start, observed, first, stop):
     """Fill out (B, N, size) float32 (any contents) exactly as ObservationLayout.build's numpy
     path, for worlds first..stop-1.
 
     World arrays as in World: pose (B, N, 3), velocity (B, N, 2), radius, active (B, N),
-    obstacle_pos, obstacle_vel (B, M, 2), obstacle_radius, obstacle_mask (B, M). progress (B,),
-    assigned (B, N) node or -1, node_pos, node_vel, node_dir (B, K, 2) (node_dir: (cos, sin) of its heading),
+    obstacle_pos, obstacle_vel (B, M, 2), obstacle_radius, obstacle_mask (B, M). step_count (B,)
+    and max_cycles give the progress min(step_count / max_cycles, 1); assigned (B, N) node or -1, node_pos, node_vel, node_dir (B, K, 2) (node_dir: (cos, sin) of its heading),
     observed (B, N).
     obstacles, robots: neighbour slots of each kind (0: that kind is skipped), written from the
     vector indices obstacle_start, robot_start on (the layout's slices).
@@ -73,7 +83,8 @@ def observe(out, pose, velocity, radius, active, progress, assigned, node_pos, n
             vx, vy = node_vel[b, node, 0], node_vel[b, node, 1]
             ux, uy = node_dir[b, node, 0], node_dir[b, node, 1]
             keep = 1.0 if has else 0.0
-            out[b, i, 0], out[b, i, 1], out[b, i, 2], out[b, i, 3] = velocity[b, i, 0], velocity[b, i, 1], r, progress[b]
+            out[b, i, 0], out[b, i, 1], out[b, i, 2] = velocity[b, i, 0], velocity[b, i, 1], r
+            out[b, i, 3] = min(step_count[b] / max_cycles, 1.0)
             out[b, i, 4], out[b, i, 5] = keep, a
             out[b, i, 6] = (dx * c + dy * s) * keep
             out[b, i, 7] = (dy * c - dx * s) * keep
