@@ -182,7 +182,8 @@ class Simulation:
         else:  # nothing is due anywhere: _events would change nothing
             self.terminated = self._nobody
         self.observed = self.present | self.terminated  # (B, N): present, or left this step
-        self.contacts_robot, self.contacts_obstacle, self.contacts_wall = contacts.robot, contacts.obstacle, contacts.wall
+        self.contacts_robot, self.contacts_obstacle = contacts.robot, contacts.obstacle
+        self.contacts_wall = contacts.wall
         if kernels.enabled and self.scenario.assignment == "priority":
             return self._after_events(controls, observe)
         self._update_nodes()

@@ -54,8 +54,9 @@ def observe_worlds(out, pose, velocity, radius, active, step_count, max_cycles, 
 
     World arrays as in World: pose (B, N, 3), velocity (B, N, 2), radius, active (B, N),
     obstacle_pos, obstacle_vel (B, M, 2), obstacle_radius, obstacle_mask (B, M). step_count (B,)
-    and max_cycles give the progress min(step_count / max_cycles, 1); assigned (B, N) node or -1, node_pos, node_vel, node_dir (B, K, 2) (node_dir: (cos, sin) of its heading),
-    observed (B, N).
+    and max_cycles give the progress min(step_count / max_cycles, 1); assigned (B, N) node or
+    -1; node_pos, node_vel, node_dir (B, K, 2) (node_dir: (cos, sin) of its heading); observed
+    (B, N).
     obstacles, robots: neighbour slots of each kind (0: that kind is skipped), written from the
     vector indices obstacle_start, robot_start on (the layout's slices).
 
