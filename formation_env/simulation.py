@@ -22,6 +22,7 @@ from .structure import advance_target, node_offsets, node_states
 from .world import World, as_complex, length
 
 _EPS_T = 1e-9
+_FLOATS = (np.dtype(np.float32), np.dtype(np.float64))  # action dtypes the compiled scaling takes as they are
 NEVER = 2**62  # step index of an event that never happens
 
 
@@ -151,11 +152,12 @@ class Simulation:
         the size-2 axis, which numpy runs slowly).
         """
         sc = self.scenario
-        a = np.asarray(unit_actions, dtype=float)
-        if kernels.enabled and present is not None and a.shape == (*present.shape, 2):
-            out = np.empty(a.shape)
+        a = np.asarray(unit_actions)
+        if kernels.enabled and present is not None and a.shape == (*present.shape, 2) and a.dtype in _FLOATS:
+            out = np.empty(a.shape)  # the kernel widens each float32 action exactly, as the copy below would
             kernels.controls(a, present, float(sc.v_max), float(sc.omega_max), bool(sc.allow_reverse), out)
             return out
+        a = np.asarray(a, dtype=float)
         v = a[..., 0] * sc.v_max if sc.allow_reverse else (a[..., 0] + 1.0) * (0.5 * sc.v_max)
         w = a[..., 1] * sc.omega_max
         if present is not None:

@@ -26,7 +26,7 @@ resolution at 1 m.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -193,9 +193,6 @@ class World:
     obstacle_mask: np.ndarray
     arena: np.ndarray
     t: np.ndarray
-    touching_robot: np.ndarray = field(init=False)
-    touching_obstacle: np.ndarray = field(init=False)
-    touching_wall: np.ndarray = field(init=False)
 
     def __post_init__(self):
         b, n = self.active.shape
@@ -454,13 +451,25 @@ class World:
         return StepContacts(robot=robot, obstacle=obstacle, wall=wall)
 
     def _set_touching(self, rr, ro, rw, touching=None):
-        """Store the batch-last contact state (N,N,B), (N,M,B), (N,B) and its (B, ...) views;
-        touching (B, N), if given, is what they say about touching anything."""
+        """Store the batch-last contact state (N,N,B), (N,M,B), (N,B) (the touching_* properties
+        view it batch-first); touching (B, N), if given, is what they say about touching anything."""
         self._touch = rr, ro, rw
-        self.touching_robot = rr.transpose(2, 0, 1)
-        self.touching_obstacle = ro.transpose(2, 0, 1)
-        self.touching_wall = rw.T
         self.touching = (rr.any(axis=1) | ro.any(axis=1) | rw).T if touching is None else touching
+
+    @property
+    def touching_robot(self):
+        """(B, N, N) bool: robot i touches robot j now (a view of the batch-last flags)."""
+        return self._touch[0].transpose(2, 0, 1)
+
+    @property
+    def touching_obstacle(self):
+        """(B, N, M) bool: robot i touches obstacle j now."""
+        return self._touch[1].transpose(2, 0, 1)
+
+    @property
+    def touching_wall(self):
+        """(B, N) bool: robot i touches a wall now."""
+        return self._touch[2].T
 
     def _contact_events(self, g, hit=None):
         rr = g.rr_depth > -CONTACT_GAP
