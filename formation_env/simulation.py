@@ -273,12 +273,11 @@ class Simulation:
             wd.refresh_contacts()
 
     def _update_formation(self):
-        """Node shape (B, K) of the current formation of every world (after a reshape or reset)."""
+        """Nodes of the current formation of every world (after a reshape or reset): their
+        offsets (B, K, 2) m in the main target's frame and mask (B, K)."""
         b = np.arange(self.num_worlds)
         f = self.formation_index
-        self.node_distance = self.formation_distance[b, f]
-        self.node_angle = self.formation_angle[b, f]
-        self.node_offset = node_offsets(self.node_distance, self.node_angle)
+        self.node_offset = node_offsets(self.formation_distance[b, f], self.formation_angle[b, f])
         self.node_mask = self.formation_mask[b, f]
 
     def _update_nodes(self):
