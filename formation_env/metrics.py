@@ -69,8 +69,7 @@ class EpisodeRecorder:
         self._rows.append((
             float(sim.time[0]), present, err, wd.pose[0].copy(), wd.velocity[0, :, 1].copy(),
             sim.node_pos[0].copy(), sim.node_mask[0].copy(),
-            np.zeros((present.size, 3), np.int64) if first else
-            np.stack([sim.contacts_robot[0], sim.contacts_obstacle[0], sim.contacts_wall[0]], -1),
+            np.zeros((present.size, 3), np.int64) if first else sim.contacts[0].copy(),
             gap_r[0].copy(), gap_o[0].copy(),
             None if avoiding is None else np.asarray(avoiding, bool) & present,
         ))

@@ -57,7 +57,6 @@ def _compiled(sim, controls, w):
     precision = np.where(sim.assigned >= 0, np.exp(-e / w.precision_scale), 0.0) if w.precision else e
     proximity = np.clip(1.0 - sim.world.nearest_gap() / w.proximity_margin, 0.0, 1.0) if w.proximity else e
     out = np.empty(e.shape)
-    kernels.reward(reward_weights(w), e, sim.contacts_robot, sim.contacts_obstacle, sim.contacts_wall,
-                   sim.world.touching, controls, sim.scenario.omega_max, precision, proximity, sim.dt, w.per_second,
-                   sim.observed, out)
+    kernels.reward(reward_weights(w), e, sim.contacts, sim.world.touching, controls, sim.scenario.omega_max, precision,
+                   proximity, sim.dt, w.per_second, sim.observed, out)
     return out

@@ -28,19 +28,44 @@ NEVER = 2**62  # step index of an event that never happens
 
 class Simulation:
     """B worlds of `scenario` (a Scenario or RandomScenario). Arrays: (B, N, ...) robots,
-    (B, K, ...) nodes; all in SI units. Call `reset(layouts)` then `step(unit_actions)`."""
+    (B, K, ...) nodes; all in SI units. Call `reset(layouts)` then `step(unit_actions)`.
+
+    After each: truncated (B,) bool, the episode reached max_cycles; done (B,) bool, truncated
+    or no robot here or to come; any_done, whether some world is done (arrays read-only when
+    all False)."""
 
     def __init__(self, scenario, num_worlds=1):
         self.scenario = scenario
         self.num_worlds = num_worlds
         self.dims = scenario.dims()
         self.dt = float(scenario.dt)
-        self.max_cycles = scenario.cycles
         self.layout = ObservationLayout(scenario.observed_obstacles, scenario.observed_robots)
         self.world = None
         self._all_worlds = np.arange(num_worlds)
         self._nobody = np.zeros((num_worlds, self.dims[0]), bool)
         self._nobody.flags.writeable = False  # `terminated` on steps without events: shared, never written
+        self._no_world = np.zeros(num_worlds, bool)
+        self._no_world.flags.writeable = False  # `truncated` and `done` while no world can have ended
+        w = scenario.reward
+        self._scale = (float(scenario.v_max), float(scenario.omega_max), bool(scenario.allow_reverse))
+        self._numpy_terms = bool(w.precision or w.proximity)  # reward terms for numpy's exp and clip
+        self._weights = reward_weights(w)
+        self.max_cycles = scenario.cycles
+
+    @property
+    def max_cycles(self):
+        """Steps after which an episode is truncated (settable; takes effect at the next step)."""
+        return self._max_cycles
+
+    @max_cycles.setter
+    def max_cycles(self, value):
+        sc, w, lay = self.scenario, self.scenario.reward, self.layout
+        self._max_cycles = value
+        # The last scalar arguments of kernels.after_events, in its order.
+        self._stage = (float(sc.hysteresis), float(sc.omega_max), self.dt, bool(w.per_second), value, lay.obstacles,
+                       lay.obstacle_slice.start, lay.robots, lay.robot_slice.start)
+        if self.world is not None:
+            self._until_end = value - int(self.step_count.max())  # steps before a world can truncate
 
     # --- episode start -------------------------------------------------------------------
     def reset(self, layouts, worlds=None):
@@ -63,15 +88,15 @@ class Simulation:
         self._update_formation()
         self._update_nodes()
         self._assign(w)
-        self.contacts_robot[w] = 0
-        self.contacts_obstacle[w] = 0
-        self.contacts_wall[w] = 0
+        self.contacts[w] = 0
         self.terminated = self.terminated.copy()  # it may be the shared `_nobody`
         self.terminated[w] = False
         self.observed = self.present | self.terminated
         self.reward[w] = 0.0
         self.distance_error = self._distance_error()
         self._follow = bool(self.is_waypoints.any())  # some main target steers to waypoints
+        self._until_end = self.max_cycles - int(self.step_count.max())  # steps before a world can truncate
+        self._set_ends()
 
     def _allocate(self, layouts):
         b = self.num_worlds
@@ -109,9 +134,8 @@ class Simulation:
         self.assigned = np.full((b, n), -1, np.int64)
         self.terminated = np.zeros((b, n), bool)
         self.reward = np.zeros((b, n))
-        self.contacts_robot = np.zeros((b, n), np.int64)
-        self.contacts_obstacle = np.zeros((b, n), np.int64)
-        self.contacts_wall = np.zeros((b, n), np.int64)
+        self.contacts = np.zeros((b, n, 3), np.int64)  # events this step: (robot, obstacle, wall)
+        self._controls = np.empty((b, n, 2))  # (v m/s, omega rad/s) of the step: read only within it
 
     def _fill(self, layouts, worlds):
         wd = self.world
@@ -142,9 +166,9 @@ class Simulation:
         return np.where(np.isfinite(steps), steps, NEVER).astype(np.int64)
 
     # --- one step ------------------------------------------------------------------------
-    def controls(self, unit_actions, present=None):
+    def controls(self, unit_actions, present=None, out=None):
         """Scale actions in [-1, 1] (B, N, 2) to (v m/s, omega rad/s); zero where `present`
-        (B, N) is False, if given.
+        (B, N) is False, if given. out: a float64 array of the actions' shape to write them into.
 
         v = a0 v_max with allow_reverse, else (a0 + 1) / 2 v_max; omega = a1 omega_max. The
         forward-only v is computed as (a0 + 1) * (v_max / 2): halving is exact, so this is
@@ -153,16 +177,16 @@ class Simulation:
         """
         sc = self.scenario
         a = np.asarray(unit_actions)
-        if kernels.enabled and present is not None and a.shape == (*present.shape, 2) and a.dtype in _FLOATS:
-            out = np.empty(a.shape)  # the kernel widens each float32 action exactly, as the copy below would
-            kernels.controls(a, present, float(sc.v_max), float(sc.omega_max), bool(sc.allow_reverse), out)
+        out = np.empty(a.shape) if out is None else out
+        if kernels.enabled and present is not None and a.shape == out.shape == present.shape + (2,) \
+                and a.dtype in _FLOATS:  # the kernel widens each float32 action exactly, as the copy below would
+            kernels.controls(a, present, *self._scale, out)
             return out
         a = np.asarray(a, dtype=float)
         v = a[..., 0] * sc.v_max if sc.allow_reverse else (a[..., 0] + 1.0) * (0.5 * sc.v_max)
         w = a[..., 1] * sc.omega_max
         if present is not None:
             v, w = np.where(present, v, 0.0), np.where(present, w, 0.0)
-        out = np.empty(a.shape)
         out[..., 0], out[..., 1] = v, w
         return out
 
@@ -171,57 +195,64 @@ class Simulation:
         theirs. Updates rewards, contacts and events in place. observe: also return the
         observations of the new state (B, N, obs_dim) float32, as `observations()` would give
         them (with the compiled kernels, from the same call that places the nodes)."""
-        controls = self.controls(unit_actions, self.present)
-        contacts = self.world.step(controls, self.dt)
-        advance_target(self.target, self.waypoints, self.waypoint_index, self.is_waypoints, self.max_turn_rate, self.dt,
-                       self._follow)
+        staged = kernels.enabled and self.scenario.assignment == "priority"
+        controls = self.controls(unit_actions, self.present, self._controls)
+        self.contacts = self.world.step(controls, self.dt)
+        # The stage kernel moves the targets that keep their (v, omega): nothing before it reads them.
+        arc = staged and not self._follow
+        if not arc:
+            advance_target(self.target, self.waypoints, self.waypoint_index, self.is_waypoints, self.max_turn_rate,
+                           self.dt, self._follow)
         self.step_count += 1
-        if (self.step_count >= self._next_event).any():
+        self._quiet -= 1
+        self._until_end -= 1
+        if self._quiet <= 0 and (self.step_count >= self._next_event).any():
             formation = self.formation_index
             self.terminated = self._events(self._all_worlds)
             if not np.array_equal(formation, self.formation_index):
                 self._update_formation()
         else:  # nothing is due anywhere: _events would change nothing
             self.terminated = self._nobody
+        self._set_ends()
         self.observed = self.present | self.terminated  # (B, N): present, or left this step
-        self.contacts_robot, self.contacts_obstacle = contacts.robot, contacts.obstacle
-        self.contacts_wall = contacts.wall
-        if kernels.enabled and self.scenario.assignment == "priority":
-            return self._after_events(controls, observe)
+        if staged:
+            return self._after_events(controls, observe, arc)
         self._update_nodes()
         self._assign(self._all_worlds)
         self.distance_error = self._distance_error()
         self.reward = reward(self, controls)
         return self.observations() if observe else None
 
-    def _after_events(self, controls, observe):
-        """The rest of `step` in one kernel call (kernels.after_events): nodes, assignment,
-        distance errors, rewards (unless a term needs numpy's exp or clip) and, if `observe`,
-        the observations, which it returns."""
+    def _after_events(self, controls, observe, arc):
+        """The rest of `step` in one kernel call (kernels.after_events): the targets' arcs if
+        `arc`, nodes, assignment, distance errors, rewards (unless a term needs numpy's exp or
+        clip) and, if `observe`, the observations, which it returns."""
         (b, k), n = self.node_mask.shape, self.assigned.shape[1]
-        sc, wd, lay = self.scenario, self.world, self.layout
-        w = sc.reward
-        self.node_pos, self.node_vel, self.node_dir = np.empty((b, k, 2)), np.empty((b, k, 2)), np.empty((b, k, 2))
+        wd = self.world
+        self.node_pos, self.node_vel, self.node_dir = nodes = np.empty((3, b, k, 2))
         assigned, self.distance_error = np.empty((b, n), np.int64), np.empty((b, n))
-        numpy_terms = bool(w.precision or w.proximity)
-        rewards = np.empty((0 if numpy_terms else b, n))
-        out = np.empty((b if observe else 0, n, lay.size), np.float32)
-        kernels.after_events(self.target, self.node_offset, self.node_pos, self.node_vel, self.node_dir, wd.pose,
-                             self.node_mask, self.present, self.priority, self.assigned, float(sc.hysteresis), assigned,
-                             self.distance_error, reward_weights(w), self.contacts_robot, self.contacts_obstacle,
-                             self.contacts_wall, wd.touching, controls, float(sc.omega_max), float(self.dt),
-                             bool(w.per_second), self.observed, rewards, out, wd.velocity, wd.radius, wd.active,
-                             self.step_count, self.max_cycles, lay.obstacles, lay.obstacle_slice.start, wd.obstacle_pos,
-                             wd.obstacle_vel, wd.obstacle_radius, wd.obstacle_mask, lay.robots, lay.robot_slice.start,
-                             batch=(b, n))
+        rewards = np.empty((0 if self._numpy_terms else b, n))
+        out = np.empty((b if observe else 0, n, self.layout.size), np.float32)
+        kernels.after_events(self.target, self.node_offset, *nodes, wd.pose, wd.velocity, wd.radius, wd.active,
+                             self.node_mask, self.present, self.priority, self.assigned, assigned, self.distance_error,
+                             self.contacts, wd.touching, controls, self.observed, rewards, out, self.step_count,
+                             wd.obstacle_pos, wd.obstacle_vel, wd.obstacle_radius, wd.obstacle_mask, self._weights, arc,
+                             *self._stage, batch=(b, n))
         self.assigned, self._node_dist = assigned, None
-        self.reward = reward(self, controls) if numpy_terms else rewards
+        self.reward = reward(self, controls) if self._numpy_terms else rewards
         return out if observe else None
 
-    @property
-    def truncated(self):
-        """(B,) bool: the episode reached max_cycles."""
-        return self.step_count >= self.max_cycles
+    def _set_ends(self):
+        """truncated (B,) bool: the episode reached max_cycles; done (B,) bool: truncated, or no
+        robot is here or may still come; any_done: done.any(). Without a world that can have
+        ended (the step counts and `alive` say), the shared all-False `_no_world` for both."""
+        if self._until_end > 0 and self._all_alive:
+            self.truncated = self.done = self._no_world
+            self.any_done = False
+        else:
+            self.truncated = self.step_count >= self.max_cycles
+            self.done = self.truncated | ~self.alive
+            self.any_done = bool(self.done.any())
 
     def _events(self, worlds):
         """Apply leaves, joins and reshapes due at the current step; returns who left (B, N)."""
@@ -249,10 +280,12 @@ class Simulation:
                          np.where(waiting, self.join_step, NEVER)).min(-1)
         later = np.where(self.formation_step > k, self.formation_step, NEVER).min(-1)
         self._next_event = np.minimum(nxt, later)
+        self._quiet = int((self._next_event - self.step_count).min())  # steps before any world has one due
         # (B,) bool: a robot that has not joined yet may still join (present and departed change
         # only here, on the steps _events runs, so this stays exact between them)
         self.pending = (~self.present & ~self.departed & (self.join_step < self.leave_step)).any(-1)
         self.alive = self.present.any(-1) | self.pending  # (B,) bool: a robot is here or may still come
+        self._all_alive = bool(self.alive.all())
 
     def _spawn(self, due):
         """Robots whose join time has come appear at their spawn pose if it is free; otherwise
@@ -323,6 +356,21 @@ class Simulation:
         a = self.assigned.T  # (N, B)
         flat = (np.arange(n)[:, None] * k + np.maximum(a, 0)) * b + np.arange(b)
         return np.where(a >= 0, d.ravel()[flat], 0.0).T
+
+    @property
+    def contacts_robot(self):
+        """(B, N) int64: contact events this step with other robots (a view of `contacts`)."""
+        return self.contacts[..., 0]
+
+    @property
+    def contacts_obstacle(self):
+        """(B, N) int64: contact events this step with obstacles."""
+        return self.contacts[..., 1]
+
+    @property
+    def contacts_wall(self):
+        """(B, N) int64: 1 where a wall contact started this step."""
+        return self.contacts[..., 2]
 
     @property
     def node_heading(self):

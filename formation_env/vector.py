@@ -81,19 +81,15 @@ class FormationVectorEnv:
         observed = sim.observed
         rewards = sim.reward.astype(np.float32)
         terminated = sim.terminated.copy()
-        ended = sim.truncated
-        truncated = ended[:, None] & observed
-        done = ended | ~sim.alive
-        collisions = np.empty(sim.contacts_robot.shape + (3,), np.int64)  # cheaper than np.stack
-        collisions[..., 0], collisions[..., 1] = sim.contacts_robot, sim.contacts_obstacle
-        collisions[..., 2] = sim.contacts_wall
+        done = sim.done.copy()
+        truncated = sim.truncated[:, None] & observed if sim.any_done else np.zeros(shape[:2], bool)
         info = {
             "done": done,
             "distance_error": sim.distance_error.copy(),
             "node": sim.assigned.copy(),
-            "collisions": collisions,
+            "collisions": sim.contacts.copy(),
         }
-        if done.any():
+        if sim.any_done:
             worlds = np.flatnonzero(done)
             info["final_observation"] = obs.copy()
             info["final_active"] = observed.copy()

@@ -134,15 +134,6 @@ def _overlapping(sub, z):
 
 
 @dataclass
-class StepContacts:
-    """Contact events that started this step, per robot: counts (B, N) int."""
-
-    robot: np.ndarray
-    obstacle: np.ndarray
-    wall: np.ndarray
-
-
-@dataclass
 class Geometry:
     """Pairwise geometry of the robots at one set of positions, batch-last (see module notes).
 
@@ -395,13 +386,14 @@ class World:
     def step(self, controls, dt):
         """Advance every world by dt (s) under controls (B, N, 2) = (v m/s, omega rad/s).
 
-        Inactive slots do not move. Returns the `StepContacts` that started this step.
+        Inactive slots do not move. Returns the contact events that started this step, per
+        robot: counts (B, N, 3) int64 of (other robots, obstacles, wall 0/1).
         """
         const = self._constants()
         if const["moving"]:  # adding 0 * dt would change nothing: skip it for static obstacles
             self.obstacle_pos += self.obstacle_vel * dt
         if kernels.enabled:
-            return self._step_compiled(np.ascontiguousarray(controls, float), dt)
+            return self._step_compiled(const, np.ascontiguousarray(controls, float), dt)
         start_xy = self.pose[..., :2].copy()
         live = self.active[..., None]
         moved = integrate_unicycle(self.pose, controls[..., 0], controls[..., 1], dt)
@@ -432,23 +424,21 @@ class World:
         self.t += dt
         return self._contact_events(final, hit)
 
-    def _step_compiled(self, controls, dt):
+    def _step_compiled(self, const, controls, dt):
         """`step` after the obstacles moved, with kernels.step_world: the same poses, contacts
         and events as the numpy path, without building the step's geometry (it is computed on
-        demand, `geometry()`)."""
-        const = self._constants()
+        demand, `geometry()`). const: `_constants()`."""
         (b, n), m = self.active.shape, self.obstacle_radius.shape[1]
         rr, ro, rw = np.zeros((n, n, b), bool), np.zeros((n, m, b), bool), np.zeros((n, b), bool)
         touching = np.zeros((b, n), bool)
-        robot, obstacle, wall = np.zeros((b, n), np.int64), np.zeros((b, n), np.int64), np.zeros((b, n), np.int64)
-        kernels.step_world(self.pose, self.velocity, controls, self.radius, self.active, self.obstacle_pos,
+        counts = np.zeros((b, n, 3), np.int64)
+        kernels.step_world(self.pose, self.velocity, self.t, controls, self.radius, self.active, self.obstacle_pos,
                            self.obstacle_radius, self.obstacle_mask, const["lo"], const["hi"], const["walls"], dt,
-                           _PROJECTION_PASSES, _OVERLAP_TOL, CONTACT_GAP, *self._touch, rr, ro, rw, touching, robot,
-                           obstacle, wall, batch=(b, n))
+                           _PROJECTION_PASSES, _OVERLAP_TOL, CONTACT_GAP, *self._touch, rr, ro, rw, touching, counts,
+                           batch=(b, n))
         self._geometry = None
-        self.t += dt
         self._set_touching(rr, ro, rw, touching)
-        return StepContacts(robot=robot, obstacle=obstacle, wall=wall)
+        return counts
 
     def _set_touching(self, rr, ro, rw, touching=None):
         """Store the batch-last contact state (N,N,B), (N,M,B), (N,B) (the touching_* properties
@@ -480,11 +470,10 @@ class World:
             ro |= hit[1]
             rw |= hit[2]
         prev_rr, prev_ro, prev_rw = self._touch
-        events = StepContacts(
-            robot=(rr & ~prev_rr).sum(axis=1).T,
-            obstacle=(ro & ~prev_ro).sum(axis=1).T,
-            wall=(rw & ~prev_rw).T.astype(np.int64),
-        )
+        events = np.empty(self.active.shape + (3,), np.int64)
+        events[..., 0] = (rr & ~prev_rr).sum(axis=1).T
+        events[..., 1] = (ro & ~prev_ro).sum(axis=1).T
+        events[..., 2] = (rw & ~prev_rw).T
         self._set_touching(rr, ro, rw)
         return events
 

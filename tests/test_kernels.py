@@ -122,7 +122,7 @@ def test_overlap_resolution_edge_cases_equal_numpy():
             record = []
             for _ in range(3):
                 ev = wd.step(controls, 0.05)
-                record += [wd.pose.copy(), wd.touching.copy(), ev.robot, ev.obstacle, ev.wall]
+                record += [wd.pose.copy(), wd.touching.copy(), ev]
             runs.append(record)
         finally:
             kernels.enabled = old

@@ -57,7 +57,7 @@ def test_head_on_collision_counted_once_and_resolved():
     counts = []
     for _ in range(40):
         ev = w.step(controls, 0.05)
-        counts.append(ev.robot.copy())
+        counts.append(ev[..., 0].copy())
         assert not w.overlaps().any()
     total = np.sum(counts, axis=0)
     np.testing.assert_array_equal(total, [[1, 1]])  # one contact, seen by each robot once
@@ -68,14 +68,14 @@ def test_obstacle_contact_then_leave_then_again_counts_twice():
     fwd, back = np.array([[[0.1, 0.0]]]), np.array([[[0.1, np.pi / 0.05]]])
     total = 0
     for _ in range(30):
-        total += w.step(fwd, 0.05).obstacle.sum()
+        total += w.step(fwd, 0.05)[..., 1].sum()
     assert total == 1 and not w.overlaps().any()
     w.step(back, 0.05)  # turn around in one step (pi rad)
     for _ in range(10):
-        total += w.step(fwd, 0.05).obstacle.sum()
+        total += w.step(fwd, 0.05)[..., 1].sum()
     w.step(back, 0.05)
     for _ in range(30):
-        total += w.step(fwd, 0.05).obstacle.sum()
+        total += w.step(fwd, 0.05)[..., 1].sum()
     assert total == 2
 
 
@@ -83,7 +83,7 @@ def test_walls_hold_robots_inside():
     w = make_world([[0.0, 0.0]], arena=(-0.5, 0.5, -0.5, 0.5))
     total = 0
     for _ in range(100):
-        total += w.step(np.array([[[0.2, 0.0]]]), 0.05).wall.sum()
+        total += w.step(np.array([[[0.2, 0.0]]]), 0.05)[..., 2].sum()
     assert w.pose[0, 0, 0] <= 0.5 - 0.065 + 1e-12
     assert total == 1
 
@@ -116,5 +116,5 @@ def test_bodies_never_interpenetrate(seed, n, m):
         assert not w.overlaps().any()
         # an event is only ever counted for a pair that was not touching the step before
         new = w.touching_robot & ~touching_before
-        np.testing.assert_array_equal(ev.robot, new.sum(-1))
+        np.testing.assert_array_equal(ev[..., 0], new.sum(-1))
         touching_before = w.touching_robot.copy()

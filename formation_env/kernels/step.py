@@ -36,20 +36,21 @@ def action_bound(actions, present):
 
 
 @jit
-def reward(weights, error, contacts_robot, contacts_obstacle, contacts_wall, touching, controls, omega_max,
-           precision_term, proximity_term, dt, per_second, counted, out):
+def reward(weights, error, contacts, touching, controls, omega_max, precision_term, proximity_term, dt, per_second,
+           counted, out):
     """`reward_worlds` over every world."""
-    reward_worlds(weights, error, contacts_robot, contacts_obstacle, contacts_wall, touching, controls, omega_max,
-                  precision_term, proximity_term, dt, per_second, counted, out, 0, out.shape[0])
+    reward_worlds(weights, error, contacts, touching, controls, omega_max, precision_term, proximity_term, dt,
+                  per_second, counted, out, 0, out.shape[0])
 
 
 @jit
-def reward_worlds(weights, error, contacts_robot, contacts_obstacle, contacts_wall, touching, controls, omega_max,
-                  precision_term, proximity_term, dt, per_second, counted, out, first, stop):
+def reward_worlds(weights, error, contacts, touching, controls, omega_max, precision_term, proximity_term, dt,
+                  per_second, counted, out, first, stop):
     """rewards.reward into out (B, N), operation for operation: weights (6,) = (distance,
-    collision, contact, turning, precision, proximity); error (B, N) m; contact event counts (B, N) int;
-    touching (B, N) bool; controls (B, N, 2) (v m/s, omega rad/s); precision_term = where(has node, exp(-e / scale),
-    0) and proximity_term = clip(1 - gap / margin, 0, 1) (B, N), from numpy, read only when
+    collision, contact, turning, precision, proximity); error (B, N) m; contacts (B, N, 3) int
+    event counts (robot, obstacle, wall); touching (B, N) bool; controls (B, N, 2) (v m/s,
+    omega rad/s); precision_term = where(has node, exp(-e / scale), 0) and proximity_term =
+    clip(1 - gap / margin, 0, 1) (B, N), from numpy, read only when
     their weight is nonzero; counted (B, N): present or just terminated (others get 0). Worlds
     first..stop-1."""
     w_distance, w_collision, w_contact, w_turning, w_precision, w_proximity = (weights[0], weights[1], weights[2],
@@ -59,7 +60,7 @@ def reward_worlds(weights, error, contacts_robot, contacts_obstacle, contacts_wa
         for i in range(n):
             r = -w_distance * error[b, i]
             if w_collision:
-                r = r - w_collision * (contacts_robot[b, i] + contacts_obstacle[b, i] + contacts_wall[b, i])
+                r = r - w_collision * (contacts[b, i, 0] + contacts[b, i, 1] + contacts[b, i, 2])
             if w_contact:
                 r = r - w_contact * (1.0 if touching[b, i] else 0.0)
             if w_turning:

@@ -12,8 +12,14 @@ from .world import _arc
 def advance_targets(target, dt):
     """In place: each main target (B, 5) = (x, y, theta, v, omega) along its arc over dt s."""
     for b in range(target.shape[0]):
-        target[b, 0], target[b, 1], target[b, 2] = _arc(target[b, 0], target[b, 1], target[b, 2], target[b, 3],
-                                                        target[b, 4], dt)
+        _arc_of(target, dt, b)
+
+
+@jit
+def _arc_of(target, dt, b):
+    """advance_targets for world b."""
+    target[b, 0], target[b, 1], target[b, 2] = _arc(target[b, 0], target[b, 1], target[b, 2], target[b, 3],
+                                                    target[b, 4], dt)
 
 
 @jit

@@ -88,23 +88,24 @@ def _touching(pose, radius, active, obstacle_pos, obstacle_radius, obstacle_mask
 
 
 @jit
-def _contact_events(rr, ro, rw, prev_rr, prev_ro, prev_rw, robot, obstacle, wall, any_touch, b):
-    """Contact events of world b that started now, as World._contact_events: robot, obstacle,
-    wall (B, N) int64 (zeroed) count the pairs of rr (N, N, B), ro (N, M, B), rw (N, B) set now
-    and not in the prev_* flags; any_touch (B, N) bool is set where robot i touches anything."""
+def _contact_events(rr, ro, rw, prev_rr, prev_ro, prev_rw, counts, any_touch, b):
+    """Contact events of world b that started now, as World._contact_events: counts (B, N, 3)
+    int64 (zeroed) = (robot, obstacle, wall) count the pairs of rr (N, N, B), ro (N, M, B),
+    rw (N, B) set now and not in the prev_* flags; any_touch (B, N) bool is set where robot i
+    touches anything."""
     n, m = ro.shape[:2]
     for i in range(n):
         for j in range(n):
             if rr[i, j, b]:
                 any_touch[b, i] = True
-                robot[b, i] += not prev_rr[i, j, b]
+                counts[b, i, 0] += not prev_rr[i, j, b]
         for j in range(m):
             if ro[i, j, b]:
                 any_touch[b, i] = True
-                obstacle[b, i] += not prev_ro[i, j, b]
+                counts[b, i, 1] += not prev_ro[i, j, b]
         if rw[i, b]:
             any_touch[b, i] = True
-            wall[b, i] = not prev_rw[i, b]
+            counts[b, i, 2] = not prev_rw[i, b]
 
 
 @jit
@@ -222,19 +223,19 @@ def _resolve(pose, start, b, radius, active, obstacle_pos, obstacle_radius, obst
 
 
 @threaded
-def step_world(pose, velocity, controls, radius, active, obstacle_pos, obstacle_radius, obstacle_mask, lo, hi, walls,
-               dt, passes, tol, gap, prev_rr, prev_ro, prev_rw, rr, ro, rw, any_touch, robot, obstacle, wall, first,
-               stop):
+def step_world(pose, velocity, t, controls, radius, active, obstacle_pos, obstacle_radius, obstacle_mask, lo, hi,
+               walls, dt, passes, tol, gap, prev_rr, prev_ro, prev_rw, rr, ro, rw, any_touch, counts, first, stop):
     """World.step after the obstacles moved, for worlds first..stop-1, each on its own:
     integrate, flag the attempted overlaps, resolve them if any, flag the contacts (depth >
     -gap m) and count the new ones against the previous flags prev_rr (N, N, B), prev_ro
     (N, M, B), prev_rw (N, B). Into zeroed outputs: the new flags rr, ro, rw (same shapes),
-    any_touch (B, N) bool and the contact event counts robot, obstacle, wall (B, N) int64; pose
-    and velocity are updated in place."""
+    any_touch (B, N) bool and the contact event counts (B, N, 3) int64 (robot, obstacle, wall); pose,
+    velocity and the time t (B,) s are updated in place."""
     n = active.shape[1]
     start = np.empty((n, 2))
     zx, zy, mx, my, stuck = np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n, np.bool_)
     for b in range(first, stop):
+        t[b] += dt
         for i in range(n):
             start[i, 0], start[i, 1] = pose[b, i, 0], pose[b, i, 1]
         _integrate(pose, velocity, controls, active, dt, b)
@@ -245,4 +246,4 @@ def step_world(pose, velocity, controls, radius, active, obstacle_pos, obstacle_
                      passes, tol, zx, zy, mx, my, stuck)
         if _touching(pose, radius, active, obstacle_pos, obstacle_radius, obstacle_mask, lo, hi, walls, gap, rr, ro,
                      rw, b) or clash:  # else no flag is set: no events, nobody touches (the outputs come zeroed)
-            _contact_events(rr, ro, rw, prev_rr, prev_ro, prev_rw, robot, obstacle, wall, any_touch, b)
+            _contact_events(rr, ro, rw, prev_rr, prev_ro, prev_rw, counts, any_touch, b)
