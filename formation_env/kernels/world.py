@@ -54,16 +54,29 @@ def _near(d2, reach):
 
 
 @jit
+def _clear(rr, ro, rw, b):
+    """Unset every contact flag of world b in rr (N, N, B), ro (N, M, B), rw (N, B)."""
+    n, m = ro.shape[:2]
+    for i in range(n):
+        for j in range(n):
+            rr[i, j, b] = False
+        for j in range(m):
+            ro[i, j, b] = False
+        rw[i, b] = False
+
+
+@jit
 def _touching(pose, radius, active, obstacle_pos, obstacle_radius, obstacle_mask, lo, hi, walls, gap,
               rr, ro, rw, b):
     """Pairwise contact flags of world b at pose (B, N, 3), OR-ed into rr (N, N, B), ro (N, M, B),
     rw (N, B) bool: a pair counts as World's masked sums say (both robots active, i != j; robot
     active and obstacle real; an active robot and the arena) and touches when its overlap depth
     r_i + r_j - |z_i - z_j| (or the wall depth from the bounds lo, hi (B, N, 2)) exceeds -gap m.
-    With gap = 0 this flags the attempted overlaps of World.step. Returns whether it set any."""
+    With gap = 0 this flags the attempted overlaps of World.step. Returns whether it set any,
+    and whether any depth exceeds 0 (an overlap: with gap = 0 the same)."""
     n = active.shape[1]
     m = obstacle_radius.shape[1]
-    hit = False
+    hit = over = False
     for i in range(n):
         if not active[b, i]:
             continue
@@ -72,19 +85,26 @@ def _touching(pose, radius, active, obstacle_pos, obstacle_radius, obstacle_mask
             if active[b, j]:
                 dx, dy = x - pose[b, j, 0], y - pose[b, j, 1]
                 d2, reach = dx * dx + dy * dy, r + radius[b, j]
-                if _near(d2, reach + gap) and reach - np.sqrt(d2) > -gap:
-                    rr[i, j, b] = rr[j, i, b] = hit = True
+                if _near(d2, reach + gap):
+                    depth = reach - np.sqrt(d2)
+                    if depth > -gap:
+                        rr[i, j, b] = rr[j, i, b] = hit = True
+                        over |= depth > 0.0
         for j in range(m):
             if obstacle_mask[b, j]:
                 dx, dy = x - obstacle_pos[b, j, 0], y - obstacle_pos[b, j, 1]
                 d2, reach = dx * dx + dy * dy, r + obstacle_radius[b, j]
-                if _near(d2, reach + gap) and reach - np.sqrt(d2) > -gap:
-                    ro[i, j, b] = hit = True
+                if _near(d2, reach + gap):
+                    depth = reach - np.sqrt(d2)
+                    if depth > -gap:
+                        ro[i, j, b] = hit = True
+                        over |= depth > 0.0
         if walls:
             depth = max(max(lo[b, i, 0] - x, x - hi[b, i, 0]), max(lo[b, i, 1] - y, y - hi[b, i, 1]))
             if depth > -gap:
                 rw[i, b] = hit = True
-    return hit
+                over |= depth > 0.0
+    return hit, over
 
 
 @jit
@@ -239,11 +259,16 @@ def step_world(pose, velocity, t, controls, radius, active, obstacle_pos, obstac
         for i in range(n):
             start[i, 0], start[i, 1] = pose[b, i, 0], pose[b, i, 1]
         _integrate(pose, velocity, controls, active, dt, b)
-        clash = _touching(pose, radius, active, obstacle_pos, obstacle_radius, obstacle_mask, lo, hi, walls, 0.0,
-                          rr, ro, rw, b)
-        if clash:
+        # The contacts first: without an attempted overlap nothing moves again and they are final.
+        touch, clash = _touching(pose, radius, active, obstacle_pos, obstacle_radius, obstacle_mask, lo, hi, walls,
+                                 gap, rr, ro, rw, b)
+        if clash:  # the attempted overlaps alone, resolved, then the contacts where the robots end up
+            _clear(rr, ro, rw, b)
+            _touching(pose, radius, active, obstacle_pos, obstacle_radius, obstacle_mask, lo, hi, walls, 0.0, rr, ro,
+                      rw, b)
             _resolve(pose, start, b, radius, active, obstacle_pos, obstacle_radius, obstacle_mask, lo, hi, walls,
                      passes, tol, zx, zy, mx, my, stuck)
-        if _touching(pose, radius, active, obstacle_pos, obstacle_radius, obstacle_mask, lo, hi, walls, gap, rr, ro,
-                     rw, b) or clash:  # else no flag is set: no events, nobody touches (the outputs come zeroed)
+            _touching(pose, radius, active, obstacle_pos, obstacle_radius, obstacle_mask, lo, hi, walls, gap, rr, ro,
+                      rw, b)
+        if touch:  # else no flag is set: no events, nobody touches (the outputs come zeroed)
             _contact_events(rr, ro, rw, prev_rr, prev_ro, prev_rw, counts, any_touch, b)
