@@ -307,3 +307,23 @@ def test_threaded_kernels_load_from_the_disk_cache(monkeypatch):
                              env={**os.environ, "FORMATION_ENV_THREADED": "1"}).stdout
     misses, hits = map(int, out.split())
     assert (misses, hits) == (0, 4)
+
+
+def test_cached_kernels_are_dropped_when_any_kernel_source_changes(tmp_path):
+    """numba's cache checks only a kernel's own file; the package drops every cached kernel
+    when any kernel source differs from the ones they were compiled from."""
+    from formation_env.kernels import _numba
+
+    (tmp_path / "a.py").write_text("x = 1\n")
+    (tmp_path / "b.py").write_text("y = 1\n")
+    cache = tmp_path / "__pycache__"
+    cache.mkdir()
+    (cache / "a.f-1.py311.nbi").write_text("index")
+    (cache / "a.f-1.py311.1.nbc").write_text("code")
+    (cache / "a.cpython-311.pyc").write_text("bytecode")
+    assert _numba.drop_stale_cache(tmp_path)  # no stamp yet: compiled from unknown sources
+    assert sorted(p.name for p in cache.iterdir()) == ["a.cpython-311.pyc", "kernel_sources.sha256"]
+    (cache / "a.f-1.py311.nbi").write_text("index")
+    assert not _numba.drop_stale_cache(tmp_path) and (cache / "a.f-1.py311.nbi").exists()
+    (tmp_path / "b.py").write_text("y = 2\n")  # a callee's file changed, not the kernel's own
+    assert _numba.drop_stale_cache(tmp_path) and not (cache / "a.f-1.py311.nbi").exists()

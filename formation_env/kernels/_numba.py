@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import hashlib
 import os
+import pathlib
 import threading
 import types
 
@@ -15,6 +17,36 @@ except ImportError:  # the numpy paths are complete on their own
 
 available = numba is not None
 prange = numba.prange if available else range
+_HERE = pathlib.Path(__file__).parent
+
+
+def drop_stale_cache(folder=_HERE):
+    """Delete the kernels cached on disk in folder/__pycache__ unless they were compiled from
+    the package's current sources. numba checks only the file of the kernel it loads, not the
+    files of the kernels that one calls (after_events, in simulation.py, calls the observation
+    kernel of observations.py), so an edited kernel could otherwise keep running, stale, inside
+    another. Returns whether it deleted them; without a writable __pycache__, does nothing."""
+    digest = hashlib.sha256(b"".join(p.read_bytes() for p in sorted(folder.glob("*.py")))).hexdigest()
+    cache, stamp = folder / "__pycache__", folder / "__pycache__" / "kernel_sources.sha256"
+    try:
+        if stamp.read_text() == digest:
+            return False
+    except OSError:
+        pass  # no stamp yet
+    try:
+        cache.mkdir(exist_ok=True)
+        for f in [*cache.glob("*.nbi"), *cache.glob("*.nbc")]:
+            f.unlink(missing_ok=True)
+        partial = stamp.with_suffix(f".{os.getpid()}")
+        partial.write_text(digest)
+        partial.replace(stamp)  # atomic: a process starting beside this one reads all of it or none
+    except OSError:  # a read-only install: its sources do not change either
+        return False
+    return True
+
+
+if available:
+    drop_stale_cache()
 
 # Robots in a batch from which a threaded kernel shares its worlds out among numba's threads:
 # below it, handing work to the threads costs more than they save (benchmarks/README.md).

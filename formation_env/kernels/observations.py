@@ -72,6 +72,16 @@ def observe_worlds(out, pose, velocity, radius, active, step_count, max_cycles, 
     for b in range(first, stop):
         for i in range(n):
             trig[b - first, 0, i], trig[b - first, 1, i] = np.cos(pose[b, i, 2]), np.sin(pose[b, i, 2])
+    # The slots past the bodies there are: zero padding (`out` comes uninitialised), in a loop of
+    # its own too (LLVM makes such loops memset calls).
+    pad_o, pad_r = obstacle_start + 6 * ko, robot_start + 6 * (kr if n > 1 else 0)
+    if pad_o < obstacle_start + 6 * obstacles or pad_r < robot_start + 6 * robots:
+        for b in range(first, stop):
+            for i in range(n):
+                for col in range(pad_o, obstacle_start + 6 * obstacles):
+                    out[b, i, col] = 0.0
+                for col in range(pad_r, robot_start + 6 * robots):
+                    out[b, i, col] = 0.0
     for b in range(first, stop):
         cos_th, sin_th = trig[b - first]
         for i in range(n):
@@ -114,11 +124,6 @@ def observe_worlds(out, pose, velocity, radius, active, step_count, max_cycles, 
                         v = velocity[b, j, 0]
                         _block(out, b, i, robot_start + 6 * slot, j != i and active[b, j], -(x - pose[b, j, 0]),
                                -(y - pose[b, j, 1]), radius[b, j], v * cos_th[j], v * sin_th[j], c, s)
-            # slots past the bodies there are: zero padding (`out` comes uninitialised)
-            for col in range(obstacle_start + 6 * ko, obstacle_start + 6 * obstacles):
-                out[b, i, col] = 0.0
-            for col in range(robot_start + 6 * (kr if n > 1 else 0), robot_start + 6 * robots):
-                out[b, i, col] = 0.0
             if not observed[b, i]:
                 for col in range(out.shape[2]):
                     out[b, i, col] *= 0.0
