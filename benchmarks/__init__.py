@@ -70,16 +70,25 @@ def grid_scenario(num_robots, spacing=0.3):
 def _windows(step, steps, repeats, warmup):
     """Median seconds per step over `repeats` consecutive windows of `steps` calls of
     step(k), after `warmup` untimed calls; k counts calls from the start of the episode."""
+    return _interleaved([step], steps, repeats, warmup)[0]
+
+
+def _interleaved(steppers, steps, repeats, warmup):
+    """`_windows` for several step(k) at once, their windows taken in turn (the order reversed
+    every round), each on the same k: the medians come from the same seconds of the machine's
+    drifting speed. Returns the median seconds per step of each."""
     for k in range(warmup):
-        step(k)
-    per = []
+        for step in steppers:
+            step(k)
+    per = [[] for _ in steppers]
     for r in range(repeats):
         start = warmup + r * steps
-        t0 = time.perf_counter()
-        for k in range(start, start + steps):
-            step(k)
-        per.append((time.perf_counter() - t0) / steps)
-    return statistics.median(per)
+        for e in (range(len(steppers)) if r % 2 == 0 else reversed(range(len(steppers)))):
+            t0 = time.perf_counter()
+            for k in range(start, start + steps):
+                steppers[e](k)
+            per[e].append((time.perf_counter() - t0) / steps)
+    return [statistics.median(p) for p in per]
 
 
 def bench_parallel(n, m, steps, repeats, scenario=None, warmup=10):
@@ -104,15 +113,32 @@ def bench_vector(b, n, m, steps, repeats, warmup=10):
 
     One episode per world: reset (timed separately), `warmup` steps, then `repeats` windows of
     `steps` steps (no world reaches its end inside, so no auto-reset is timed)."""
+    step, reset_s = _vector_stepper(b, n, m, warmup + steps * repeats)
+    per = _windows(step, steps, repeats, warmup)
+    return {"B": b, "N": n, "M": m, "ms_per_step": per * 1e3, "agent_steps_per_s": b * n / per,
+            "env_steps_per_s": b / per, "reset_s": reset_s, "warmup_steps": warmup}
+
+
+def _vector_stepper(b, n, m, total):
+    """step(k) of a reset vector env of B worlds of N x M under random actions, and the reset's
+    seconds."""
     env = formation_env.vector_env("random", num_worlds=b, seed=0, num_robots=n, num_obstacles=m)
     t0 = time.perf_counter()
     env.reset()
     reset_s = time.perf_counter() - t0
-    total = warmup + steps * repeats
     acts = np.random.default_rng(0).uniform(-1, 1, (min(total, 64), b, n, 2)).astype(np.float32)
-    per = _windows(lambda k: env.step(acts[k % len(acts)]), steps, repeats, warmup)
-    return {"B": b, "N": n, "M": m, "ms_per_step": per * 1e3, "agent_steps_per_s": b * n / per,
-            "env_steps_per_s": b / per, "reset_s": reset_s, "warmup_steps": warmup}
+    return (lambda k: env.step(acts[k % len(acts)])), reset_s
+
+
+def bench_vector_pair(b, ref_b, n, m, steps, repeats, warmup=10, floor=False):
+    """agent-steps/s of the vector env at B worlds and, windows interleaved with it on the same
+    episode steps (`_interleaved`), of the env at ref_b worlds, or with floor=True of the
+    bare-numpy floor at B: one paired round that the machine's drift cannot split."""
+    total = warmup + steps * repeats
+    ours = _vector_stepper(b, n, m, total)[0]
+    ref = _floor_stepper(b, n, m, total) if floor else _vector_stepper(ref_b, n, m, total)[0]
+    per = _interleaved([ours, ref], steps, repeats, warmup)
+    return b * n / per[0], (b if floor else ref_b) * n / per[1]
 
 
 def bench_reset(b, n, m, repeats):
@@ -173,18 +199,18 @@ def _floor_step(pose, act, dt, obstacles, r, r_obs):
 
 
 def bench_floor_vector(b, n, m, steps, repeats):
+    """The bare-numpy floor's agent-steps/s at B worlds of N x M (median of `repeats` windows)."""
+    per = _windows(_floor_stepper(b, n, m, steps), steps, repeats, 0)
+    return {"B": b, "N": n, "M": m, "ms_per_step": per * 1e3, "agent_steps_per_s": b * n / per}
+
+
+def _floor_stepper(b, n, m, steps):
+    """step(k) of the floor: `_floor_step` on B random worlds, under `steps` random actions."""
     rng = np.random.default_rng(0)
     pose = rng.uniform(-1, 1, (b, n, 3))
     obstacles = rng.uniform(-1, 1, (b, m, 2))
     acts = rng.uniform(-1, 1, (steps, b, n, 2)).astype(np.float32)
-
-    def run():
-        for k in range(steps):
-            _floor_step(pose, acts[k], 0.05, obstacles, 0.065, 0.07)
-
-    t, _ = _median_time(run, repeats)
-    per = t / steps
-    return {"B": b, "N": n, "M": m, "ms_per_step": per * 1e3, "agent_steps_per_s": b * n / per}
+    return lambda k: _floor_step(pose, acts[k % steps], 0.05, obstacles, 0.065, 0.07)
 
 
 def bench_floor_parallel(n, m, steps, repeats):
@@ -476,19 +502,20 @@ def paired_ratios(p, repeats, peers, log=print):
     """Each goal's ratio (ours / the peer, floor or larger B it is measured against) from
     `p["pair_rounds"]` pairs measured back to back, ours first. This machine's speed drifts by up
     to 1.7x within minutes, so two figures taken minutes apart in one run can be off by as much;
-    within a pair (seconds) the drift mostly cancels. Returns {name: {"ours": [...], "ref": [...],
-    "ratios": [...], "ratio": median}}, agent-steps/s."""
+    within a pair (seconds) the drift mostly cancels; the vector env's pairs with its floor and
+    with larger B go further and interleave their windows (`bench_vector_pair`). Returns {name:
+    {"ours": [...], "ref": [...], "ratios": [...], "ratio": median}}, agent-steps/s."""
     ps, vs, ne = p["par_steps"], p["vec_steps"], p["peer_envs"]
     big = max(p["vec_b"])
     vector = lambda b, n, m: bench_vector(b, n, m, vs, repeats)["agent_steps_per_s"]  # noqa: E731
+    # A pair is (ours, ref), two calls measured back to back, or one call giving both.
     pairs = {
         "parallel_vs_floor": (lambda: bench_parallel(4, 4, ps, repeats)["agent_steps_per_s"],
                               lambda: bench_floor_parallel(4, 4, ps, repeats)["agent_steps_per_s"]),
-        "vector_vs_floor": (lambda: vector(p["floor_b"], 4, 4),
-                            lambda: bench_floor_vector(p["floor_b"], 4, 4, vs, repeats)["agent_steps_per_s"]),
+        "vector_vs_floor": lambda: bench_vector_pair(p["floor_b"], p["floor_b"], 4, 4, vs, repeats, floor=True),
     }
     for b in sorted({min(1024, big), big} - {32}) if 32 in p["vec_b"] else ():  # the band, one pair per larger B
-        pairs[f"b32_vs_b{b}"] = (lambda: vector(32, 4, 4), lambda b=b: vector(b, 4, 4))
+        pairs[f"b32_vs_b{b}"] = lambda b=b: bench_vector_pair(32, b, 4, 4, vs, repeats)
     if peers:
         rate = "agent_steps_per_s"  # a skipped peer's dict has none: the pair is dropped
         pairs["parallel_vs_mpe2"] = (pairs["parallel_vs_floor"][0],
@@ -502,7 +529,7 @@ def paired_ratios(p, repeats, peers, log=print):
         # The same pairs with threads switched on, last: once GNU OpenMP has run in a process,
         # torch runs slower in it, which would handicap VMAS and SB3 measured after it.
         for name in [k for k in pairs if k == "vector_vs_floor" or k.startswith("b32_vs_b")]:
-            pairs[name + "_threads"] = tuple(_threaded(f) for f in pairs[name])
+            pairs[name + "_threads"] = _threaded(pairs[name])
 
     def guarded(ref):
         try:
@@ -511,8 +538,11 @@ def paired_ratios(p, repeats, peers, log=print):
             return None
 
     out = {}
-    for name, (ours, ref) in pairs.items():
-        rows = [(ours(), guarded(ref)) for _ in range(p["pair_rounds"])]
+    for name, pair in pairs.items():
+        if callable(pair):
+            rows = [pair() for _ in range(p["pair_rounds"])]
+        else:
+            rows = [(pair[0](), guarded(pair[1])) for _ in range(p["pair_rounds"])]
         if any(r is None for _, r in rows):  # a peer that failed or is missing
             continue
         ratios = [a / b for a, b in rows]
