@@ -14,9 +14,9 @@ from .structure import _arc_of, _nodes_of
 
 @threaded
 def after_events(target, offset, node_pos, node_vel, node_dir, pose, velocity, radius, active, node_mask, present,
-                 priority, previous, assigned, error, contacts, touching, controls, observed, rewards, out, step_count, obstacle_pos, obstacle_vel, obstacle_radius,
-                 obstacle_mask, weights, arc, hysteresis, omega_max, dt, per_second, max_cycles, obstacles,
-                 obstacle_start, robots, robot_start, first, stop):
+                 priority, previous, assigned, error, contacts, touching, controls, observed, rewards, out, step_count,
+                 obstacle_pos, obstacle_vel, obstacle_radius, obstacle_mask, weights, arc, hysteresis, omega_max, dt,
+                 per_second, max_cycles, obstacles, obstacle_start, robots, robot_start, first, stop):
     """Simulation.step after its events, for worlds first..stop-1, with the operations of the
     kernels it stands for (so the same bits): if arc, each main target (B, 5) along its arc over
     dt s (advance_targets); the nodes (node_motion) into node_pos, node_vel, node_dir (B, K, 2);
