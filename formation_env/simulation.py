@@ -196,16 +196,18 @@ class Simulation:
         observations of the new state (B, N, obs_dim) float32, as `observations()` would give
         them (with the compiled kernels, from the same call that places the nodes)."""
         staged = kernels.enabled and self.scenario.assignment == "priority"
-        controls = self.controls(unit_actions, self.present, self._controls)
+        arc = staged and not self._follow  # the stage kernel moves the targets that keep their (v, omega)
+        self._quiet -= 1
+        self._until_end -= 1
+        a = np.asarray(unit_actions)
+        if staged and self._quiet > 0 and a.dtype in _FLOATS and a.shape == self._controls.shape:
+            return self._step_quiet(a, observe, arc)
+        controls = self.controls(a, self.present, self._controls)
         self.contacts = self.world.step(controls, self.dt)
-        # The stage kernel moves the targets that keep their (v, omega): nothing before it reads them.
-        arc = staged and not self._follow
         if not arc:
             advance_target(self.target, self.waypoints, self.waypoint_index, self.is_waypoints, self.max_turn_rate,
                            self.dt, self._follow)
         self.step_count += 1
-        self._quiet -= 1
-        self._until_end -= 1
         if self._quiet <= 0 and (self.step_count >= self._next_event).any():
             formation = self.formation_index
             self.terminated = self._events(self._all_worlds)
@@ -216,29 +218,56 @@ class Simulation:
         self._set_ends()
         self.observed = self.present | self.terminated  # (B, N): present, or left this step
         if staged:
-            return self._after_events(controls, observe, arc)
+            args, outputs = self._after_args(controls, self.contacts, self.world.touching, observe, arc)
+            kernels.after_events(*args, batch=self.present.shape)
+            return self._took(outputs, controls, observe)
         self._update_nodes()
         self._assign(self._all_worlds)
         self.distance_error = self._distance_error()
         self.reward = reward(self, controls)
         return self.observations() if observe else None
 
-    def _after_events(self, controls, observe, arc):
-        """The rest of `step` in one kernel call (kernels.after_events): the targets' arcs if
-        `arc`, nodes, assignment, distance errors, rewards (unless a term needs numpy's exp or
-        clip) and, if `observe`, the observations, which it returns."""
+    def _step_quiet(self, actions, observe, arc):
+        """`step` when no world has an event due, in one kernel call (kernels.quiet_step) but
+        for the main targets that steer to waypoints (numpy's `advance_target`: nothing before
+        its place in `step` reads or writes them)."""
+        wd, controls = self.world, self._controls
+        if not arc:
+            advance_target(self.target, self.waypoints, self.waypoint_index, self.is_waypoints, self.max_turn_rate,
+                           self.dt, self._follow)
+        self.terminated = self._nobody
+        self.observed = self.present.copy()  # nobody left
+        wd.move_obstacles(self.dt)
+        world = wd.kernel_step_args(controls, self.dt)
+        after, outputs = self._after_args(controls, world[-1], world[-2], observe, arc)
+        kernels.quiet_step(actions, self.present, *self._scale, controls, self.step_count, *world, *after,
+                           batch=self.present.shape)
+        self.contacts = wd.kernel_stepped(world)
+        self._set_ends()
+        return self._took(outputs, controls, observe)
+
+    def _after_args(self, controls, contacts, touching, observe, arc):
+        """The arguments of kernels.after_events but (first, stop), and the outputs it writes:
+        the rest of `step` after its events, with the targets' arcs if `arc`, nodes, assignment,
+        distance errors, rewards (unless a term needs numpy's exp or clip) and, if `observe`,
+        the observations. contacts (B, N, 3) and touching (B, N): the world step's."""
         (b, k), n = self.node_mask.shape, self.assigned.shape[1]
         wd = self.world
         self.node_pos, self.node_vel, self.node_dir = nodes = np.empty((3, b, k, 2))
         assigned, self.distance_error = np.empty((b, n), np.int64), np.empty((b, n))
         rewards = np.empty((0 if self._numpy_terms else b, n))
         out = np.empty((b if observe else 0, n, self.layout.size), np.float32)
-        kernels.after_events(self.target, self.node_offset, *nodes, wd.pose, wd.velocity, wd.radius, wd.active,
-                             self.node_mask, self.present, self.priority, self.assigned, assigned, self.distance_error,
-                             self.contacts, wd.touching, controls, self.observed, rewards, out, self.step_count,
-                             wd.obstacle_pos, wd.obstacle_vel, wd.obstacle_radius, wd.obstacle_mask, self._weights, arc,
-                             *self._stage, batch=(b, n))
-        self.assigned, self._node_dist = assigned, None
+        args = (self.target, self.node_offset, nodes, wd.pose, wd.velocity, wd.radius, wd.active, self.node_mask,
+                self.present, self.priority, self.assigned, assigned, self.distance_error, contacts, touching, controls,
+                self.observed, rewards, out, self.step_count, wd.obstacle_pos, wd.obstacle_vel, wd.obstacle_radius,
+                wd.obstacle_mask, self._weights, arc, *self._stage)
+        return args, (assigned, rewards, out)
+
+    def _took(self, outputs, controls, observe):
+        """Keep what kernels.after_events wrote into `_after_args`' outputs; returns the
+        observations if `observe`."""
+        self.assigned, rewards, out = outputs
+        self._node_dist = None
         self.reward = reward(self, controls) if self._numpy_terms else rewards
         return out if observe else None
 

@@ -389,11 +389,11 @@ class World:
         Inactive slots do not move. Returns the contact events that started this step, per
         robot: counts (B, N, 3) int64 of (other robots, obstacles, wall 0/1).
         """
-        const = self._constants()
-        if const["moving"]:  # adding 0 * dt would change nothing: skip it for static obstacles
-            self.obstacle_pos += self.obstacle_vel * dt
+        const = self.move_obstacles(dt)
         if kernels.enabled:
-            return self._step_compiled(const, np.ascontiguousarray(controls, float), dt)
+            args = self.kernel_step_args(np.ascontiguousarray(controls, float), dt)
+            kernels.step_world(*args, batch=self.active.shape)
+            return self.kernel_stepped(args)
         start_xy = self.pose[..., :2].copy()
         live = self.active[..., None]
         moved = integrate_unicycle(self.pose, controls[..., 0], controls[..., 1], dt)
@@ -424,18 +424,31 @@ class World:
         self.t += dt
         return self._contact_events(final, hit)
 
-    def _step_compiled(self, const, controls, dt):
-        """`step` after the obstacles moved, with kernels.step_world: the same poses, contacts
-        and events as the numpy path, without building the step's geometry (it is computed on
-        demand, `geometry()`). const: `_constants()`."""
+    def move_obstacles(self, dt):
+        """Move the obstacles dt s along their velocities (the first part of `step`); returns
+        `_constants()`."""
+        const = self._constants()
+        if const["moving"]:  # adding 0 * dt would change nothing: skip it for static obstacles
+            self.obstacle_pos += self.obstacle_vel * dt
+        return const
+
+    def kernel_step_args(self, controls, dt):
+        """The arguments of kernels.step_world but (first, stop) for the rest of `step` (after
+        `move_obstacles`) under controls (B, N, 2) float64 C-contiguous, with zeroed outputs;
+        `kernel_stepped` takes the step's contacts from them once the kernel ran. The kernel
+        updates poses and velocities in place; the same poses, contacts and events as the numpy
+        path, without the step's geometry (computed on demand, `geometry()`)."""
         (b, n), m = self.active.shape, self.obstacle_radius.shape[1]
-        rr, ro, rw = np.zeros((n, n, b), bool), np.zeros((n, m, b), bool), np.zeros((n, b), bool)
-        touching = np.zeros((b, n), bool)
-        counts = np.zeros((b, n, 3), np.int64)
-        kernels.step_world(self.pose, self.velocity, self.t, controls, self.radius, self.active, self.obstacle_pos,
-                           self.obstacle_radius, self.obstacle_mask, const["lo"], const["hi"], const["walls"], dt,
-                           _PROJECTION_PASSES, _OVERLAP_TOL, CONTACT_GAP, *self._touch, rr, ro, rw, touching, counts,
-                           batch=(b, n))
+        const = self._constants()
+        return (self.pose, self.velocity, self.t, controls, self.radius, self.active, self.obstacle_pos,
+                self.obstacle_radius, self.obstacle_mask, const["lo"], const["hi"], const["walls"], dt,
+                _PROJECTION_PASSES, _OVERLAP_TOL, CONTACT_GAP, *self._touch, np.zeros((n, n, b), bool),
+                np.zeros((n, m, b), bool), np.zeros((n, b), bool), np.zeros((b, n), bool), np.zeros((b, n, 3), np.int64))
+
+    def kernel_stepped(self, args):
+        """Keep the contact state kernels.step_world wrote into `kernel_step_args`' outputs;
+        returns its contact event counts (B, N, 3) int64 (robots, obstacles, wall)."""
+        *_, rr, ro, rw, touching, counts = args
         self._geometry = None
         self._set_touching(rr, ro, rw, touching)
         return counts

@@ -299,7 +299,7 @@ def test_threaded_kernels_load_from_the_disk_cache(monkeypatch):
         "from formation_env import kernels\n"
         "v = formation_env.vector_env('random', num_worlds=128, seed=0, num_robots=4, num_obstacles=4)\n"
         "v.reset(); v.step(np.zeros((128, 4, 2)))\n"
-        "ks = (kernels.step_world, kernels.observe, kernels.node_motion, kernels.priority_assignment)\n"
+        "ks = (kernels.quiet_step, kernels.observe, kernels.node_motion, kernels.priority_assignment)\n"
         "print(sum(len(k.parallel.stats.cache_misses) for k in ks), sum(len(k.parallel.stats.cache_hits) for k in ks))\n"
     )
     for _ in range(2):  # the first run may have to compile and save them

@@ -29,13 +29,14 @@ from . import reference
 from ._numba import available, jit, numba, set_threaded
 from .assignment import distance_error, priority_assignment
 from .observations import observe
-from .simulation import after_events
+from .simulation import after_events, quiet_step
 from .step import action_bound, controls, reward
 from .structure import advance_targets, node_motion
 from .world import step_world
 
 __all__ = ["available", "enabled", "numba", "reference", "action_bound", "advance_targets", "after_events", "controls",
-           "distance_error", "node_motion", "observe", "priority_assignment", "reward", "set_threaded", "step_world"]
+           "distance_error", "node_motion", "observe", "priority_assignment", "quiet_step", "reward", "set_threaded",
+           "step_world"]
 
 
 @jit

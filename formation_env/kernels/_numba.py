@@ -137,7 +137,10 @@ def _shares(kernel, fn):
 
 
 def threaded(fn):
-    """fn(*args, first, stop) as a `_Threaded` kernel; without numba, fn over all worlds."""
+    """fn(*args, first, stop) as a `_Threaded` kernel; without numba, fn over all worlds. Either
+    way its `serial` is fn(*args, first, stop) itself (compiled), for other kernels to call."""
     if available:
         return _Threaded(fn)
-    return lambda *args, batch: fn(*args, 0, batch[0])
+    run = lambda *args, batch: fn(*args, 0, batch[0])  # noqa: E731
+    run.serial = fn
+    return run

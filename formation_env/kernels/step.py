@@ -11,10 +11,15 @@ from ._numba import jit
 def controls(actions, present, v_max, omega_max, allow_reverse, out):
     """Simulation.controls into out (B, N, 2): actions (B, N, 2) in [-1, 1] to (v m/s, omega
     rad/s), zero where present (B, N) is False."""
-    nb, n = present.shape
+    controls_worlds(actions, present, v_max, omega_max, allow_reverse, out, 0, present.shape[0])
+
+
+@jit
+def controls_worlds(actions, present, v_max, omega_max, allow_reverse, out, first, stop):
+    """`controls` for worlds first..stop-1."""
     half = 0.5 * v_max
-    for b in range(nb):
-        for i in range(n):
+    for b in range(first, stop):
+        for i in range(present.shape[1]):
             a0, a1 = actions[b, i, 0], actions[b, i, 1]
             v = a0 * v_max if allow_reverse else (a0 + 1.0) * half
             w = a1 * omega_max

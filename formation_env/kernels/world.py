@@ -170,8 +170,8 @@ def _push(ox, oy, reach):
 def _resolve(pose, start, b, radius, active, obstacle_pos, obstacle_radius, obstacle_mask, lo, hi, walls,
              passes, tol, zx, zy, mx, my, stuck):
     """World._resolve for world b, in place on pose (B, N, 3): Jacobi projection passes, then
-    robots still overlapping by more than tol m go back to their start (N, 2) m. zx, zy, mx, my,
-    stuck: scratch of length N.
+    robots still overlapping by more than tol m go back to their start (2, N) = (x, y) m. zx, zy,
+    mx, my, stuck: scratch of length N.
 
     Every operation as in numpy, down to the signs of zeros: centres enter as as_complex builds
     them (x + re(1j y)), every robot of a world takes its (possibly zero) move each pass, and a
@@ -233,9 +233,9 @@ def _resolve(pose, start, b, radius, active, obstacle_pos, obstacle_radius, obst
         while stuck.any():
             for i in range(n):
                 if stuck[i]:
-                    zx[i], zy[i] = start[i, 0], start[i, 1]
+                    zx[i], zy[i] = start[0, i], start[1, i]
             for i in range(n):
-                away = zx[i] != start[i, 0] or zy[i] != start[i, 1]
+                away = zx[i] != start[0, i] or zy[i] != start[1, i]
                 stuck[i] = away and _overlaps(zx, zy, b, i, radius, active, obstacle_pos, obstacle_radius,
                                               obstacle_mask, lo, hi, walls, tol)
     for i in range(n):
@@ -252,12 +252,12 @@ def step_world(pose, velocity, t, controls, radius, active, obstacle_pos, obstac
     any_touch (B, N) bool and the contact event counts (B, N, 3) int64 (robot, obstacle, wall); pose,
     velocity and the time t (B,) s are updated in place."""
     n = active.shape[1]
-    start = np.empty((n, 2))
-    zx, zy, mx, my, stuck = np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n, np.bool_)
+    scratch, stuck = np.empty((6, n)), np.empty(n, np.bool_)  # one allocation per call: they cost the most at small B
+    start, zx, zy, mx, my = scratch[:2], scratch[2], scratch[3], scratch[4], scratch[5]
     for b in range(first, stop):
         t[b] += dt
         for i in range(n):
-            start[i, 0], start[i, 1] = pose[b, i, 0], pose[b, i, 1]
+            start[0, i], start[1, i] = pose[b, i, 0], pose[b, i, 1]
         _integrate(pose, velocity, controls, active, dt, b)
         # The contacts first: without an attempted overlap nothing moves again and they are final.
         touch, clash = _touching(pose, radius, active, obstacle_pos, obstacle_radius, obstacle_mask, lo, hi, walls,
