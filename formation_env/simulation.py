@@ -61,8 +61,8 @@ class Simulation:
     def max_cycles(self, value):
         sc, w, lay = self.scenario, self.scenario.reward, self.layout
         self._max_cycles = value
-        # The last scalar arguments of kernels.after_events, in its order.
-        self._stage = (float(sc.hysteresis), float(sc.omega_max), self.dt, bool(w.per_second), value, lay.obstacles,
+        # The scalar arguments of kernels.after_events after (weights, arc), in its order.
+        self._stage = (float(sc.hysteresis), float(sc.omega_max), bool(w.per_second), value, lay.obstacles,
                        lay.obstacle_slice.start, lay.robots, lay.robot_slice.start)
         if self.world is not None:
             self._until_end = value - int(self.step_count.max())  # steps before a world can truncate
@@ -218,8 +218,11 @@ class Simulation:
         self._set_ends()
         self.observed = self.present | self.terminated  # (B, N): present, or left this step
         if staged:
-            args, outputs = self._after_args(controls, self.contacts, self.world.touching, observe, arc)
-            kernels.after_events(*args, batch=self.present.shape)
+            wd = self.world
+            own, outputs = self._after_args(observe, arc)
+            kernels.after_events(*own, wd.pose, wd.velocity, controls, wd.radius, wd.active, wd.obstacle_pos,
+                                 wd.obstacle_radius, wd.obstacle_mask, self.dt, wd.touching, self.contacts,
+                                 batch=self.present.shape)
             return self._took(outputs, controls, observe)
         self._update_nodes()
         self._assign(self._all_worlds)
@@ -238,30 +241,28 @@ class Simulation:
         self.terminated = self._nobody
         self.observed = self.present.copy()  # nobody left
         wd.move_obstacles(self.dt)
+        v_max, _, allow_reverse = self._scale
+        own, outputs = self._after_args(observe, arc)
         world = wd.kernel_step_args(controls, self.dt)
-        after, outputs = self._after_args(controls, world[-1], world[-2], observe, arc)
-        kernels.quiet_step(actions, self.present, *self._scale, controls, self.step_count, *world, *after,
-                           batch=self.present.shape)
+        kernels.quiet_step(actions, v_max, allow_reverse, *own, *world, batch=self.present.shape)
         self.contacts = wd.kernel_stepped(world)
         self._set_ends()
         return self._took(outputs, controls, observe)
 
-    def _after_args(self, controls, contacts, touching, observe, arc):
-        """The arguments of kernels.after_events but (first, stop), and the outputs it writes:
-        the rest of `step` after its events, with the targets' arcs if `arc`, nodes, assignment,
-        distance errors, rewards (unless a term needs numpy's exp or clip) and, if `observe`,
-        the observations. contacts (B, N, 3) and touching (B, N): the world step's."""
+    def _after_args(self, observe, arc):
+        """kernels.after_events' own arguments (before those it shares with the world step), and
+        the outputs it writes: the rest of `step` after its events, with the targets' arcs if
+        `arc`, nodes, assignment, distance errors, rewards (unless a term needs numpy's exp or
+        clip) and, if `observe`, the observations."""
         (b, k), n = self.node_mask.shape, self.assigned.shape[1]
-        wd = self.world
         self.node_pos, self.node_vel, self.node_dir = nodes = np.empty((3, b, k, 2))
         assigned, self.distance_error = np.empty((b, n), np.int64), np.empty((b, n))
         rewards = np.empty((0 if self._numpy_terms else b, n))
         out = np.empty((b if observe else 0, n, self.layout.size), np.float32)
-        args = (self.target, self.node_offset, nodes, wd.pose, wd.velocity, wd.radius, wd.active, self.node_mask,
-                self.present, self.priority, self.assigned, assigned, self.distance_error, contacts, touching, controls,
-                self.observed, rewards, out, self.step_count, wd.obstacle_pos, wd.obstacle_vel, wd.obstacle_radius,
-                wd.obstacle_mask, self._weights, arc, *self._stage)
-        return args, (assigned, rewards, out)
+        own = (self.target, self.node_offset, nodes, self.node_mask, self.present, self.priority, self.assigned,
+               assigned, self.distance_error, self.observed, rewards, out, self.step_count, self.world.obstacle_vel,
+               self._weights, arc, *self._stage)
+        return own, (assigned, rewards, out)
 
     def _took(self, outputs, controls, observe):
         """Keep what kernels.after_events wrote into `_after_args`' outputs; returns the
