@@ -14,8 +14,8 @@ CASES = [
     ("random", dict(num_worlds=32, num_robots=4, num_obstacles=4), 200),
     ("random", dict(num_worlds=8, num_robots=10, num_obstacles=10), 200),  # crowded: many clashes
     ("random", dict(num_worlds=3, num_robots=2, num_obstacles=0), 100),
-    ("paper_diamond", dict(num_worlds=2), 500),  # a robot joins at 40 s, the formation reshapes
-    ("breakdown", dict(num_worlds=2), 500),  # a robot leaves
+    ("paper_diamond", dict(num_worlds=2), 850),  # a robot joins at 40 s (step 800), the formation reshapes
+    ("breakdown", dict(num_worlds=2), 650),  # a robot leaves at 30 s (step 600)
     ("corridor", dict(num_worlds=2), 300),  # walls
     ("swarm8", dict(num_worlds=2), 300),
     ("paper_obstacles", dict(num_worlds=2, allow_reverse=True, reward=RewardWeights(  # every reward term
@@ -56,6 +56,22 @@ def _assert_same_bits(a, b):
 @pytest.mark.parametrize("name, kw, steps", CASES, ids=[f"{c[0]}-{i}" for i, c in enumerate(CASES)])
 def test_compiled_episode_equals_numpy_episode(name, kw, steps):
     _assert_same_bits(_run(False, name, kw, steps), _run(True, name, kw, steps))
+
+
+def test_steps_with_and_without_events_both_equal_numpy(monkeypatch):
+    """A step without events runs as one kernel call (quiet_step), one with events stage by
+    stage (the events in numpy between step_world and after_events): paper_diamond has both
+    (a robot joins, the formation reshapes), and its compiled episode is numpy's."""
+    calls = dict.fromkeys(["quiet_step", "after_events"], 0)
+    for name in calls:
+        def counted(*args, _kernel=getattr(kernels, name), _name=name, **kw):
+            calls[_name] += 1
+            return _kernel(*args, **kw)
+        monkeypatch.setattr(kernels, name, counted)
+    name, kw, steps = CASES[3]
+    _assert_same_bits(_run(False, name, kw, steps), _run(True, name, kw, steps))
+    assert calls["quiet_step"] > 0 and calls["after_events"] > 0, calls
+    assert calls["quiet_step"] + calls["after_events"] == steps
 
 
 @pytest.mark.parametrize("name, kw, steps", [CASES[0], CASES[1], CASES[2], CASES[3]], ids=lambda c: str(c)[:12])

@@ -44,7 +44,6 @@ def after_events(target, offset, nodes, node_mask, present, priority, previous, 
                        obstacle_mask, robots, robot_start, observed, first, stop)
 
 
-
 _step_world, _after_events = step_world.serial, after_events.serial
 
 
