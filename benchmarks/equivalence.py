@@ -24,8 +24,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def rollouts(steps=400, vector_steps=300):
-    """{case: trace} from the formation_env on sys.path (parallel and vector rollouts)."""
+def rollouts(steps=900, vector_steps=300):
+    """{case: trace} from the formation_env on sys.path (parallel and vector rollouts). 900
+    parallel steps reach past the bundled scenarios' events (breakdown's leave and reshape at
+    step 600, paper_diamond's join and reshape at step 800)."""
     import formation_env
 
     out = {"_package": formation_env.__file__}
