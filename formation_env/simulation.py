@@ -201,7 +201,8 @@ class Simulation:
         self._until_end -= 1
         a = np.asarray(unit_actions)
         if staged and self._quiet > 0 and a.dtype in _FLOATS and a.shape == self._controls.shape:
-            return self._step_quiet(a, observe, arc)
+            # one compiled variant per dtype, not per memory layout too
+            return self._step_quiet(np.ascontiguousarray(a), observe, arc)
         controls = self.controls(a, self.present, self._controls)
         self.contacts = self.world.step(controls, self.dt)
         if not arc:

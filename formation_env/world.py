@@ -456,8 +456,10 @@ class World:
     def _set_touching(self, rr, ro, rw, touching=None):
         """Store the batch-last contact state (N,N,B), (N,M,B), (N,B) (the touching_* properties
         view it batch-first); touching (B, N), if given, is what they say about touching anything."""
-        self._touch = rr, ro, rw
-        self.touching = (rr.any(axis=1) | ro.any(axis=1) | rw).T if touching is None else touching
+        # C-contiguous whatever the numpy path built: the kernels take them, and each layout
+        # is a kernel compiled (and loaded from the disk cache) of its own.
+        self._touch = tuple(np.ascontiguousarray(f) for f in (rr, ro, rw))
+        self.touching = np.ascontiguousarray((rr.any(axis=1) | ro.any(axis=1) | rw).T) if touching is None else touching
 
     @property
     def touching_robot(self):
