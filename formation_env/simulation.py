@@ -199,15 +199,15 @@ class Simulation:
         arc = staged and not self._follow  # the stage kernel moves the targets that keep their (v, omega)
         self._quiet -= 1
         self._until_end -= 1
+        if not arc:  # numpy's target motion: nothing before the stage kernel reads the targets
+            advance_target(self.target, self.waypoints, self.waypoint_index, self.is_waypoints, self.max_turn_rate,
+                           self.dt, self._follow)
         a = np.asarray(unit_actions)
         if staged and self._quiet > 0 and a.dtype in _FLOATS and a.shape == self._controls.shape:
             # one compiled variant per dtype, not per memory layout too
             return self._step_quiet(np.ascontiguousarray(a), observe, arc)
         controls = self.controls(a, self.present, self._controls)
         self.contacts = self.world.step(controls, self.dt)
-        if not arc:
-            advance_target(self.target, self.waypoints, self.waypoint_index, self.is_waypoints, self.max_turn_rate,
-                           self.dt, self._follow)
         self.step_count += 1
         if self._quiet <= 0 and (self.step_count >= self._next_event).any():
             formation = self.formation_index
@@ -232,13 +232,9 @@ class Simulation:
         return self.observations() if observe else None
 
     def _step_quiet(self, actions, observe, arc):
-        """`step` when no world has an event due, in one kernel call (kernels.quiet_step) but
-        for the main targets that steer to waypoints (numpy's `advance_target`: nothing before
-        its place in `step` reads or writes them)."""
+        """`step` when no world has an event due, after the targets' numpy motion if any, in one
+        kernel call (kernels.quiet_step)."""
         wd, controls = self.world, self._controls
-        if not arc:
-            advance_target(self.target, self.waypoints, self.waypoint_index, self.is_waypoints, self.max_turn_rate,
-                           self.dt, self._follow)
         self.terminated = self._nobody
         self.observed = self.present.copy()  # nobody left
         wd.move_obstacles(self.dt)
