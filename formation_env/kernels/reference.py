@@ -115,6 +115,16 @@ def _clip(x, lo, hi):
 
 
 @jit
+def _linked(ax, ay, ar, bx, by, br, r_robot, delta):
+    """Whether the circles of influence (radius r + r_robot + delta, m) of two obstacles at
+    (ax, ay) and (bx, by) with radii ar and br overlap."""
+    dx, dy = bx - ax, by - ay
+    bound = (ar + r_robot + delta) + (br + r_robot + delta)
+    # sqrt(dx^2 + dy^2) >= |dx| (and |dy|) holds after rounding too
+    return abs(dx) < bound and abs(dy) < bound and math.sqrt(dx * dx + dy * dy) < bound
+
+
+@jit
 def _cluster(cx, cy, rad, vx, vy, mask, k_o, r_robot, g, adj, reach, nx, ny, nrad, nvx, nvy, nmask):
     """control.selection._merge on the obstacle slots 0..k_o-1 of one robot, in place; the
     remaining arguments are scratch (k_o, k_o) and (k_o,)."""
@@ -123,12 +133,7 @@ def _cluster(cx, cy, rad, vx, vy, mask, k_o, r_robot, g, adj, reach, nx, ny, nra
         for a in range(k_o):
             adj[a, a] = mask[a]
             for b in range(a + 1, k_o):  # symmetric: |O_a O_b| and R_I,a + R_I,b do not depend on the order
-                link = False
-                if mask[a] and mask[b]:
-                    dx, dy = cx[b] - cx[a], cy[b] - cy[a]
-                    bound = (rad[a] + r_robot + g.delta) + (rad[b] + r_robot + g.delta)
-                    # sqrt(dx^2 + dy^2) >= |dx| (and |dy|) holds after rounding too
-                    link = abs(dx) < bound and abs(dy) < bound and math.sqrt(dx * dx + dy * dy) < bound
+                link = mask[a] and mask[b] and _linked(cx[a], cy[a], rad[a], cx[b], cy[b], rad[b], r_robot, g.delta)
                 adj[a, b] = adj[b, a] = link
                 hit = hit or link
         if not hit:
@@ -149,6 +154,9 @@ def _cluster(cx, cy, rad, vx, vy, mask, k_o, r_robot, g, adj, reach, nx, ny, nra
                     if rep < 0:
                         rep = j
             if not (mask[k] and count > 1):
+                continue
+            if rep < k:  # the members of a cluster share its rows of reach, so its circle too
+                nx[k], ny[k], nrad[k], nvx[k], nvy[k], nmask[k] = nx[rep], ny[rep], nrad[rep], nvx[rep], nvy[rep], False
                 continue
             best, pa, pb = -np.inf, 0, 0
             for a in range(k_o):
@@ -255,7 +263,13 @@ def select(obs, heads, k_o, k_r, mem, out, work, g):
                 at = c_obst + 6 * j if j < k_o else c_rob + 6 * (j - k_o)
                 mask[j] = ob[at] > 0.5
                 cx[j], cy[j], rad[j], vx[j], vy[j] = ob[at + 1], ob[at + 2], ob[at + 3], ob[at + 4], ob[at + 5]
-            if g.clusters and k_o >= 2:
+            # _cluster changes nothing unless two obstacles link, and a call costs more than this test
+            linked = False
+            for a in range(k_o if g.clusters else 0):
+                for b in range(a + 1, k_o):
+                    linked = linked or (mask[a] and mask[b]
+                                        and _linked(cx[a], cy[a], rad[a], cx[b], cy[b], rad[b], r_robot, g.delta))
+            if linked:
                 _cluster(cx, cy, rad, vx, vy, mask, k_o, r_robot, g, adj, reach, nx, ny, nrad, nvx, nvy, nmask)
             # hypot(x, y) >= max(|x|, |y|) for any faithfully rounded hypot, so a body whose |x| or
             # |y| alone exceeds a bound is beyond it: such tests skip the hypot, with the same outcome.
