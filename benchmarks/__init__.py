@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import io
 import json
+import math
 import os
 import platform
 import statistics
@@ -36,6 +37,10 @@ SB3_CONFIGS = ("baselines/configs/ppo_random4.toml", "baselines/configs/ppo_resi
 PEER_MPE2 = 13.6e3  # MPE2 simple_formation_v1, agent-steps/s on this machine (issue 5)
 PEER_VMAS_NAV = 0.49e6  # VMAS navigation 4 agents, 1024 envs
 PEER_VMAS_NAV10 = 0.17e6  # VMAS navigation 10 agents, 1024 envs
+# The issue's figures of the peers this benchmark runs as the issue did (same env, same number
+# of agents): how fast a run's machine is against the issue's, for the goals in absolute units.
+ISSUE_PEERS = {"mpe2_simple_formation_v1": PEER_MPE2, "mpe2_simple_spread_v3": 8.3e3,
+               "vmas_navigation_10_agents_1024_envs": PEER_VMAS_NAV10}
 
 
 # --- timing helpers ----------------------------------------------------------------------
@@ -566,6 +571,14 @@ def _find(rows, **key):
     return None
 
 
+def machine_speed(res):
+    """This run's machine against the issue's: the geometric mean over ISSUE_PEERS measured in
+    res of measured / issue agent-steps/s (0.2: five times slower), or None without them."""
+    ratios = [res["peers"][k]["agent_steps_per_s"] / v for k, v in ISSUE_PEERS.items()
+              if res.get("peers", {}).get(k, {}).get("agent_steps_per_s")]
+    return math.exp(statistics.fmean(map(math.log, ratios))) if ratios else None
+
+
 def goals(res):
     """The issue-5 goals as rows {goal, measured, target, ratio, met} (ratio = measured/target)."""
     out = []
@@ -616,9 +629,15 @@ def goals(res):
             b, on = key[8:].removesuffix("_threads"), key.endswith("_threads")
             add(f"  paired: B=32 vs B={b}" + (", threads on" if on else ""), None, None, key, 0.5)
     ref = _find(res.get("reference_policy", []), B=1024, N=4, M=4)
-    add("reference policy act_batch 1024x4 >= 1 M robot-steps/s", ref and ref["robot_steps_per_s"], 1e6)
     big = res.get("parallel_big")
-    add(f"{big['N']} robots in one world >= 1000 env-steps/s", big["env_steps_per_s"], 1000.0)
+    speed = machine_speed(res)
+    for goal, measured, target in (("reference policy act_batch 1024x4 >= 1 M robot-steps/s",
+                                    ref and ref["robot_steps_per_s"], 1e6),
+                                   (f"{big['N']} robots in one world >= 1000 env-steps/s", big["env_steps_per_s"], 1000.0)):
+        add(goal, measured, target)
+        if speed:  # the issue set these on its machine: the same goals at this machine's speed
+            add(f"  same, target scaled x {speed:.3f} to this machine (machine_speed)",
+                measured, target * speed)
     return out
 
 

@@ -448,18 +448,18 @@ class World:
     def kernel_stepped(self, args):
         """Keep the contact state kernels.step_world wrote into `kernel_step_args`' outputs;
         returns its contact event counts (B, N, 3) int64 (robots, obstacles, wall)."""
-        *_, rr, ro, rw, touching, counts = args
+        rr, ro, rw, self.touching, counts = args[-5:]
         self._geometry = None
-        self._set_touching(rr, ro, rw, touching)
+        self._touch = rr, ro, rw  # C-contiguous as `kernel_step_args` made them
         return counts
 
-    def _set_touching(self, rr, ro, rw, touching=None):
+    def _set_touching(self, rr, ro, rw):
         """Store the batch-last contact state (N,N,B), (N,M,B), (N,B) (the touching_* properties
-        view it batch-first); touching (B, N), if given, is what they say about touching anything."""
+        view it batch-first) and `touching` (B, N), whether each robot touches anything."""
         # C-contiguous whatever the numpy path built: the kernels take them, and each layout
         # is a kernel compiled (and loaded from the disk cache) of its own.
         self._touch = tuple(np.ascontiguousarray(f) for f in (rr, ro, rw))
-        self.touching = np.ascontiguousarray((rr.any(axis=1) | ro.any(axis=1) | rw).T) if touching is None else touching
+        self.touching = np.ascontiguousarray((rr.any(axis=1) | ro.any(axis=1) | rw).T)
 
     @property
     def touching_robot(self):

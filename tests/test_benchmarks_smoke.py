@@ -42,3 +42,22 @@ def test_quick_benchmark_writes_well_formed_json(tmp_path):
     except ImportError:
         return
     assert png.exists() and png.stat().st_size > 0
+
+
+def test_absolute_goals_are_also_judged_at_the_speed_the_peers_give_the_machine():
+    if not (ROOT / "benchmarks" / "results.json").exists():
+        pytest.skip("benchmarks/ is not part of this checkout")
+    sys.path.insert(0, str(ROOT))
+    try:
+        import benchmarks
+    finally:
+        sys.path.remove(str(ROOT))
+    res = json.loads((ROOT / "benchmarks" / "results.json").read_text())
+    res["peers"] = {k: {"agent_steps_per_s": v * (0.25 if "mpe2" in k else 1.0)} for k, v in benchmarks.ISSUE_PEERS.items()}
+    assert benchmarks.machine_speed(res) == pytest.approx(0.25 ** (2 / 3))  # two of three peers 4x slower
+    rows = {g["goal"]: g for g in benchmarks.goals(res)}
+    ref = rows["reference policy act_batch 1024x4 >= 1 M robot-steps/s"]
+    scaled = [g for g in benchmarks.goals(res) if g["goal"].startswith("  same, target scaled")]
+    assert len(scaled) == 2 and scaled[0]["measured"] == ref["measured"]
+    assert scaled[0]["target"] == pytest.approx(1e6 * 0.25 ** (2 / 3))
+    assert benchmarks.machine_speed({"peers": {"skipped": "peers disabled (--no-peers)"}}) is None
