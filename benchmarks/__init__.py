@@ -11,7 +11,6 @@ from __future__ import annotations
 import contextlib
 import io
 import json
-import math
 import os
 import platform
 import statistics
@@ -572,11 +571,12 @@ def _find(rows, **key):
 
 
 def machine_speed(res):
-    """This run's machine against the issue's: the geometric mean over ISSUE_PEERS measured in
-    res of measured / issue agent-steps/s (0.2: five times slower), or None without them."""
+    """This run's machine against the issue's: the median over ISSUE_PEERS measured in res of
+    measured / issue agent-steps/s (0.2: five times slower), or None without them. A median,
+    since one peer can be off by 2x on a drifting machine (MPE2's Python loops most of all)."""
     ratios = [res["peers"][k]["agent_steps_per_s"] / v for k, v in ISSUE_PEERS.items()
               if res.get("peers", {}).get(k, {}).get("agent_steps_per_s")]
-    return math.exp(statistics.fmean(map(math.log, ratios))) if ratios else None
+    return statistics.median(ratios) if ratios else None
 
 
 def goals(res):

@@ -54,10 +54,10 @@ def test_absolute_goals_are_also_judged_at_the_speed_the_peers_give_the_machine(
         sys.path.remove(str(ROOT))
     res = json.loads((ROOT / "benchmarks" / "results.json").read_text())
     res["peers"] = {k: {"agent_steps_per_s": v * (0.25 if "mpe2" in k else 1.0)} for k, v in benchmarks.ISSUE_PEERS.items()}
-    assert benchmarks.machine_speed(res) == pytest.approx(0.25 ** (2 / 3))  # two of three peers 4x slower
+    assert benchmarks.machine_speed(res) == 0.25  # the median: two of three peers 4x slower
     rows = {g["goal"]: g for g in benchmarks.goals(res)}
     ref = rows["reference policy act_batch 1024x4 >= 1 M robot-steps/s"]
     scaled = [g for g in benchmarks.goals(res) if g["goal"].startswith("  same, target scaled")]
     assert len(scaled) == 2 and scaled[0]["measured"] == ref["measured"]
-    assert scaled[0]["target"] == pytest.approx(1e6 * 0.25 ** (2 / 3))
+    assert scaled[0]["target"] == 0.25e6
     assert benchmarks.machine_speed({"peers": {"skipped": "peers disabled (--no-peers)"}}) is None
