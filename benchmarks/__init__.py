@@ -36,8 +36,9 @@ SB3_CONFIGS = ("baselines/configs/ppo_random4.toml", "baselines/configs/ppo_resi
 PEER_MPE2 = 13.6e3  # MPE2 simple_formation_v1, agent-steps/s on this machine (issue 5)
 PEER_VMAS_NAV = 0.49e6  # VMAS navigation 4 agents, 1024 envs
 PEER_VMAS_NAV10 = 0.17e6  # VMAS navigation 10 agents, 1024 envs
-# The issue's figures of the peers this benchmark runs as the issue did (same env, same number
-# of agents): how fast a run's machine is against the issue's, for the goals in absolute units.
+# The issue's figures of the peers this benchmark runs as the issue did (the same env, in MPE2's
+# newest version of it, with as many agents): how fast a run's machine is against the issue's,
+# for the goals in absolute units.
 ISSUE_PEERS = {"mpe2_simple_formation_v1": PEER_MPE2, "mpe2_simple_spread_v3": 8.3e3,
                "vmas_navigation_10_agents_1024_envs": PEER_VMAS_NAV10}
 
