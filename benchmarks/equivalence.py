@@ -84,11 +84,14 @@ def compare(a, b):
     return rows
 
 
-def _export(rev, dest):
-    """formation_env of git revision `rev` into dest (a folder)."""
+def export(rev, dest):
+    """formation_env of git revision `rev` into dest (a folder), with the working tree's bundled
+    scenario files: they are data, so that only code differs."""
     data = subprocess.run(["git", "archive", rev, "formation_env"], cwd=ROOT, check=True, capture_output=True).stdout
     with tarfile.open(fileobj=BytesIO(data)) as tar:
         tar.extractall(dest)
+    for toml in (ROOT / "formation_env" / "scenarios" / "data").glob("*.toml"):
+        (Path(dest) / "formation_env" / "scenarios" / "data" / toml.name).write_bytes(toml.read_bytes())
 
 
 def _run(path, out):
@@ -106,10 +109,7 @@ def main(argv=None):
     with tempfile.TemporaryDirectory() as tmp:
         old = Path(tmp) / "old"
         old.mkdir()
-        _export(args.against, old)
-        # The bundled scenario files are data: take the working tree's, so only code differs.
-        for toml in (ROOT / "formation_env" / "scenarios" / "data").glob("*.toml"):
-            (old / "formation_env" / "scenarios" / "data" / toml.name).write_bytes(toml.read_bytes())
+        export(args.against, old)
         procs = [_run(old, Path(tmp) / "old.pkl"), _run(ROOT, Path(tmp) / "new.pkl")]
         if any(p.wait() for p in procs):
             raise SystemExit("a rollout failed")
