@@ -32,7 +32,9 @@ class Simulation:
 
     After each: truncated (B,) bool, the episode reached max_cycles; done (B,) bool, truncated
     or no robot here or to come; any_done, whether some world is done (arrays read-only when
-    all False)."""
+    all False). A step or reset puts new arrays in place of the last step's outputs (contacts,
+    distance_error, reward, assigned, terminated, the node_* arrays) and never writes into
+    them, so a caller may keep those; `observed` holds until the next step or reset."""
 
     def __init__(self, scenario, num_worlds=1):
         self.scenario = scenario
@@ -40,6 +42,7 @@ class Simulation:
         self.dims = scenario.dims()
         self.dt = float(scenario.dt)
         self.layout = ObservationLayout(scenario.observed_obstacles, scenario.observed_robots)
+        self._obs_size = self.layout.size
         self.world = None
         self._all_worlds = np.arange(num_worlds)
         self._nobody = np.zeros((num_worlds, self.dims[0]), bool)
@@ -49,6 +52,7 @@ class Simulation:
         w = scenario.reward
         self._scale = (float(scenario.v_max), float(scenario.omega_max), bool(scenario.allow_reverse))
         self._numpy_terms = bool(w.precision or w.proximity)  # reward terms for numpy's exp and clip
+        self._priority = scenario.assignment == "priority"  # the assignment the compiled stages run
         self._weights = reward_weights(w)
         self.max_cycles = scenario.cycles
 
@@ -77,6 +81,9 @@ class Simulation:
         else:
             self._fill(layouts, np.asarray(worlds))
         w = np.asarray(worlds)
+        # The last step's outputs, which a caller may hold, are replaced here, not written into.
+        self.assigned, self.contacts, self.reward = self.assigned.copy(), self.contacts.copy(), self.reward.copy()
+        self.terminated = self.terminated.copy()  # it may be the shared `_nobody`
         self.world.invalidate()  # new radii, obstacles, arena: drop the world's cached sums
         self.step_count[w] = 0
         self.present[w] = False
@@ -89,7 +96,6 @@ class Simulation:
         self._update_nodes()
         self._assign(w)
         self.contacts[w] = 0
-        self.terminated = self.terminated.copy()  # it may be the shared `_nobody`
         self.terminated[w] = False
         self.observed = self.present | self.terminated
         self.reward[w] = 0.0
@@ -195,7 +201,7 @@ class Simulation:
         theirs. Updates rewards, contacts and events in place. observe: also return the
         observations of the new state (B, N, obs_dim) float32, as `observations()` would give
         them (with the compiled kernels, from the same call that places the nodes)."""
-        staged = kernels.enabled and self.scenario.assignment == "priority"
+        staged = kernels.enabled and self._priority
         arc = staged and not self._follow  # the stage kernel moves the targets that keep their (v, omega)
         self._quiet -= 1
         self._until_end -= 1
@@ -235,13 +241,12 @@ class Simulation:
         """`step` when no world has an event due, after the targets' numpy motion if any, in one
         kernel call (kernels.quiet_step)."""
         wd, controls = self.world, self._controls
-        self.terminated = self._nobody
-        self.observed = self.present.copy()  # nobody left
-        wd.move_obstacles(self.dt)
-        v_max, _, allow_reverse = self._scale
+        # Nobody leaves: who is observed is who is present (the same array: until the next
+        # step or reset, which replace `observed` before they write `present`).
+        self.terminated, self.observed = self._nobody, self.present
         own, outputs = self._after_args(observe, arc)
         world = wd.kernel_step_args(controls, self.dt)
-        kernels.quiet_step(actions, v_max, allow_reverse, *own, *world, batch=self.present.shape)
+        kernels.quiet_step(actions, self._scale[0], self._scale[2], *own, *world, batch=self.present.shape)
         self.contacts = wd.kernel_stepped(world)
         self._set_ends()
         return self._took(outputs, controls, observe)
@@ -255,7 +260,7 @@ class Simulation:
         self.node_pos, self.node_vel, self.node_dir = nodes = np.empty((3, b, k, 2))
         assigned, self.distance_error = np.empty((b, n), np.int64), np.empty((b, n))
         rewards = np.empty((0 if self._numpy_terms else b, n))
-        out = np.empty((b if observe else 0, n, self.layout.size), np.float32)
+        out = np.empty((b if observe else 0, n, self._obs_size), np.float32)
         own = (self.target, self.node_offset, nodes, self.node_mask, self.present, self.priority, self.assigned,
                assigned, self.distance_error, self.observed, rewards, out, self.step_count, self.world.obstacle_vel,
                self._weights, arc, *self._stage)

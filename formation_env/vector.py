@@ -32,6 +32,7 @@ class FormationVectorEnv:
             raise ValueError(f"num_worlds must be >= 1, got {num_worlds!r}")
         self.sim = Simulation(self.scenario, self.num_worlds)
         self.num_slots = self.scenario.dims()[0]
+        self._action_shape = (self.num_worlds, self.num_slots, 2)
         self.observation_layout = self.sim.layout
         self.single_observation_space = spaces.Box(-np.inf, np.inf, (self.sim.layout.size,), np.float32)
         self.single_action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
@@ -56,9 +57,9 @@ class FormationVectorEnv:
         """Advance all worlds; returns obs, rewards (B, N), terminated (B, N), truncated (B, N), info."""
         if self._rngs is None:
             raise RuntimeError("call reset() before step()")
-        a = np.asarray(actions)
+        a = np.ascontiguousarray(actions)  # as the kernels take it, so that they copy nothing
         sim = self.sim
-        shape = (self.num_worlds, self.num_slots, 2)
+        shape = self._action_shape
         if a.shape != shape:
             raise ValueError(f"actions must have shape {shape} (worlds, robot slots, 2), got {a.shape}")
         if a.dtype.kind not in "fiu":
@@ -66,7 +67,7 @@ class FormationVectorEnv:
         # Absent slots' actions are ignored, whatever they hold (the action scaling zeroes them).
         # One pass for the common case: max |a| <= 1 (+ rounding) fails for NaN and inf as well.
         if kernels.enabled:
-            top = kernels.action_bound(np.ascontiguousarray(a), sim.present)
+            top = kernels.action_bound(a, sim.present)
         else:
             top = np.abs(np.where(sim.present[..., None], a, 0.0)).max()
         if not top <= 1.0 + 1e-6:
@@ -83,11 +84,11 @@ class FormationVectorEnv:
         terminated = sim.terminated.copy()
         done = sim.done.copy()
         truncated = sim.truncated[:, None] & observed if sim.any_done else np.zeros(shape[:2], bool)
-        info = {
+        info = {  # each step makes its own distance errors and contacts; the next step reads `assigned`
             "done": done,
-            "distance_error": sim.distance_error.copy(),
+            "distance_error": sim.distance_error,
             "node": sim.assigned.copy(),
-            "collisions": sim.contacts.copy(),
+            "collisions": sim.contacts,
         }
         if sim.any_done:
             worlds = np.flatnonzero(done)

@@ -389,11 +389,11 @@ class World:
         Inactive slots do not move. Returns the contact events that started this step, per
         robot: counts (B, N, 3) int64 of (other robots, obstacles, wall 0/1).
         """
-        const = self.move_obstacles(dt)
         if kernels.enabled:
             args = self.kernel_step_args(np.ascontiguousarray(controls, float), dt)
             kernels.step_world(*args, batch=self.active.shape)
             return self.kernel_stepped(args)
+        const = self.move_obstacles(dt)
         start_xy = self.pose[..., :2].copy()
         live = self.active[..., None]
         moved = integrate_unicycle(self.pose, controls[..., 0], controls[..., 1], dt)
@@ -433,13 +433,14 @@ class World:
         return const
 
     def kernel_step_args(self, controls, dt):
-        """The arguments of kernels.step_world but (first, stop) for the rest of `step` (after
-        `move_obstacles`) under controls (B, N, 2) float64 C-contiguous, with zeroed outputs;
+        """Move the obstacles (`move_obstacles`), then return the arguments of
+        kernels.step_world but (first, stop) for the rest of `step` under controls (B, N, 2)
+        float64 C-contiguous, with zeroed outputs;
         `kernel_stepped` takes the step's contacts from them once the kernel ran. The kernel
         updates poses and velocities in place; the same poses, contacts and events as the numpy
         path, without the step's geometry (computed on demand, `geometry()`)."""
         (b, n), m = self.active.shape, self.obstacle_radius.shape[1]
-        const = self._constants()
+        const = self.move_obstacles(dt)
         return (self.pose, self.velocity, self.t, controls, self.radius, self.active, self.obstacle_pos,
                 self.obstacle_radius, self.obstacle_mask, const["lo"], const["hi"], const["walls"], dt,
                 _PROJECTION_PASSES, _OVERLAP_TOL, CONTACT_GAP, *self._touch, np.zeros((n, n, b), bool),

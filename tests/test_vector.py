@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 import formation_env
+from formation_env import kernels
 
 
 @pytest.mark.parametrize("name", ["paper_diamond", "paper_obstacles", "breakdown", "random"])
@@ -61,8 +62,6 @@ def test_bad_vector_actions():
 def test_vector_actions_of_absent_slots_are_ignored(compiled):
     """Absent slots may hold anything (NaN, out of range): the episode is the one with zeros there;
     a present slot out of range is named in the error. Both engines validate alike."""
-    from formation_env import kernels
-
     if compiled and not kernels.available:
         pytest.skip("numba is not installed")
     old, kernels.enabled = kernels.enabled, compiled
@@ -86,5 +85,31 @@ def test_vector_actions_of_absent_slots_are_ignored(compiled):
         a[0, 1, 1] = 1.5
         with pytest.raises(ValueError, match=r"actions\[0, 1\] must lie in \[-1, 1\]"):
             venv.step(a)
+    finally:
+        kernels.enabled = old
+
+
+@pytest.mark.parametrize("compiled", [False, True])
+def test_step_outputs_are_not_written_by_later_steps_or_resets(compiled):
+    # The vector env hands out the Simulation's own distance errors and contacts: a reset (of
+    # the worlds that ended) or a later step must put new arrays in their place, not write.
+    old, kernels.enabled = kernels.enabled, compiled and kernels.available
+    try:
+        venv = formation_env.vector_env("random", num_worlds=32, seed=3, num_robots=10, num_obstacles=10)
+        venv.reset()
+        rng = np.random.default_rng(0)
+        for _ in range(200):
+            _, _, _, _, info = venv.step(rng.uniform(-1, 1, (32, 10, 2)))
+            if info["collisions"].any():
+                break
+        sim = venv.sim
+        held = {name: getattr(sim, name) for name in ("contacts", "distance_error", "reward", "assigned")}
+        held["info"] = info["collisions"]
+        before = {name: a.copy() for name, a in held.items()}
+        assert before["contacts"].any() and (before["assigned"] >= 0).any()
+        sim.reset([venv.scenario.sample(r) for r in venv._rngs], np.arange(32))  # as the auto-reset does
+        venv.step(rng.uniform(-1, 1, (32, 10, 2)))
+        for name, a in held.items():
+            assert np.array_equal(a, before[name]), name
     finally:
         kernels.enabled = old
