@@ -81,7 +81,10 @@ def _windows(step, steps, repeats, warmup):
 def _interleaved(steppers, steps, repeats, warmup):
     """`_windows` for several step(k) at once, their windows taken in turn (the order reversed
     every round), each on the same k: the medians come from the same seconds of the machine's
-    drifting speed. Returns the median seconds per step of each."""
+    drifting speed. With several, each window begins with one untimed call (on k = its first):
+    the other's window leaves the caches cold, which the first call of a small batch pays for
+    (B = 32 after B = 8192: ~2x a step, benchmarks/README.md), and no steady run would. Returns
+    the median seconds per step of each."""
     for k in range(warmup):
         for step in steppers:
             step(k)
@@ -89,6 +92,8 @@ def _interleaved(steppers, steps, repeats, warmup):
     for r in range(repeats):
         start = warmup + r * steps
         for e in (range(len(steppers)) if r % 2 == 0 else reversed(range(len(steppers)))):
+            if len(steppers) > 1:
+                steppers[e](start)
             t0 = time.perf_counter()
             for k in range(start, start + steps):
                 steppers[e](k)
