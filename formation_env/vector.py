@@ -22,7 +22,8 @@ class FormationVectorEnv:
     step: the returned observation is the new episode's first, and info["final_observation"],
     info["final_active"] hold the last one; info["done"] (B,) marks those worlds. World w is
     seeded with seed + w, as Gymnasium's vector envs do, so world 0 matches
-    `parallel_env().reset(seed=seed)`.
+    `parallel_env().reset(seed=seed)`. Every array returned is new at each step and never
+    written by the env afterwards: a caller may keep it.
     """
 
     def __init__(self, scenario="random", num_worlds=8, seed=None, **overrides):
