@@ -93,7 +93,9 @@ def test_vector_actions_of_absent_slots_are_ignored(compiled):
 def test_step_outputs_are_not_written_by_later_steps_or_resets(compiled):
     # The vector env hands out the Simulation's own distance errors and contacts: a reset (of
     # the worlds that ended) or a later step must put new arrays in their place, not write.
-    old, kernels.enabled = kernels.enabled, compiled and kernels.available
+    if compiled and not kernels.available:
+        pytest.skip("numba is not installed")
+    old, kernels.enabled = kernels.enabled, compiled
     try:
         venv = formation_env.vector_env("random", num_worlds=32, seed=3, num_robots=10, num_obstacles=10)
         venv.reset()
