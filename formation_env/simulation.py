@@ -65,6 +65,7 @@ class Simulation:
     def max_cycles(self, value):
         sc, w, lay = self.scenario, self.scenario.reward, self.layout
         self._max_cycles = value
+        self._fixed = None
         # The scalar arguments of kernels.after_events after (weights, arc), in its order.
         self._stage = (float(sc.hysteresis), float(sc.omega_max), bool(w.per_second), value, lay.obstacles,
                        lay.obstacle_slice.start, lay.robots, lay.robot_slice.start)
@@ -101,6 +102,7 @@ class Simulation:
         self.reward[w] = 0.0
         self.distance_error = self._distance_error()
         self._follow = bool(self.is_waypoints.any())  # some main target steers to waypoints
+        self._fixed = None
         self._until_end = self.max_cycles - int(self.step_count.max())  # steps before a world can truncate
         self._set_ends()
 
@@ -211,7 +213,7 @@ class Simulation:
         a = np.asarray(unit_actions)
         if staged and self._quiet > 0 and a.dtype in _FLOATS and a.shape == self._controls.shape:
             # one compiled variant per dtype, not per memory layout too
-            return self._step_quiet(np.ascontiguousarray(a), observe, arc)
+            return self._step_quiet(np.ascontiguousarray(a), observe)
         controls = self.controls(a, self.present, self._controls)
         self.contacts = self.world.step(controls, self.dt)
         self.step_count += 1
@@ -226,10 +228,9 @@ class Simulation:
         self.observed = self.present | self.terminated  # (B, N): present, or left this step
         if staged:
             wd = self.world
-            own, outputs = self._after_args(observe, arc)
-            kernels.after_events(*own, wd.pose, wd.velocity, controls, wd.radius, wd.active, wd.obstacle_pos,
-                                 wd.obstacle_radius, wd.obstacle_mask, self.dt, wd.touching, self.contacts,
-                                 batch=self.present.shape)
+            outputs = self._outputs(observe)
+            kernels.after_events(self.assigned, self.observed, *outputs, wd.touching, self.contacts, *self._fixed_args(),
+                                 *wd.kernel_state(), batch=self.present.shape)
             return self._took(outputs, controls, observe)
         self._update_nodes()
         self._assign(self._all_worlds)
@@ -237,39 +238,47 @@ class Simulation:
         self.reward = reward(self, controls)
         return self.observations() if observe else None
 
-    def _step_quiet(self, actions, observe, arc):
+    def _step_quiet(self, actions, observe):
         """`step` when no world has an event due, after the targets' numpy motion if any, in one
         kernel call (kernels.quiet_step)."""
-        wd, controls = self.world, self._controls
+        wd = self.world
         # Nobody leaves: who is observed is who is present (the same array: until the next
         # step or reset, which replace `observed` before they write `present`).
         self.terminated, self.observed = self._nobody, self.present
-        own, outputs = self._after_args(observe, arc)
-        world = wd.kernel_step_args(controls, self.dt)
-        kernels.quiet_step(actions, self._scale[0], self._scale[2], *own, *world, batch=self.present.shape)
-        self.contacts = wd.kernel_stepped(world)
+        outputs = self._outputs(observe)
+        state = wd.move_obstacles(self.dt)["state"]
+        contacts = wd.contact_args()
+        kernels.quiet_step(actions, self.assigned, self.present, *outputs, *contacts, *self._fixed_args(), *state,
+                           batch=self.present.shape)
+        self.contacts = wd.kernel_stepped(contacts)
         self._set_ends()
-        return self._took(outputs, controls, observe)
+        return self._took(outputs, self._controls, observe)
 
-    def _after_args(self, observe, arc):
-        """kernels.after_events' own arguments (before those it shares with the world step), and
-        the outputs it writes: the rest of `step` after its events, with the targets' arcs if
-        `arc`, nodes, assignment, distance errors, rewards (unless a term needs numpy's exp or
-        clip) and, if `observe`, the observations."""
+    def _outputs(self, observe):
+        """New arrays for what kernels.after_events writes: nodes (3, B, K, 2) (node_pos,
+        node_vel, node_dir), assigned (B, N) int64, distance errors (B, N) m, rewards (B, N)
+        (no rows if a term needs numpy's exp or clip) and, if `observe`, the observations."""
         (b, k), n = self.node_mask.shape, self.assigned.shape[1]
         self.node_pos, self.node_vel, self.node_dir = nodes = np.empty((3, b, k, 2))
-        assigned, self.distance_error = np.empty((b, n), np.int64), np.empty((b, n))
-        rewards = np.empty((0 if self._numpy_terms else b, n))
-        out = np.empty((b if observe else 0, n, self._obs_size), np.float32)
-        own = (self.target, self.node_offset, nodes, self.node_mask, self.present, self.priority, self.assigned,
-               assigned, self.distance_error, self.observed, rewards, out, self.step_count, self.world.obstacle_vel,
-               self._weights, arc, *self._stage)
-        return own, (assigned, rewards, out)
+        self.distance_error = np.empty((b, n))
+        return (nodes, np.empty((b, n), np.int64), self.distance_error, np.empty((0 if self._numpy_terms else b, n)),
+                np.empty((b if observe else 0, n, self._obs_size), np.float32))
+
+    def _fixed_args(self):
+        """The Simulation's arguments of kernels.after_events and quiet_step from v_max to dt, in
+        their order: the same objects from step to step, kept until a reset, a formation change
+        or a new max_cycles replaces one of them."""
+        if self._fixed is None:
+            v_max, _, reverse = self._scale
+            self._fixed = (v_max, reverse, self.target, self.node_offset, self.node_mask, self.present, self.priority,
+                           self.step_count, self.world.obstacle_vel, self._weights, not self._follow, *self._stage,
+                           self._controls, self.dt)
+        return self._fixed
 
     def _took(self, outputs, controls, observe):
-        """Keep what kernels.after_events wrote into `_after_args`' outputs; returns the
-        observations if `observe`."""
-        self.assigned, rewards, out = outputs
+        """Keep what kernels.after_events wrote into `_outputs`; returns the observations if
+        `observe`."""
+        _, self.assigned, _, rewards, out = outputs
         self._node_dist = None
         self.reward = reward(self, controls) if self._numpy_terms else rewards
         return out if observe else None
@@ -344,6 +353,7 @@ class Simulation:
         f = self.formation_index
         self.node_offset = node_offsets(self.formation_distance[b, f], self.formation_angle[b, f])
         self.node_mask = self.formation_mask[b, f]
+        self._fixed = None  # the kernels' arguments hold the previous ones
 
     def _update_nodes(self):
         self.node_pos, self.node_vel, self.node_dir = node_states(self.target, self.node_offset)

@@ -172,6 +172,8 @@ class World:
     obstacle_mask or arena outside `step` calls `invalidate()` (Simulation does on reset), and
     code that writes pose calls it too (the geometry of the current pose is cached for the
     observations). `active` may be written freely: its masks are re-derived when it changes.
+    The arrays are written in place and never replaced by others (the kernels' arguments are
+    cached, `kernel_state`); give new ones to a new World.
     """
 
     pose: np.ndarray
@@ -210,7 +212,8 @@ class World:
         self._geometry = None
 
     def _constants(self):
-        """Per-episode constants: radius sums (N, N, B) and (N, M, B), wall bounds (B, N, 2)."""
+        """Per-episode constants: radius sums (N, N, B) and (N, M, B), wall bounds (B, N, 2), and
+        `kernel_state()`."""
         if self._static is None:
             r = self.radius.T
             walls = bool(np.isfinite(self.arena).any())
@@ -224,6 +227,9 @@ class World:
                 "bounds": tuple(np.ascontiguousarray(a.T) for a in (lo[..., 0], hi[..., 0], lo[..., 1], hi[..., 1])),
                 "moving": bool(self.obstacle_vel.any()),
             }
+            self._static["state"] = (self.pose, self.velocity, self.t, self.radius, self.active, self.obstacle_pos,
+                                     self.obstacle_radius, self.obstacle_mask, lo, hi, walls, _PROJECTION_PASSES,
+                                     _OVERLAP_TOL, CONTACT_GAP)
         return self._static
 
     def masked_sums(self):
@@ -389,11 +395,11 @@ class World:
         Inactive slots do not move. Returns the contact events that started this step, per
         robot: counts (B, N, 3) int64 of (other robots, obstacles, wall 0/1).
         """
-        if kernels.enabled:
-            args = self.kernel_step_args(np.ascontiguousarray(controls, float), dt)
-            kernels.step_world(*args, batch=self.active.shape)
-            return self.kernel_stepped(args)
         const = self.move_obstacles(dt)
+        if kernels.enabled:
+            args = self.contact_args()
+            kernels.step_world(*args, np.ascontiguousarray(controls, float), dt, *const["state"], batch=self.active.shape)
+            return self.kernel_stepped(args)
         start_xy = self.pose[..., :2].copy()
         live = self.active[..., None]
         moved = integrate_unicycle(self.pose, controls[..., 0], controls[..., 1], dt)
@@ -432,26 +438,27 @@ class World:
             self.obstacle_pos += self.obstacle_vel * dt
         return const
 
-    def kernel_step_args(self, controls, dt):
-        """Move the obstacles (`move_obstacles`), then return the arguments of
-        kernels.step_world but (first, stop) for the rest of `step` under controls (B, N, 2)
-        float64 C-contiguous, with zeroed outputs;
-        `kernel_stepped` takes the step's contacts from them once the kernel ran. The kernel
-        updates poses and velocities in place; the same poses, contacts and events as the numpy
-        path, without the step's geometry (computed on demand, `geometry()`)."""
-        (b, n), m = self.active.shape, self.obstacle_radius.shape[1]
-        const = self.move_obstacles(dt)
-        return (self.pose, self.velocity, self.t, controls, self.radius, self.active, self.obstacle_pos,
-                self.obstacle_radius, self.obstacle_mask, const["lo"], const["hi"], const["walls"], dt,
-                _PROJECTION_PASSES, _OVERLAP_TOL, CONTACT_GAP, *self._touch, np.zeros((n, n, b), bool),
-                np.zeros((n, m, b), bool), np.zeros((n, b), bool), np.zeros((b, n), bool), np.zeros((b, n, 3), np.int64))
+    def kernel_state(self):
+        """The world's arguments of kernels.step_world after (controls, dt): its arrays, wall
+        bounds and resolution settings, the same objects from step to step (cached with the
+        constants, as the arrays are written in place, never replaced)."""
+        return self._constants()["state"]
+
+    def contact_args(self):
+        """kernels.step_world's first arguments: the contact flags now, rr (N, N, B), ro
+        (N, M, B), rw (N, B) bool, then zeroed outputs for the new ones (the same shapes),
+        touching (B, N) bool and the event counts (B, N, 3) int64. `kernel_stepped` keeps the
+        outputs once the kernel ran."""
+        (b, n), m = self.active.shape, self.obstacle_mask.shape[1]
+        return (*self._touch, np.zeros((n, n, b), bool), np.zeros((n, m, b), bool), np.zeros((n, b), bool),
+                np.zeros((b, n), bool), np.zeros((b, n, 3), np.int64))
 
     def kernel_stepped(self, args):
-        """Keep the contact state kernels.step_world wrote into `kernel_step_args`' outputs;
+        """Keep the contact state kernels.step_world wrote into `contact_args()`' outputs;
         returns its contact event counts (B, N, 3) int64 (robots, obstacles, wall)."""
-        rr, ro, rw, self.touching, counts = args[-5:]
+        rr, ro, rw, self.touching, counts = args[3:]
         self._geometry = None
-        self._touch = rr, ro, rw  # C-contiguous as `kernel_step_args` made them
+        self._touch = rr, ro, rw  # C-contiguous as `contact_args` made them
         return counts
 
     def _set_touching(self, rr, ro, rw):

@@ -74,6 +74,32 @@ def test_steps_with_and_without_events_both_equal_numpy(monkeypatch):
     assert calls["quiet_step"] + calls["after_events"] == steps
 
 
+def test_max_cycles_set_mid_episode_reaches_the_compiled_step():
+    """A new max_cycles takes effect at the next step with the kernels as in numpy: in the
+    observed progress min(step / max_cycles, 1) (column 3) and in the truncation at it (the
+    quiet step's kernel keeps its arguments between steps)."""
+    runs = []
+    for compiled in (False, True):
+        old = kernels.enabled
+        kernels.enabled = compiled
+        try:
+            venv = formation_env.vector_env("random", num_worlds=4, seed=3, num_robots=3, num_obstacles=2)
+            venv.reset()
+            rng = np.random.default_rng(0)
+            record = []
+            for k in range(1, 61):
+                if k == 21:
+                    venv.sim.max_cycles = 40
+                obs, _, _, trunc, info = venv.step(rng.uniform(-1, 1, (4, 3, 2)))
+                record += [obs, trunc, info["done"]]
+            runs.append(record)
+        finally:
+            kernels.enabled = old
+        assert np.all(runs[-1][3 * 20][..., 3] == np.float32(21 / 40))  # step 21: every robot is here
+        assert runs[-1][3 * 39 + 2].all() and not runs[-1][3 * 38 + 2].any()  # every world ends at step 40
+    _assert_same_bits(*runs)
+
+
 @pytest.mark.parametrize("name, kw, steps", [CASES[0], CASES[1], CASES[2], CASES[3]], ids=lambda c: str(c)[:12])
 def test_threaded_kernels_equal_numpy(monkeypatch, name, kw, steps):
     """Worlds shared out among threads (odd shares too: 3 worlds on 2 threads) give the same bits."""

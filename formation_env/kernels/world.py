@@ -243,14 +243,15 @@ def _resolve(pose, start, b, radius, active, obstacle_pos, obstacle_radius, obst
 
 
 @threaded
-def step_world(pose, velocity, t, controls, radius, active, obstacle_pos, obstacle_radius, obstacle_mask, lo, hi,
-               walls, dt, passes, tol, gap, prev_rr, prev_ro, prev_rw, rr, ro, rw, any_touch, counts, first, stop):
+def step_world(prev_rr, prev_ro, prev_rw, rr, ro, rw, any_touch, counts, controls, dt, pose, velocity, t, radius, active,
+               obstacle_pos, obstacle_radius, obstacle_mask, lo, hi, walls, passes, tol, gap, first, stop):
     """World.step after the obstacles moved, for worlds first..stop-1, each on its own:
     integrate, flag the attempted overlaps, resolve them if any, flag the contacts (depth >
     -gap m) and count the new ones against the previous flags prev_rr (N, N, B), prev_ro
     (N, M, B), prev_rw (N, B). Into zeroed outputs: the new flags rr, ro, rw (same shapes),
     any_touch (B, N) bool and the contact event counts (B, N, 3) int64 (robot, obstacle, wall); pose,
-    velocity and the time t (B,) s are updated in place."""
+    velocity and the time t (B,) s are updated in place. The arguments from pose on are
+    `World.kernel_state()`, the same objects from step to step."""
     n = active.shape[1]
     scratch, stuck = np.empty((6, n)), np.empty(n, np.bool_)  # one allocation per call: they cost the most at small B
     start, zx, zy, mx, my = scratch[:2], scratch[2], scratch[3], scratch[4], scratch[5]
