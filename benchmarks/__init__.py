@@ -524,7 +524,9 @@ def paired_ratios(p, repeats, peers, log=print):
                               lambda: bench_floor_parallel(4, 4, ps, repeats)["agent_steps_per_s"]),
         "vector_vs_floor": lambda: bench_vector_pair(p["floor_b"], p["floor_b"], 4, 4, vs, repeats, floor=True),
     }
-    for b in sorted({min(1024, big), big} - {32}) if 32 in p["vec_b"] else ():  # the band, one pair per larger B
+    # The band: B = 32 paired with each B of the sweep from 1024 up (the goal holds over the range).
+    band = {min(1024, big), big} | {b for b in p["scaling_b"] if min(1024, big) <= b <= big}
+    for b in sorted(band - {32}) if 32 in p["vec_b"] else ():
         pairs[f"b32_vs_b{b}"] = lambda b=b: bench_vector_pair(32, b, 4, 4, vs, repeats)
     if peers:
         rate = "agent_steps_per_s"  # a skipped peer's dict has none: the pair is dropped
