@@ -102,7 +102,7 @@ class Simulation:
         self.reward[w] = 0.0
         self.distance_error = self._distance_error()
         self._follow = bool(self.is_waypoints.any())  # some main target steers to waypoints
-        self._fixed = None
+        self._fixed = None  # the kernels' kept arguments hold `not _follow`
         self._until_end = self.max_cycles - int(self.step_count.max())  # steps before a world can truncate
         self._set_ends()
 
@@ -257,7 +257,8 @@ class Simulation:
     def _outputs(self, observe):
         """New arrays for what kernels.after_events writes: nodes (3, B, K, 2) (node_pos,
         node_vel, node_dir), assigned (B, N) int64, distance errors (B, N) m, rewards (B, N)
-        (no rows if a term needs numpy's exp or clip) and, if `observe`, the observations."""
+        (no rows if a term needs numpy's exp or clip) and, if `observe`, the observations. The
+        nodes and distance errors are the Simulation's at once; `_took` keeps the others."""
         (b, k), n = self.node_mask.shape, self.assigned.shape[1]
         self.node_pos, self.node_vel, self.node_dir = nodes = np.empty((3, b, k, 2))
         self.distance_error = np.empty((b, n))

@@ -226,10 +226,10 @@ class World:
                 # the same bounds batch-last (N, B): x_min + r, x_max - r, y_min + r, y_max - r
                 "bounds": tuple(np.ascontiguousarray(a.T) for a in (lo[..., 0], hi[..., 0], lo[..., 1], hi[..., 1])),
                 "moving": bool(self.obstacle_vel.any()),
+                "state": (self.pose, self.velocity, self.t, self.radius, self.active, self.obstacle_pos,
+                          self.obstacle_radius, self.obstacle_mask, lo, hi, walls, _PROJECTION_PASSES, _OVERLAP_TOL,
+                          CONTACT_GAP),
             }
-            self._static["state"] = (self.pose, self.velocity, self.t, self.radius, self.active, self.obstacle_pos,
-                                     self.obstacle_radius, self.obstacle_mask, lo, hi, walls, _PROJECTION_PASSES,
-                                     _OVERLAP_TOL, CONTACT_GAP)
         return self._static
 
     def masked_sums(self):
