@@ -200,9 +200,10 @@ class Simulation:
 
     def step(self, unit_actions, observe=False):
         """Advance every world one dt under actions (B, N, 2) in [-1, 1]; absent slots ignore
-        theirs. Updates rewards, contacts and events in place. observe: also return the
-        observations of the new state (B, N, obs_dim) float32, as `observations()` would give
-        them (with the compiled kernels, from the same call that places the nodes)."""
+        theirs. The step's outputs (rewards, contacts, nodes, ...) are new arrays; the world's
+        state and the events are updated in place. observe: also return the observations of the
+        new state (B, N, obs_dim) float32, as `observations()` would give them (with the compiled
+        kernels, from the same call that places the nodes)."""
         staged = kernels.enabled and self._priority
         arc = staged and not self._follow  # the stage kernel moves the targets that keep their (v, omega)
         self._quiet -= 1
@@ -246,10 +247,10 @@ class Simulation:
         # step or reset, which replace `observed` before they write `present`).
         self.terminated, self.observed = self._nobody, self.present
         outputs = self._outputs(observe)
-        state = wd.move_obstacles(self.dt)["state"]
+        wd.move_obstacles(self.dt)
         contacts = wd.contact_args()
-        kernels.quiet_step(actions, self.assigned, self.present, *outputs, *contacts, *self._fixed_args(), *state,
-                           batch=self.present.shape)
+        kernels.quiet_step(actions, self.assigned, self.present, *outputs, *contacts, *self._fixed_args(),
+                           *wd.kernel_state(), batch=self.present.shape)
         self.contacts = wd.kernel_stepped(contacts)
         self._set_ends()
         return self._took(outputs, self._controls, observe)
