@@ -6,7 +6,7 @@ cluster and raise `--env-runners`).
 
 Needs the `rllib` extra (ray[rllib]; it pins gymnasium 1.2.2, which pettingzoo and SB3 accept).
 RLlib's wrapper reads the agent list at reset, so scenarios where robots join later are not
-supported on this route; use the SB3 adapter (formation_env.sb3_vec) for those.
+supported on this route; use the SB3 adapter (formation_env.envs.sb3_vec) for those.
 """
 
 from __future__ import annotations

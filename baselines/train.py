@@ -5,7 +5,7 @@
 
 import sys
 
-from formation_env.training import main
+from formation_env.training.train import main
 
 if __name__ == "__main__":
     sys.exit(main())

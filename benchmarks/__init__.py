@@ -21,7 +21,7 @@ import warnings
 import numpy as np
 
 import formation_env
-from formation_env import kernels
+import numba
 from formation_env.scenarios import FormationSpec, RobotSpec, Scenario, StructureSpec, TrajectorySpec
 
 PARALLEL_N = (3, 4, 8, 16)
@@ -82,9 +82,8 @@ def _interleaved(steppers, steps, repeats, warmup):
     """`_windows` for several step(k) at once, their windows taken in turn (the order reversed
     every round), each on the same k: the medians come from the same seconds of the machine's
     drifting speed. With several, each window begins with one untimed call (on k = its first):
-    the other's window leaves the caches cold, which the first call of a small batch pays for
-    (B = 32 after B = 8192: ~2x a step, benchmarks/README.md), and no steady run would. Returns
-    the median seconds per step of each."""
+    the other's window leaves the caches cold, which the first call of a small batch would pay
+    for and no steady run does. Returns the median seconds per step of each."""
     for k in range(warmup):
         for step in steppers:
             step(k)
@@ -270,7 +269,7 @@ def bench_mpe2(name, steps, repeats):
                 raise ImportError(f"no {base}_v* in mpe2 {getattr(mpe2, '__version__', '?')}")
             module = importlib.import_module(f"mpe2.{versions[-1][1]}")
     except Exception as err:  # noqa: BLE001 - any import failure means "not available"
-        return {"skipped": f"mpe2 not importable ({type(err).__name__}: {err}); pip install mpe2 (see README)"}
+        return {"skipped": f"mpe2 not importable ({type(err).__name__}: {err}); pip install --no-deps mpe2 (see README)"}
     env = module.parallel_env(max_cycles=steps + 5, continuous_actions=True)
     env.reset(seed=0)
     agents = list(env.agents)
@@ -353,7 +352,7 @@ def bench_sb3_collection(config, steps_per_env, repeats):
         from stable_baselines3.common.callbacks import CallbackList
         from stable_baselines3.common.vec_env import VecNormalize
 
-        from formation_env.training import load_config, make_env, new_model
+        from formation_env.training.train import load_config, make_env, new_model
     except ImportError as err:
         return {"skipped": f"needs the rl extra ({err})"}
     cfg = load_config(config)
@@ -398,11 +397,10 @@ def run(quick=False, tiny=False, peers=True, log=print):
                     "processor": platform.processor() or platform.machine(), "cpus": os.cpu_count(),
                     "load_avg_start": os.getloadavg(), "quick": quick, "tiny": tiny, "repeats": reps,
                     "parallel_steps": p["par_steps"], "vector_steps": p["vec_steps"],
-                    "engine": f"numba {kernels.numba.__version__} kernels" if kernels.enabled else "numpy",
-                    "threads": _threads(),
+                    "engine": f"numba {numba.__version__} kernels",
                     "started": time.strftime("%Y-%m-%d %H:%M:%S")}}
     log(f"formation_env benchmarks ({'tiny' if tiny else 'quick' if quick else 'full'}), median of {reps} runs, "
-        f"engine: {res['meta']['engine']}, threads: {res['meta']['threads']}")
+        f"engine: {res['meta']['engine']}")
 
     res["parallel"] = []
     for n in p["par_n"]:
@@ -484,36 +482,12 @@ def run(quick=False, tiny=False, peers=True, log=print):
     return res
 
 
-def _threads():
-    """Whether the kernels run threaded by default here, and numba's thread count."""
-    from formation_env.kernels import _numba
-
-    # numba.config, not numba.get_num_threads(): that call starts numba's threading layer (GNU
-    # OpenMP), which slows torch in this process from then on
-    return {"threaded": bool(kernels.enabled and _numba._threads["on"]),
-            "numba_threads": kernels.numba.config.NUMBA_NUM_THREADS if kernels.available else 1,
-            "from_robots": _numba.THREADED_FROM}
-
-
-@contextlib.contextmanager
-def threads_on():
-    """The threaded kernels switched on (`kernels.set_threaded`) inside the block."""
-    from formation_env.kernels import _numba
-
-    before = _numba._threads["on"]
-    kernels.set_threaded(True)
-    try:
-        yield
-    finally:
-        kernels.set_threaded(before)
-
-
 def paired_ratios(p, repeats, peers, log=print):
     """Each goal's ratio (ours / the peer, floor or larger B it is measured against) from
-    `p["pair_rounds"]` pairs measured back to back, ours first. This machine's speed drifts by up
-    to 1.7x within minutes, so two figures taken minutes apart in one run can be off by as much;
-    within a pair (seconds) the drift mostly cancels; the vector env's pairs with its floor and
-    with larger B go further and interleave their windows (`bench_vector_pair`). Returns {name:
+    `p["pair_rounds"]` pairs measured back to back, ours first. A shared machine's speed drifts
+    within minutes, so two figures taken minutes apart in one run do not make a ratio; within a
+    pair (seconds) the drift mostly cancels; the vector env's pairs with its floor and with
+    larger B go further and interleave their windows (`bench_vector_pair`). Returns {name:
     {"ours": [...], "ref": [...], "ratios": [...], "ratio": median}}, agent-steps/s."""
     ps, vs, ne = p["par_steps"], p["vec_steps"], p["peer_envs"]
     big = max(p["vec_b"])
@@ -537,12 +511,6 @@ def paired_ratios(p, repeats, peers, log=print):
         pairs["vector10_vs_vmas10"] = (lambda: vector(ne, 10, 10),
                                        lambda: bench_vmas("navigation", ne, vs, repeats, n_agents=10).get(rate))
 
-    if kernels.enabled and _threads()["numba_threads"] > 1 and not _threads()["threaded"]:
-        # The same pairs with threads switched on, last: once GNU OpenMP has run in a process,
-        # torch runs slower in it, which would handicap VMAS and SB3 measured after it.
-        for name in [k for k in pairs if k == "vector_vs_floor" or k.startswith("b32_vs_b")]:
-            pairs[name + "_threads"] = _threaded(pairs[name])
-
     def guarded(ref):
         try:
             return ref()
@@ -564,13 +532,6 @@ def paired_ratios(p, repeats, peers, log=print):
     return out
 
 
-def _threaded(fn):
-    def run():
-        with threads_on():
-            return fn()
-    return run
-
-
 def _find(rows, **key):
     for r in rows:
         if all(r.get(k) == v for k, v in key.items()):
@@ -581,7 +542,8 @@ def _find(rows, **key):
 def machine_speed(res):
     """This run's machine against the issue's: the median over ISSUE_PEERS measured in res of
     measured / issue agent-steps/s (0.2: five times slower), or None without them. A median,
-    since one peer can be off by 2x on a drifting machine (MPE2's Python loops most of all)."""
+    so that one peer caught in a slow or fast phase of a drifting machine (MPE2's Python loops
+    most of all) does not set it alone."""
     ratios = [res["peers"][k]["agent_steps_per_s"] / v for k, v in ISSUE_PEERS.items()
               if res.get("peers", {}).get(k, {}).get("agent_steps_per_s")]
     return statistics.median(ratios) if ratios else None
@@ -624,8 +586,6 @@ def goals(res):
     add("vector 1024x4x4 >= 5x VMAS navigation", vec4 and vec4["agent_steps_per_s"], 5 * nav, "vector_vs_vmas", 5.0)
     add("vector 1024x4x4 within 3x of bare numpy floor", vec4 and vec4["agent_steps_per_s"],
         floor4 and floor4["agent_steps_per_s"] / 3, "vector_vs_floor", 1 / 3)
-    if "vector_vs_floor_threads" in paired:
-        add("  same, threads on (FORMATION_ENV_THREADED=1)", None, None, "vector_vs_floor_threads", 1 / 3)
     vec10 = _find(res["vector"], B=1024, N=10, M=10)
     add("vector 1024x10x10 >= 5x VMAS navigation 10 agents", vec10 and vec10["agent_steps_per_s"], 5 * nav10,
         "vector10_vs_vmas10", 5.0)
@@ -633,9 +593,8 @@ def goals(res):
     if len(sc) >= 2:
         rates = [r["agent_steps_per_s"] for r in sc]
         add(f"per-world throughput within 2x from B={sc[0]['B']} to B={sc[-1]['B']} (min/max rate)", min(rates) / max(rates), 0.5)
-        for key in sorted((k for k in paired if k.startswith("b32_vs_b")), key=lambda k: (k.endswith("_threads"), len(k), k)):
-            b, on = key[8:].removesuffix("_threads"), key.endswith("_threads")
-            add(f"  paired: B=32 vs B={b}" + (", threads on" if on else ""), None, None, key, 0.5)
+        for key in sorted((k for k in paired if k.startswith("b32_vs_b")), key=lambda k: (len(k), k)):
+            add(f"  paired: B=32 vs B={key[8:]}", None, None, key, 0.5)
     ref = _find(res.get("reference_policy", []), B=1024, N=4, M=4)
     big = res.get("parallel_big")
     speed = machine_speed(res)

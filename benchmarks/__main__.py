@@ -1,4 +1,4 @@
-"""`python -m benchmarks [--quick] [--tiny] [--no-peers] [--numpy] [--out PATH] [--png PATH]`."""
+"""`python -m benchmarks [--quick] [--tiny] [--no-peers] [--out PATH] [--png PATH]`."""
 
 from __future__ import annotations
 
@@ -6,8 +6,6 @@ import argparse
 from pathlib import Path
 
 import json
-
-from formation_env import kernels
 
 from . import plot, run, save
 
@@ -21,10 +19,7 @@ def main(argv=None):
     parser.add_argument("--no-peers", action="store_true", help="skip mpe2 / vmas even when importable")
     parser.add_argument("--out", default=str(HERE / "results.json"), help="results JSON path")
     parser.add_argument("--png", default=str(HERE / "scaling.png"), help="scaling plot path")
-    parser.add_argument("--numpy", action="store_true", help="the numpy engine, compiled kernels off (as without numba)")
     args = parser.parse_args(argv)
-    if args.numpy:
-        kernels.enabled = False
     res = run(quick=args.quick, tiny=args.tiny, peers=not args.no_peers)
     save(res, args.out)
     before = HERE / "results_before.json"  # the numbers of the version before issue 5, if kept

@@ -4,9 +4,9 @@
 [--numpy]` exports formation_env at git revision REV (as `benchmarks.equivalence` does), imports
 it beside the working tree's under another name, and times windows of vector-env steps of the two
 in turn, the order reversed every round, on the same random actions. The machine's drift, which
-moves runs minutes apart by up to 2x here, then moves both alike. Prints the median of the
-per-round ratios old / new (> 1: the working tree is faster) and their interquartile range. The
-in-process figures of benchmarks/README.md were measured this way.
+can move runs minutes apart more than a change does, then moves both alike. Prints the median
+of the per-round ratios old / new (> 1: the working tree is faster) and their interquartile
+range. The in-process figures of docs/performance_log.md were measured this way.
 """
 
 from __future__ import annotations
@@ -45,7 +45,7 @@ def compare(old, new, b, n, m, rounds, warmup=20, seed=0):
     for env in envs.values():
         for i in range(warmup):
             env.step(actions[i])
-    window = max(5, 2000 // b) if b < 1024 else 5  # a window of ~1 ms or more at every B
+    window = max(5, 2000 // b) if b < 1024 else 5  # >= 2000 world-steps: long against the timer at every B
     times = {"old": [], "new": []}
     at = warmup
     for r in range(rounds):
@@ -68,7 +68,6 @@ def main(argv=None):
     parser.add_argument("--robots", type=int, default=4)
     parser.add_argument("--obstacles", type=int, default=4)
     parser.add_argument("--rounds", type=int, default=40)
-    parser.add_argument("--numpy", action="store_true", help="both engines with their compiled kernels off")
     args = parser.parse_args(argv)
     import formation_env as new
 
@@ -77,8 +76,6 @@ def main(argv=None):
         old = load("formation_env_old", tmp)
         if Path(old.__file__).parent == Path(new.__file__).parent:
             raise SystemExit("both versions are the same files")
-        if args.numpy:
-            old.kernels.enabled = new.kernels.enabled = False
         r = compare(old, new, args.worlds, args.robots, args.obstacles, args.rounds)
     print(f"{args.rev} against the working tree, vector env {args.worlds}x{args.robots}x{args.obstacles}, "
           f"{args.rounds} rounds: old {r['old_us']:.1f} us, new {r['new_us']:.1f} us per step; "

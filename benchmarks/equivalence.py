@@ -4,7 +4,8 @@
 (default HEAD) into a temporary folder, runs the same rollouts with it and with the working
 tree in two processes, and prints per case the largest observation and reward differences and
 the first step where anything discrete (agents, terminations, nodes, contact events) differs.
-The performance work was checked this way: observations bit-identical, rewards within 1e-15.
+A change meant to keep the episodes shows no discrete difference and float differences at the
+level of rounding (docs/performance_log.md records what each round gave).
 """
 
 from __future__ import annotations
@@ -44,7 +45,8 @@ def rollouts(steps=900, vector_steps=300):
                 break
             acts = {a: rng.uniform(-1, 1, 2).astype(np.float32) for a in env.agents}
             obs, rew, term, trunc, info = env.step(acts)
-            trace.append((obs, rew, term, {a: (i["node"], i["collisions"]) for a, i in info.items()}))
+            trace.append((obs, rew, term, {a: (i["node"], i["collisions"]) for a, i in info.items()},
+                          env.sim.world.pose.copy()))
         out[f"parallel {name} {kw}"] = trace
     for b, n, m, arena in ((64, 5, 6, None), (256, 10, 10, (-1.6, 3.5, -1.2, 1.2))):
         venv = formation_env.vector_env("random", num_worlds=b, seed=9, num_robots=n, num_obstacles=m, arena=arena)
@@ -72,6 +74,7 @@ def compare(a, b):
                 if same:
                     d_obs = max([d_obs] + [float(np.abs(p[0][ag] - q[0][ag]).max()) for ag in p[0]])
                     d_rew = max([d_rew] + [abs(p[1][ag] - q[1][ag]) for ag in p[1]])
+                    d_pose = max(d_pose, float(np.abs(p[4] - q[4]).max()))
             else:
                 same = np.array_equal(p[2], q[2]) and np.array_equal(p[3], q[3])
                 d_obs = max(d_obs, float(np.abs(p[0] - q[0]).max()))

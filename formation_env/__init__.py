@@ -8,9 +8,8 @@ from __future__ import annotations
 
 from pettingzoo.utils.conversions import parallel_to_aec
 
-from .env import ENV_NAME, FormationParallelEnv
+from .envs import ENV_NAME, FormationParallelEnv, FormationVectorEnv, vector_env
 from .scenarios import Scenario, get_scenario, load_scenario, register_scenario, scenario_names
-from .vector import FormationVectorEnv, vector_env
 
 __version__ = "0.1.0"
 
@@ -27,7 +26,17 @@ def env(scenario="paper_diamond", render_mode=None, max_cycles=None, **overrides
     return parallel_to_aec(parallel_env(scenario, render_mode, max_cycles, **overrides))
 
 
+def __getattr__(name):
+    # the policies load on first use: an env alone compiles none of their kernels
+    if name in ("make_policy", "policy_names"):
+        from . import policies
+
+        return getattr(policies, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
 __all__ = [
-    "ENV_NAME", "FormationParallelEnv", "FormationVectorEnv", "Scenario", "env", "get_scenario", "load_scenario", "parallel_env",
+    "ENV_NAME", "FormationParallelEnv", "FormationVectorEnv", "Scenario", "env", "get_scenario", "load_scenario", "make_policy",
+    "parallel_env", "policy_names",
     "raw_env", "register_scenario", "scenario_names", "vector_env", "__version__",
 ]

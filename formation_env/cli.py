@@ -85,15 +85,6 @@ def _parse_param(text):
     return name, {"True": True, "False": False, "true": True, "false": False}.get(value, value)
 
 
-def add_train_arguments(parser):
-    """Arguments of the training command (`formation-env train`, `python -m formation_env.training`)."""
-    parser.add_argument("--config", required=True, help="training config (TOML or JSON), e.g. baselines/configs/ppo_residual_apf4.toml")
-    parser.add_argument("--out", required=True, help="output directory")
-    parser.add_argument("--seed", type=int, default=None, help="overrides [train].seed")
-    parser.add_argument("--timesteps", type=int, default=None, help="overrides [train].timesteps")
-    parser.add_argument("--resume", action="store_true", help="continue from OUT/model.zip")
-
-
 def main(argv=None):
     """Entry point of the `formation-env` command."""
     parser = argparse.ArgumentParser(prog="formation-env", description=__doc__)
@@ -123,12 +114,14 @@ def main(argv=None):
     ev.add_argument("--backend", choices=["local", "ray"], default="local")
     ev.add_argument("--plots", action="store_true", help="write PNG plots under OUT/plots (matplotlib)")
     ev.add_argument("--no-progress", action="store_true")
+    from formation_env.training.arguments import add_train_arguments
+
     add_train_arguments(sub.add_parser("train", help="train an SB3 policy from a config file (needs the rl extra)"))
     args = parser.parse_args(argv)
 
     if args.command == "train":
         try:
-            from formation_env.training import run_from_args
+            from formation_env.training.train import run_from_args
         except ImportError as err:
             parser.error(f"train needs the rl extra (pip install 'formation-env[rl]'): {err}")
         return run_from_args(args)
@@ -177,7 +170,7 @@ def main(argv=None):
             run_episode(args.scenario, args.policy, args.seed, args.render, args.max_cycles, args.frame)
         return 0
     if args.command == "reproduce":
-        from formation_env.reproduce import check, format_check, write_check
+        from formation_env.evaluation.reproduce import check, format_check, write_check
 
         params = dict(_parse_param(p) for p in args.param)
         rows = check(args.seeds, **params)

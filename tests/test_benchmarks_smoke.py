@@ -66,7 +66,7 @@ def test_absolute_goals_are_also_judged_at_the_speed_the_peers_give_the_machine(
 def test_against_times_two_versions_in_one_process():
     if not (ROOT / "benchmarks" / "against.py").exists() or not (ROOT / ".git").exists():
         pytest.skip("needs benchmarks/ and the git history")
-    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""), FORMATION_ENV_NUMBA="0")
-    out = subprocess.run([sys.executable, "-m", "benchmarks.against", "HEAD", "--worlds", "2", "--rounds", "2", "--numpy"],
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    out = subprocess.run([sys.executable, "-m", "benchmarks.against", "HEAD", "--worlds", "2", "--rounds", "2"],
                          cwd=ROOT, env=env, check=True, capture_output=True, text=True, timeout=300).stdout
     assert "HEAD against the working tree, vector env 2x4x4, 2 rounds" in out and "old/new" in out

@@ -9,7 +9,7 @@ from stable_baselines3.common.vec_env import VecMonitor, VecNormalize  # noqa: E
 
 import formation_env  # noqa: E402
 from formation_env.policies.sb3 import SB3Policy  # noqa: E402
-from formation_env.sb3_vec import FormationSB3VecEnv  # noqa: E402
+from formation_env.envs.sb3_vec import FormationSB3VecEnv  # noqa: E402
 
 
 def test_contract_shapes_auto_reset_and_terminal_observation():
@@ -34,7 +34,7 @@ def test_absent_slots_are_masked():
 
 
 def test_absent_slots_do_not_train_the_policy():
-    from formation_env.sb3_vec import MaskAbsentSlots
+    from formation_env.envs.sb3_vec import MaskAbsentSlots
 
     venv = FormationSB3VecEnv(scenario="paper_diamond", num_worlds=2, seed=0)  # robot_3 absent for 40 s
     model = PPO("MlpPolicy", venv, n_steps=16, batch_size=32, n_epochs=1, seed=0, device="cpu", verbose=0)

@@ -4,7 +4,6 @@ import numpy as np
 import pytest
 
 import formation_env
-from formation_env import kernels
 
 
 @pytest.mark.parametrize("name", ["paper_diamond", "paper_obstacles", "breakdown", "random"])
@@ -58,60 +57,46 @@ def test_bad_vector_actions():
         venv.step(a)
 
 
-@pytest.mark.parametrize("compiled", [False, True])
-def test_vector_actions_of_absent_slots_are_ignored(compiled):
+def test_vector_actions_of_absent_slots_are_ignored():
     """Absent slots may hold anything (NaN, out of range): the episode is the one with zeros there;
-    a present slot out of range is named in the error. Both engines validate alike."""
-    if compiled and not kernels.available:
-        pytest.skip("numba is not installed")
-    old, kernels.enabled = kernels.enabled, compiled
-    try:
-        def run(fill):
-            venv = formation_env.vector_env("paper_diamond", num_worlds=2, seed=0)  # R4 joins at 40 s
-            obs, info = venv.reset()
-            a = np.full((2, venv.num_slots, 2), 0.5, np.float32)
-            out = []
-            for _ in range(20):
-                a[~info["active"]] = fill
-                obs, rew, *_, info = venv.step(a)
-                out += [obs, rew]
-            return venv, out
+    a present slot out of range is named in the error."""
+    def run(fill):
+        venv = formation_env.vector_env("paper_diamond", num_worlds=2, seed=0)  # R4 joins at 40 s
+        obs, info = venv.reset()
+        a = np.full((2, venv.num_slots, 2), 0.5, np.float32)
+        out = []
+        for _ in range(20):
+            a[~info["active"]] = fill
+            obs, rew, *_, info = venv.step(a)
+            out += [obs, rew]
+        return venv, out
 
-        _, zeros = run(0.0)
-        for fill in (np.nan, 7.0):
-            venv, other = run(fill)
-            assert all(x.tobytes() == y.tobytes() for x, y in zip(zeros, other))
-        a = np.zeros((2, venv.num_slots, 2))
-        a[0, 1, 1] = 1.5
-        with pytest.raises(ValueError, match=r"actions\[0, 1\] must lie in \[-1, 1\]"):
-            venv.step(a)
-    finally:
-        kernels.enabled = old
+    _, zeros = run(0.0)
+    for fill in (np.nan, 7.0):
+        venv, other = run(fill)
+        assert all(x.tobytes() == y.tobytes() for x, y in zip(zeros, other))
+    a = np.zeros((2, venv.num_slots, 2))
+    a[0, 1, 1] = 1.5
+    with pytest.raises(ValueError, match=r"actions\[0, 1\] must lie in \[-1, 1\]"):
+        venv.step(a)
 
 
-@pytest.mark.parametrize("compiled", [False, True])
-def test_step_outputs_are_not_written_by_later_steps_or_resets(compiled):
+def test_step_outputs_are_not_written_by_later_steps_or_resets():
     # The vector env hands out the Simulation's own distance errors and contacts: a reset (of
     # the worlds that ended) or a later step must put new arrays in their place, not write.
-    if compiled and not kernels.available:
-        pytest.skip("numba is not installed")
-    old, kernels.enabled = kernels.enabled, compiled
-    try:
-        venv = formation_env.vector_env("random", num_worlds=32, seed=3, num_robots=10, num_obstacles=10)
-        venv.reset()
-        rng = np.random.default_rng(0)
-        for _ in range(200):
-            _, _, _, _, info = venv.step(rng.uniform(-1, 1, (32, 10, 2)))
-            if info["collisions"].any():
-                break
-        sim = venv.sim
-        held = {name: getattr(sim, name) for name in ("contacts", "distance_error", "reward", "assigned")}
-        held["info"] = info["collisions"]
-        before = {name: a.copy() for name, a in held.items()}
-        assert before["contacts"].any() and (before["assigned"] >= 0).any()
-        sim.reset([venv.scenario.sample(r) for r in venv._rngs], np.arange(32))  # as the auto-reset does
-        venv.step(rng.uniform(-1, 1, (32, 10, 2)))
-        for name, a in held.items():
-            assert np.array_equal(a, before[name]), name
-    finally:
-        kernels.enabled = old
+    venv = formation_env.vector_env("random", num_worlds=32, seed=3, num_robots=10, num_obstacles=10)
+    venv.reset()
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        _, _, _, _, info = venv.step(rng.uniform(-1, 1, (32, 10, 2)))
+        if info["collisions"].any():
+            break
+    sim = venv.sim
+    held = {name: getattr(sim, name) for name in ("contacts", "distance_error", "reward", "assigned")}
+    held["info"] = info["collisions"]
+    before = {name: a.copy() for name, a in held.items()}
+    assert before["contacts"].any() and (before["assigned"] >= 0).any()
+    sim.reset([venv.scenario.sample(r) for r in venv._rngs], np.arange(32))  # as the auto-reset does
+    venv.step(rng.uniform(-1, 1, (32, 10, 2)))
+    for name, a in held.items():
+        assert np.array_equal(a, before[name]), name

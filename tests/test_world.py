@@ -4,7 +4,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from formation_env.world import World, integrate_unicycle, wrap_angle
+from formation_env.sim.world import World, integrate_unicycle, wrap_angle
 
 
 def make_world(xy, radius=0.065, obstacles=(), arena=None, heading=None):
@@ -109,12 +109,12 @@ def test_bodies_never_interpenetrate(seed, n, m):
         if all(np.hypot(*(c - q[:2])) > 0.065 + q[2] for q in obstacles) and all(np.hypot(*(c - p)) > 0.13 for p in robots):
             robots.append(c)
     w = make_world(robots, obstacles=obstacles, arena=(-0.8, 0.8, -0.8, 0.8), heading=rng.uniform(-np.pi, np.pi, len(robots)))
-    touching_before = w.touching_robot.copy()
+    touching_before = w.touch.rr.copy()
     for _ in range(30):
         controls = np.stack([rng.uniform(0, 0.5, (1, len(robots))), rng.uniform(-4, 4, (1, len(robots)))], -1)
         ev = w.step(controls, 0.1)
         assert not w.overlaps().any()
         # an event is only ever counted for a pair that was not touching the step before
-        new = w.touching_robot & ~touching_before
+        new = w.touch.rr & ~touching_before
         np.testing.assert_array_equal(ev[..., 0], new.sum(-1))
-        touching_before = w.touching_robot.copy()
+        touching_before = w.touch.rr.copy()

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..observations import NEIGHBOUR
+from ..sim.observations import NEIGHBOUR
 from .base import BatchPolicy, unit_action
 
 

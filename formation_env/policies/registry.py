@@ -33,7 +33,7 @@ def make_policy(name, env, **kwargs):
     if name.startswith(SB3_PREFIX):
         from .sb3 import SB3Policy  # imports stable_baselines3 and torch: only when asked for
 
-        return SB3Policy(env, name[len(SB3_PREFIX):], **kwargs)
+        return SB3Policy(env, name[len(SB3_PREFIX):], make_base=make_policy, **kwargs)
     try:
         factory = _REGISTRY[name]
     except KeyError:

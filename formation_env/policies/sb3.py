@@ -3,7 +3,7 @@
 The checkpoint directory may hold `vecnormalize.pkl` (observation statistics saved by
 training); observations are normalized with them exactly as during training. A model trained
 with residual actions (`config.json` has a `residual` table) acts through the same base policy
-and scale (formation_env.residual). Needs the `rl` extra.
+and scale (formation_env.policies.residual). Needs the `rl` extra.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..residual import BASE_FIELDS, DEFAULT_BASE, DEFAULT_SCALE, apply_residual, with_base
+from .residual import BASE_FIELDS, DEFAULT_BASE, DEFAULT_SCALE, apply_residual, with_base
 from .base import BatchPolicy
 
 ALGORITHMS = ("PPO", "SAC")
@@ -24,7 +24,7 @@ class SB3Policy(BatchPolicy):
     """Deterministic actions of an SB3 model (PPO or SAC, named in the sidecar `config.json`
     or guessed) for observations (B, N, obs_dim); absent slots get zero actions."""
 
-    def __init__(self, env, path, deterministic=True):
+    def __init__(self, env, path, deterministic=True, make_base=None):
         super().__init__(env)
         import stable_baselines3
 
@@ -37,9 +37,7 @@ class SB3Policy(BatchPolicy):
         residual = config.get("config", {}).get("residual")
         self.base, self.scale = None, 0.0
         if residual:
-            from .registry import make_policy
-
-            self.base = make_policy(residual.get("base", DEFAULT_BASE), env)
+            self.base = make_base(residual.get("base", DEFAULT_BASE), env)
             self.scale = float(residual.get("scale", DEFAULT_SCALE))
         extra = len(BASE_FIELDS) if self.base is not None else 0
         expected = self.model.observation_space.shape

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..metrics import CONVERGE_EPSILON
+from ..evaluation.metrics import CONVERGE_EPSILON
 from .pygame_renderer import INFLUENCE_MARGIN, robot_colour
 from .viewer import make_rollout
 
@@ -364,8 +364,8 @@ def write_experiment(tr, out_dir, instants):
 def paper_figures(out_dir, seed=0, policy="reference"):
     """Re-make the paper's Fig. 6 (paper_diamond) and Fig. 7 (paper_obstacles) panels in `out_dir`.
 
-    Each experiment runs one full episode (90 s and 60 s simulated, every dt = 0.05 s recorded,
-    about 3 s of CPU each) of `policy` (registered name or factory(env) -> Policy) with `seed`.
+    Each experiment runs one full episode (90 s and 60 s simulated, every dt = 0.05 s recorded)
+    of `policy` (registered name or factory(env) -> Policy) with `seed`.
     Files per experiment <s>, each written atomically; every CSV has a header row, one row per
     sample (or per obstacle / event) and an empty cell for nan (robot absent, no node):
 

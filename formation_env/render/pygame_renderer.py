@@ -457,7 +457,7 @@ class PygameRenderer:
     def _draw_robots(self, surface, sim, w):
         pg = self._pg
         wd = sim.world
-        touching = wd.touching_robot[w].any(-1) | wd.touching_obstacle[w].any(-1) | wd.touching_wall[w]
+        touching = wd.touching[w]
         for i in np.flatnonzero(sim.present[w]):
             x, y, th = wd.pose[w, i]
             centre = self.world_to_pixel((x, y))

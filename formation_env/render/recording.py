@@ -25,8 +25,8 @@ from .viewer import make_rollout, policy_label
 
 FORMATS = (".mp4", ".gif")
 GIF_COLOURS = 256
-# The renderer draws ~220 distinct colours; median cut then gives every colour its own palette
-# entry (exact frames, 20 ms each at 800 x 600), where the faster octree shifts most pixels.
+# The renderer draws fewer than 256 distinct colours; median cut then gives every colour its own
+# palette entry (exact frames), where the octree method shifts most pixels.
 
 
 def _temp_beside(path):

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..structure import TRAJECTORIES, advance_target
+from ..sim.structure import TRAJECTORIES, advance_target
 from .layout import Layout
 from .spec import (
     KHEPERA_RADIUS,

@@ -11,8 +11,8 @@ from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
-from ..assignment import METHODS
-from ..structure import SHAPES, TRAJECTORIES, shape_nodes
+from ..sim.assignment import METHODS
+from ..sim.structure import SHAPES, TRAJECTORIES, shape_nodes
 from .layout import Layout
 
 KHEPERA_RADIUS = 0.065  # m, Khepera III body (13 cm diameter)

@@ -5,7 +5,7 @@ Each `docs/*.md` file may hold generated sections between
     <!-- BEGIN GENERATED: name -->
     <!-- END GENERATED: name -->
 
-where `name` is a key of `SECTIONS`. `python -m formation_env.docs_tables` rewrites every such
+where `name` is a key of `SECTIONS`. `python -m tools.docs_tables` rewrites every such
 section in place; `--check` only reports stale sections (exit status 1). tests/test_docs.py fails
 when a section differs from what this module renders now.
 
@@ -132,10 +132,10 @@ CONSTANTS = (
     ("formation_env.scenarios.spec", "NODE_SPEED_MARGIN", "1", "kappa: every node must move at <= kappa * v_max, checked on construction (our choice)"),
     ("formation_env.scenarios.spec", "PLACEMENT_TRIES", "count", "draws per robot before placement fails"),
     ("formation_env.scenarios.procedural", "LAYOUT_TRIES", "count", "random scenario: redraws before it gives up"),
-    ("formation_env.structure", "WAYPOINT_GAIN", "1/s", "heading gain of the waypoint follower (before its turn-rate bound)"),
-    ("formation_env.structure", "WAYPOINT_REACHED", "m", "a waypoint nearer than this counts as passed"),
-    ("formation_env.world", "CONTACT_GAP", "m", "bodies closer than this are touching"),
-    ("formation_env.world", "_PROJECTION_PASSES", "count", "overlap projection passes per step"),
+    ("formation_env.sim.structure", "WAYPOINT_GAIN", "1/s", "heading gain of the waypoint follower (before its turn-rate bound)"),
+    ("formation_env.sim.structure", "WAYPOINT_REACHED", "m", "a waypoint nearer than this counts as passed"),
+    ("formation_env.sim.world", "CONTACT_GAP", "m", "bodies closer than this are touching"),
+    ("formation_env.sim.world", "PROJECTION_PASSES", "count", "overlap projection passes per step, at most"),
     ("formation_env.render.pygame_renderer", "INFLUENCE_MARGIN", "m", "drawing only: dashed influence circle = R_O + R_R + this"),
 )
 
@@ -214,7 +214,7 @@ def toml_type(annotation):
 
 
 def _classes():
-    from .scenarios import (FormationSpec, ObstacleSpec, RandomScenario, Reshape, RewardWeights, RobotSpec,
+    from formation_env.scenarios import (FormationSpec, ObstacleSpec, RandomScenario, Reshape, RewardWeights, RobotSpec,
                             Scenario, ScenarioBase, StructureSpec, TrajectorySpec)
 
     return {c.__name__: c for c in (ScenarioBase, Scenario, RandomScenario, RewardWeights, RobotSpec,
@@ -261,7 +261,7 @@ _FRAME = {"x": "robot", "y": "robot", "vx": "robot", "vy": "robot", "cos": "rela
 
 def observation_table(obstacles=4, robots=4):
     """The per-robot observation, field by field, from `ObservationLayout.fields()`."""
-    from .observations import ObservationLayout
+    from formation_env.sim.observations import ObservationLayout
 
     rows = []
     for index, name, unit, desc in ObservationLayout(obstacles=obstacles, robots=robots).fields():
@@ -345,7 +345,7 @@ def random_table():
 
 def bundled_table():
     """Every bundled scenario: name, description and sizes, read from the scenario files."""
-    from .scenarios import DATA, get_scenario
+    from formation_env.scenarios import DATA, get_scenario
 
     rows = []
     for path in sorted(DATA.glob("*.toml")):
@@ -376,7 +376,7 @@ ERROR_CASES = (
 
 
 def _error_of(text, mode):
-    from .scenarios import ScenarioError, scenario_from_dict
+    from formation_env.scenarios import ScenarioError, scenario_from_dict
 
     try:
         sc = scenario_from_dict(tomllib.loads(text), "my_scenario")

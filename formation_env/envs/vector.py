@@ -9,9 +9,22 @@ from __future__ import annotations
 import numpy as np
 from gymnasium import spaces
 
-from . import kernels
-from .scenarios import get_scenario
-from .simulation import Simulation
+from ..sim.jit import jit
+from ..scenarios import get_scenario
+from ..sim.simulation import Simulation
+
+
+@jit
+def action_bound(actions, present):
+    """max |a| (>= 0) over the actions (B, N, 2) of present (B, N) slots; NaN if one is NaN."""
+    a, live = actions.reshape(-1), present.reshape(-1)  # C-contiguous
+    top, nan = 0.0, False
+    for q in range(len(live)):  # no early exit, no branch: the loop vectorizes
+        x0, x1 = abs(float(a[2 * q])), abs(float(a[2 * q + 1]))
+        nan |= live[q] & ((x0 != x0) | (x1 != x1))
+        x = max(x0, x1) if live[q] else 0.0
+        top = x if x > top else top
+    return np.nan if nan else top
 
 
 class FormationVectorEnv:
@@ -67,10 +80,7 @@ class FormationVectorEnv:
             raise ValueError(f"actions must be real numbers, got dtype {a.dtype}")
         # Absent slots' actions are ignored, whatever they hold (the action scaling zeroes them).
         # One pass for the common case: max |a| <= 1 (+ rounding) fails for NaN and inf as well.
-        if kernels.enabled:
-            top = kernels.action_bound(a, sim.present)
-        else:
-            top = np.abs(np.where(sim.present[..., None], a, 0.0)).max()
+        top = action_bound(a, sim.present)
         if not top <= 1.0 + 1e-6:
             live = np.broadcast_to(sim.present[..., None], shape)
             bad = live & ~np.isfinite(a)

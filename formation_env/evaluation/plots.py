@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .evaluation import CURVE_PERIOD
+CURVE_PERIOD = 1.0  # s between samples of the stored e(t) curve
 
 BAR_METRICS = [("score", "score (0-100)", 1.0), ("formation_error_final", "final formation error (cm)", 100.0),
                ("converge_time", "time to converge (s)", 1.0), ("collisions_robot", "robot-robot contacts", 1.0),

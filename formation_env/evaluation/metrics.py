@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .assignment import optimal_assignment
+from ..sim.assignment import optimal_assignment
 
 CONVERGE_EPSILON = 0.02  # m: formation error below which the formation counts as reached
 CONVERGE_HOLD = 5.0  # s: ... and must stay below for this long

@@ -9,10 +9,13 @@ that appears when the structure turns.
 
 from __future__ import annotations
 
+import math
+from typing import NamedTuple
+
 import numpy as np
 
-from . import kernels
-from .world import integrate_unicycle, wrap_angle
+from .jit import arc, jit
+from .world import wrap_angle
 
 SHAPES = ("line", "column", "triangle", "diamond", "wedge", "square", "polygon", "circle")
 TRAJECTORIES = ("stationary", "line", "arc", "waypoints")
@@ -65,35 +68,67 @@ def node_offsets(distance, angle):
     return out
 
 
-def node_states(target, offset):
-    """Node positions (B, K, 2) m, velocities (B, K, 2) m/s and heading directions (B, K, 2)
-    (cos, sin) of the heading.
+class Nodes(NamedTuple):
+    """The nodes of B worlds: pos (B, K, 2) m, vel (B, K, 2) m/s, dir (B, K, 2) (cos, sin) of
+    each node's heading."""
 
-    target (B, 5) = (x, y, theta, v, omega) of the main target; offset (B, K, 2) m: the nodes
-    in its frame (`node_offsets`), turned by theta each step, so a step takes one cos and sin
-    per world. A node heads along its velocity, v / |v|, or along theta_T when it does not
-    move. The direction rather than the angle: what uses it (the observations) wants cos and
-    sin of the heading relative to a robot's, which are then products and sums.
-    """
-    b, k = offset.shape[:2]
-    pos, vel, direction = np.empty((b, k, 2)), np.empty((b, k, 2)), np.empty((b, k, 2))
-    if kernels.enabled:
-        kernels.node_motion(target, offset, pos, vel, direction, batch=(b, k))
-        return pos, vel, direction
-    x, y, th, v, om = (target[:, i, None] for i in range(5))
-    c, s = np.cos(th), np.sin(th)
-    rx = offset[..., 0] * c - offset[..., 1] * s  # the offset turned into the world frame
-    ry = offset[..., 0] * s + offset[..., 1] * c
-    pos[..., 0], pos[..., 1] = x + rx, y + ry
-    vx, vy = v * c - om * ry, v * s + om * rx  # target velocity + omega x offset
-    vel[..., 0], vel[..., 1] = vx, vy
-    # |vel| > 1e-12 compared squared (no sqrt): only the boundary rounding can differ.
-    square = vx * vx + vy * vy
-    moving = square > 1e-24
-    speed = np.sqrt(np.where(moving, square, 1.0))
-    direction[..., 0] = np.where(moving, vx / speed, c)
-    direction[..., 1] = np.where(moving, vy / speed, s)
-    return pos, vel, direction
+    pos: np.ndarray
+    vel: np.ndarray
+    dir: np.ndarray
+
+    @classmethod
+    def empty(cls, b, k):
+        """Uninitialized nodes of b worlds of k nodes (views of one (3, b, k, 2) block)."""
+        block = np.empty((3, b, k, 2))
+        return cls(block[0], block[1], block[2])
+
+
+@jit
+def move_target(target, dt, b):
+    """The main target (B, 5) = (x, y, theta, v, omega) of world b along its arc over dt s."""
+    target[b, 0], target[b, 1], target[b, 2] = arc(target[b, 0], target[b, 1], target[b, 2], target[b, 3],
+                                                   target[b, 4], dt)
+
+
+@jit
+def place_nodes(target, offset, nodes, b):
+    """Nodes of world b from the main target (B, 5) and the offsets (B, K, 2) m in its frame: the
+    offset turned by theta_T, the rigid-body velocity v_T + omega_T x offset, and the heading
+    along that velocity (along theta_T when the node does not move, |v| <= 1e-12 m/s)."""
+    x, y, th, v, om = target[b, 0], target[b, 1], target[b, 2], target[b, 3], target[b, 4]
+    c, s = math.cos(th), math.sin(th)
+    for j in range(offset.shape[1]):
+        rx = offset[b, j, 0] * c - offset[b, j, 1] * s
+        ry = offset[b, j, 0] * s + offset[b, j, 1] * c
+        nodes.pos[b, j, 0], nodes.pos[b, j, 1] = x + rx, y + ry
+        vx, vy = v * c - om * ry, v * s + om * rx
+        nodes.vel[b, j, 0], nodes.vel[b, j, 1] = vx, vy
+        square = vx * vx + vy * vy
+        if square > 1e-24:
+            speed = math.sqrt(square)
+            nodes.dir[b, j, 0], nodes.dir[b, j, 1] = vx / speed, vy / speed
+        else:
+            nodes.dir[b, j, 0], nodes.dir[b, j, 1] = c, s
+
+
+@jit
+def _place_all(target, offset, nodes):
+    for b in range(target.shape[0]):
+        place_nodes(target, offset, nodes, b)
+
+
+@jit
+def _move_all(target, dt):
+    for b in range(target.shape[0]):
+        move_target(target, dt, b)
+
+
+def node_states(target, offset):
+    """`Nodes` (B, K) of main targets (B, 5) = (x, y, theta, v, omega) and node offsets
+    (B, K, 2) m in their frames (`node_offsets`); see `place_nodes`."""
+    nodes = Nodes.empty(*offset.shape[:2])
+    _place_all(target, offset, nodes)
+    return nodes
 
 
 def target_turn_rate(target, waypoints, waypoint_index, is_waypoints, max_turn_rate):
@@ -120,10 +155,7 @@ def advance_target(target, waypoints, waypoint_index, is_waypoints, max_turn_rat
     follow = is_waypoints.any() if follow is None else follow
     if follow:  # otherwise every world keeps its constant rate target[:, 4]
         target[:, 4] = target_turn_rate(target, waypoints, waypoint_index, is_waypoints, max_turn_rate)
-    if kernels.enabled:
-        kernels.advance_targets(target, dt)
-    else:
-        target[:, :3] = integrate_unicycle(target[:, :3], target[:, 3], target[:, 4], dt)
+    _move_all(target, dt)
     if follow:
         b = np.arange(len(target))
         goal = waypoints[b, np.minimum(waypoint_index, waypoints.shape[1] - 1)]

@@ -22,12 +22,12 @@ from pathlib import Path
 
 import numpy as np
 
+from .plots import CURVE_PERIOD
 from .metrics import EpisodeRecorder, episode_metrics, formation_error
-from .scenarios.loader import tomllib
+from ..scenarios.loader import tomllib
 
-SUITES = Path(__file__).parent / "scenarios" / "suites"
+SUITES = Path(__file__).parents[1] / "scenarios" / "suites"
 KEY = ("policy", "scenario", "seed")
-CURVE_PERIOD = 1.0  # s between samples of the stored e(t) curve
 CSV_COLUMNS = [
     "policy", "scenario", "seed", "formation_error_mean", "formation_error_final",
     "formation_error_max_after_converge", "shape_error_mean", "shape_error_final", "converge_time",
@@ -100,7 +100,7 @@ def _run_job(job):
 def engine_fingerprint():
     """12 hex digits of a hash of formation_env's code and data files (*.py, *.toml): episodes
     recorded under another fingerprint may differ, even by rounding, from what runs now."""
-    root = Path(__file__).parent
+    root = Path(__file__).parents[1]
     digest = hashlib.sha256()
     for path in sorted(p for p in root.rglob("*") if p.suffix in (".py", ".toml") and "__pycache__" not in p.parts):
         digest.update(path.relative_to(root).as_posix().encode() + b"\0" + path.read_bytes())

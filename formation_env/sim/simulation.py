@@ -1,28 +1,25 @@
 """The batched episode engine shared by the PettingZoo env and the vector env.
 
-`Simulation` owns B worlds of one scenario as arrays and runs one step as:
-scaled controls -> world physics -> main target -> events (leave, join, reshape) -> nodes ->
-assignment -> observations, rewards. Adapters only validate input and reshape output.
-
-Per-step costs are kept to what changes (benchmarks/README.md): events run only on the steps
-where some world has one due (`_next_event`), the formation arrays are re-gathered only when the
-formation changes, and robot-to-node distances are computed once, batch-last, and shared by the
-assignment and the distance error.
+`Simulation` owns B worlds of one scenario as arrays and runs one step as `step.py` documents:
+scaled controls -> world physics -> events (leave, join, reshape) -> main target -> nodes ->
+assignment -> distance errors, rewards, observations. Adapters only validate input and
+reshape output. Events run in Python, and only on the steps where some world has one due
+(`_next_event`); every other stage is a compiled kernel of its own module.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from . import kernels
 from .assignment import assign
-from .observations import ObservationLayout
-from .rewards import reward, reward_weights
-from .structure import advance_target, node_offsets, node_states
-from .world import World, as_complex, length
+from .observations import ObservationLayout, observe
+from .rewards import reward_weights
+from .step import Contacts, Episode, Outputs, Settings, after_events, locate, physics, quiet_step
+from .structure import Nodes, advance_target, node_offsets
+from .world import World
 
 _EPS_T = 1e-9
-_FLOATS = (np.dtype(np.float32), np.dtype(np.float64))  # action dtypes the compiled scaling takes as they are
+_FLOATS = (np.dtype(np.float32), np.dtype(np.float64))  # action dtypes the kernels take as they are
 NEVER = 2**62  # step index of an event that never happens
 
 
@@ -49,11 +46,7 @@ class Simulation:
         self._nobody.flags.writeable = False  # `terminated` on steps without events: shared, never written
         self._no_world = np.zeros(num_worlds, bool)
         self._no_world.flags.writeable = False  # `truncated` and `done` while no world can have ended
-        w = scenario.reward
-        self._scale = (float(scenario.v_max), float(scenario.omega_max), bool(scenario.allow_reverse))
-        self._numpy_terms = bool(w.precision or w.proximity)  # reward terms for numpy's exp and clip
-        self._priority = scenario.assignment == "priority"  # the assignment the compiled stages run
-        self._weights = reward_weights(w)
+        self._priority = scenario.assignment == "priority"  # the assignment the kernels run
         self.max_cycles = scenario.cycles
 
     @property
@@ -63,12 +56,12 @@ class Simulation:
 
     @max_cycles.setter
     def max_cycles(self, value):
-        sc, w, lay = self.scenario, self.scenario.reward, self.layout
+        sc = self.scenario
         self._max_cycles = value
-        self._fixed = None
-        # The scalar arguments of kernels.after_events after (weights, arc), in its order.
-        self._stage = (float(sc.hysteresis), float(sc.omega_max), bool(w.per_second), value, lay.obstacles,
-                       lay.obstacle_slice.start, lay.robots, lay.robot_slice.start)
+        self._settings = Settings(float(sc.v_max), float(sc.omega_max), bool(sc.allow_reverse), self.dt,
+                                  float(sc.hysteresis), int(value), bool(sc.reward.per_second), reward_weights(sc.reward),
+                                  self.layout.slots(), False, False, False)
+        self._kept = None  # `_episode` sets the stage flags
         if self.world is not None:
             self._until_end = value - int(self.step_count.max())  # steps before a world can truncate
 
@@ -94,15 +87,20 @@ class Simulation:
         self._events(w)
         self.world.refresh_contacts()
         self._update_formation()
-        self._update_nodes()
-        self._assign(w)
+        self._follow = bool(self.is_waypoints.any())  # some main target steers to waypoints
         self.contacts[w] = 0
         self.terminated[w] = False
         self.observed = self.present | self.terminated
+        out = self._outputs(False)
+        locate(self._episode(), out.nodes, self._given, 0, self.num_worlds)  # targets stay where they start
+        sel = np.zeros(self.num_worlds, bool)
+        sel[w] = True
+        new = self._assignment(out.nodes, np.where(sel[:, None], -1, self.assigned))
+        out.assigned[:] = np.where(sel[:, None], new, self.assigned)
+        after_events(self.assigned, self.observed, out, Contacts(self.world.touch, self.world.touch, self.contacts),
+                     self._episode(), self.world.kernel_state(), self._given, 0, self.num_worlds)
+        self._took(out)
         self.reward[w] = 0.0
-        self.distance_error = self._distance_error()
-        self._follow = bool(self.is_waypoints.any())  # some main target steers to waypoints
-        self._fixed = None  # the kernels' kept arguments hold `not _follow`
         self._until_end = self.max_cycles - int(self.step_count.max())  # steps before a world can truncate
         self._set_ends()
 
@@ -174,116 +172,85 @@ class Simulation:
         return np.where(np.isfinite(steps), steps, NEVER).astype(np.int64)
 
     # --- one step ------------------------------------------------------------------------
-    def controls(self, unit_actions, present=None, out=None):
-        """Scale actions in [-1, 1] (B, N, 2) to (v m/s, omega rad/s); zero where `present`
-        (B, N) is False, if given. out: a float64 array of the actions' shape to write them into.
-
-        v = a0 v_max with allow_reverse, else (a0 + 1) / 2 v_max; omega = a1 omega_max. The
-        forward-only v is computed as (a0 + 1) * (v_max / 2): halving is exact, so this is
-        bit-for-bit 0.5 * (a0 + 1) * v_max. Each column is done on its own (no broadcast over
-        the size-2 axis, which numpy runs slowly).
-        """
-        sc = self.scenario
-        a = np.asarray(unit_actions)
-        out = np.empty(a.shape) if out is None else out
-        if kernels.enabled and present is not None and a.shape == out.shape == present.shape + (2,) \
-                and a.dtype in _FLOATS:  # the kernel widens each float32 action exactly, as the copy below would
-            kernels.controls(a, present, *self._scale, out)
-            return out
-        a = np.asarray(a, dtype=float)
-        v = a[..., 0] * sc.v_max if sc.allow_reverse else (a[..., 0] + 1.0) * (0.5 * sc.v_max)
-        w = a[..., 1] * sc.omega_max
-        if present is not None:
-            v, w = np.where(present, v, 0.0), np.where(present, w, 0.0)
-        out[..., 0], out[..., 1] = v, w
-        return out
-
     def step(self, unit_actions, observe=False):
         """Advance every world one dt under actions (B, N, 2) in [-1, 1]; absent slots ignore
         theirs. The step's outputs (rewards, contacts, nodes, ...) are new arrays; the world's
         state and the events are updated in place. observe: also return the observations of the
-        new state (B, N, obs_dim) float32, as `observations()` would give them (with the compiled
-        kernels, from the same call that places the nodes)."""
-        staged = kernels.enabled and self._priority
-        arc = staged and not self._follow  # the stage kernel moves the targets that keep their (v, omega)
+        new state (B, N, obs_dim) float32, as `observations()` would give them."""
         self._quiet -= 1
         self._until_end -= 1
-        if not arc:  # numpy's target motion: nothing before the stage kernel reads the targets
+        if self._follow:  # waypoint steering; the kernels move the other targets
             advance_target(self.target, self.waypoints, self.waypoint_index, self.is_waypoints, self.max_turn_rate,
-                           self.dt, self._follow)
+                           self.dt, True)
         a = np.asarray(unit_actions)
-        if staged and self._quiet > 0 and a.dtype in _FLOATS and a.shape == self._controls.shape:
-            # one compiled variant per dtype, not per memory layout too
-            return self._step_quiet(np.ascontiguousarray(a), observe)
-        controls = self.controls(a, self.present, self._controls)
-        self.contacts = self.world.step(controls, self.dt)
-        self.step_count += 1
-        if self._quiet <= 0 and (self.step_count >= self._next_event).any():
-            formation = self.formation_index
-            self.terminated = self._events(self._all_worlds)
-            if not np.array_equal(formation, self.formation_index):
-                self._update_formation()
-        else:  # nothing is due anywhere: _events would change nothing
-            self.terminated = self._nobody
+        if a.shape != self._controls.shape:
+            raise ValueError(f"actions must have shape {self._controls.shape} (worlds, robot slots, 2), got {a.shape}")
+        a = np.ascontiguousarray(a if a.dtype in _FLOATS else a.astype(np.float64))  # one kernel per dtype
+        wd, episode = self.world, self._episode()
+        state = wd.move_obstacles(self.dt)
+        now, counts = wd.new_contacts()
+        contacts = Contacts(wd.touch, now, counts)
+        out = self._outputs(observe)
+        if self._priority and self._quiet > 0:
+            # Nobody leaves: who is observed is who is present (the same array: until the next
+            # step or reset, which replace `observed` before they write `present`).
+            self.terminated, self.observed = self._nobody, self.present
+            quiet_step(a, self.assigned, self.observed, out, contacts, episode, state, self._settings, 0, self.num_worlds)
+        else:
+            physics(a, contacts, episode, state, self._settings, 0, self.num_worlds)
+            wd.touch = now  # a robot that joins below refreshes it
+            if self._quiet <= 0 and (self.step_count >= self._next_event).any():
+                formation = self.formation_index
+                self.terminated = self._events(self._all_worlds)
+                if not np.array_equal(formation, self.formation_index):
+                    self._update_formation()
+                    episode = self._episode()
+            else:  # nothing is due anywhere: _events would change nothing
+                self.terminated = self._nobody
+            self.observed = self.present | self.terminated  # (B, N): present, or left this step
+            settings = self._settings
+            if not self._priority:
+                locate(episode, out.nodes, settings, 0, self.num_worlds)
+                out.assigned[:] = self._assignment(out.nodes, self.assigned)
+                settings = self._given
+            contacts = contacts._replace(now=wd.touch)
+            after_events(self.assigned, self.observed, out, contacts, episode, state, settings, 0, self.num_worlds)
+        wd.touch, self.contacts = contacts.now, counts
         self._set_ends()
-        self.observed = self.present | self.terminated  # (B, N): present, or left this step
-        if staged:
-            wd = self.world
-            outputs = self._outputs(observe)
-            kernels.after_events(self.assigned, self.observed, *outputs, wd.touching, self.contacts, *self._fixed_args(),
-                                 *wd.kernel_state(), batch=self.present.shape)
-            return self._took(outputs, controls, observe)
-        self._update_nodes()
-        self._assign(self._all_worlds)
-        self.distance_error = self._distance_error()
-        self.reward = reward(self, controls)
-        return self.observations() if observe else None
+        self._took(out)
+        return out.obs if observe else None
 
-    def _step_quiet(self, actions, observe):
-        """`step` when no world has an event due, after the targets' numpy motion if any, in one
-        kernel call (kernels.quiet_step)."""
-        wd = self.world
-        # Nobody leaves: who is observed is who is present (the same array: until the next
-        # step or reset, which replace `observed` before they write `present`).
-        self.terminated, self.observed = self._nobody, self.present
-        outputs = self._outputs(observe)
-        wd.move_obstacles(self.dt)
-        contacts = wd.contact_args()
-        kernels.quiet_step(actions, self.assigned, self.present, *outputs, *contacts, *self._fixed_args(),
-                           *wd.kernel_state(), batch=self.present.shape)
-        self.contacts = wd.kernel_stepped(contacts)
-        self._set_ends()
-        return self._took(outputs, self._controls, observe)
+    @property
+    def _given(self):
+        """Settings for `after_events` with the nodes placed and the assignment made already."""
+        return self._settings._replace(move_targets=False, place=False, priority=False)
+
+    def _episode(self):
+        """The `Episode` of the kernels: kept until a reset or formation change replaces one of
+        its arrays, or waypoint steering starts or stops (the settings say who moves targets)."""
+        if self._kept is None:
+            self._kept = Episode(self.target, self.node_offset, self.node_mask, self.present, self.priority,
+                                 self.step_count, self._controls)
+            self._settings = self._settings._replace(move_targets=not self._follow, place=True, priority=self._priority)
+        return self._kept
 
     def _outputs(self, observe):
-        """New arrays for what kernels.after_events writes: nodes (3, B, K, 2) (node_pos,
-        node_vel, node_dir), assigned (B, N) int64, distance errors (B, N) m, rewards (B, N)
-        (no rows if a term needs numpy's exp or clip) and, if `observe`, the observations. The
-        nodes and distance errors are the Simulation's at once; `_took` keeps the others."""
+        """New `Outputs` for a step (observations only if `observe`)."""
         (b, k), n = self.node_mask.shape, self.assigned.shape[1]
-        self.node_pos, self.node_vel, self.node_dir = nodes = np.empty((3, b, k, 2))
-        self.distance_error = np.empty((b, n))
-        return (nodes, np.empty((b, n), np.int64), self.distance_error, np.empty((0 if self._numpy_terms else b, n)),
-                np.empty((b if observe else 0, n, self._obs_size), np.float32))
+        return Outputs(Nodes.empty(b, k), np.empty((b, n), np.int64), np.empty((b, n)), np.empty((b, n)),
+                       np.empty((b if observe else 0, n, self._obs_size), np.float32))
 
-    def _fixed_args(self):
-        """The Simulation's arguments of kernels.after_events and quiet_step from v_max to dt, in
-        their order: the same objects from step to step, kept until a reset, a formation change
-        or a new max_cycles replaces one of them."""
-        if self._fixed is None:
-            v_max, _, reverse = self._scale
-            self._fixed = (v_max, reverse, self.target, self.node_offset, self.node_mask, self.present, self.priority,
-                           self.step_count, self.world.obstacle_vel, self._weights, not self._follow, *self._stage,
-                           self._controls, self.dt)
-        return self._fixed
+    def _took(self, out):
+        """Keep a step's `Outputs` as the Simulation's arrays."""
+        (self.node_pos, self.node_vel, self.node_dir), self.assigned = out.nodes, out.assigned
+        self.distance_error, self.reward = out.error, out.rewards
 
-    def _took(self, outputs, controls, observe):
-        """Keep what kernels.after_events wrote into `_outputs`; returns the observations if
-        `observe`."""
-        _, self.assigned, _, rewards, out = outputs
-        self._node_dist = None
-        self.reward = reward(self, controls) if self._numpy_terms else rewards
-        return out if observe else None
+    def _assignment(self, nodes, previous):
+        """The scenario's assignment (B, N) int64 of robots to `nodes` from `previous` (B, N)."""
+        sc, pose = self.scenario, self.world.pose
+        d = pose[:, :, None, :2] - nodes.pos[:, None, :, :]
+        dist = np.sqrt(d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1])  # (B, N, K) m
+        return assign(sc.assignment, dist, self.present, self.node_mask, self.priority, previous, sc.hysteresis)
 
     def _set_ends(self):
         """truncated (B,) bool: the episode reached max_cycles; done (B,) bool: truncated, or no
@@ -335,7 +302,6 @@ class Simulation:
         they wait for the next step (a spawn never creates an overlap)."""
         wd = self.world
         saved = wd.pose.copy(), wd.active.copy()
-        wd.invalidate_geometry()
         wd.pose[due] = self.spawn_pose[due]
         wd.active[:] = self.present | due
         blocked = due & wd.overlaps()
@@ -355,51 +321,7 @@ class Simulation:
         f = self.formation_index
         self.node_offset = node_offsets(self.formation_distance[b, f], self.formation_angle[b, f])
         self.node_mask = self.formation_mask[b, f]
-        self._fixed = None  # the kernels' arguments hold the previous ones
-
-    def _update_nodes(self):
-        self.node_pos, self.node_vel, self.node_dir = node_states(self.target, self.node_offset)
-        self._node_dist = None
-
-    def _robot_node_dist(self):
-        """Distances (N, K, B) m from every robot to every node, batch-last (cached per step)."""
-        if self._node_dist is None:
-            nz = np.ascontiguousarray(as_complex(self.node_pos).T)  # (K, B)
-            z = as_complex(self.world.pose[..., :2]).T  # (N, B), as the world's geometry has it
-            self._node_dist = length(z[:, None, :] - nz[None, :, :])
-        return self._node_dist
-
-    def robot_node_distances(self):
-        """Distances (B, N, K) m from every robot to every node."""
-        return self._robot_node_dist().transpose(2, 0, 1)
-
-    def _assign(self, worlds):
-        sc = self.scenario
-        if kernels.enabled and sc.assignment == "priority":
-            new = np.empty_like(self.assigned)
-            kernels.priority_assignment(self.world.pose, self.node_pos, self.node_mask, self.present, self.priority,
-                                        self.assigned, float(sc.hysteresis), new, batch=new.shape)
-        else:
-            new = assign(sc.assignment, self.robot_node_distances(), self.present, self.node_mask,
-                         self.priority, self.assigned, sc.hysteresis)
-        if len(worlds) == self.num_worlds:
-            self.assigned = new
-        else:
-            sel = np.zeros(self.num_worlds, bool)
-            sel[worlds] = True
-            self.assigned = np.where(sel[:, None], new, self.assigned)
-
-    def _distance_error(self):
-        """Distance (B, N) m of each robot to its assigned node; 0 without a node."""
-        if kernels.enabled:
-            out = np.empty(self.assigned.shape)
-            kernels.distance_error(self.world.pose, self.node_pos, self.assigned, out)
-            return out
-        d = self._robot_node_dist()  # (N, K, B)
-        n, k, b = d.shape
-        a = self.assigned.T  # (N, B)
-        flat = (np.arange(n)[:, None] * k + np.maximum(a, 0)) * b + np.arange(b)
-        return np.where(a >= 0, d.ravel()[flat], 0.0).T
+        self._kept = None
 
     @property
     def contacts_robot(self):
@@ -428,4 +350,8 @@ class Simulation:
 
     def observations(self):
         """Per-robot observations (B, N, obs_dim) float32 (zeros for absent slots)."""
-        return self.layout.build(self)
+        out = np.empty((*self.present.shape, self._obs_size), np.float32)
+        progress = np.minimum(self.step_count / self.max_cycles, 1.0)
+        observe(out, self.world.kernel_state(), Nodes(self.node_pos, self.node_vel, self.node_dir), self.assigned,
+                progress, self.layout.slots(), self.observed, 0, self.num_worlds)
+        return out

@@ -25,10 +25,10 @@ from pathlib import Path
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
-from .cli import add_train_arguments
-from .evaluation import _atomic_write, evaluate
-from .policies.sb3 import ALGORITHMS
-from .scenarios.loader import tomllib
+from .arguments import add_train_arguments
+from ..evaluation.harness import _atomic_write, evaluate
+from ..policies.sb3 import ALGORITHMS
+from ..scenarios.loader import tomllib
 
 TABLES = ("env", "algo", "train")
 POLICY_KEYS = ("net_arch", "log_std_init")  # [algo] keys that configure the network (policy_kwargs)
@@ -61,13 +61,13 @@ def make_env(env_cfg, seed, curriculum_obstacles=None, residual=None):
     `residual` table {base, scale} the learner corrects that base policy's actions."""
     from stable_baselines3.common.vec_env import VecMonitor
 
-    from .residual import ResidualVectorEnv
-    from .sb3_vec import FormationSB3VecEnv
-    from .vector import FormationVectorEnv
+    from ..envs.residual import ResidualVectorEnv
+    from ..envs.sb3_vec import FormationSB3VecEnv
+    from ..envs.vector import FormationVectorEnv
 
     kwargs = dict(env_cfg)
     if "reward" in kwargs:  # a [env.reward] table of RewardWeights fields
-        from .scenarios import RewardWeights
+        from ..scenarios import RewardWeights
 
         kwargs["reward"] = RewardWeights(**kwargs["reward"])
     if curriculum_obstacles is not None:
@@ -130,7 +130,7 @@ def train(config, out, seed=None, timesteps=None, resume=False, progress=True, c
     callbacks = [CheckpointCallback(save_freq=max(timesteps // 10 // venv.num_envs, 1),
                                     save_path=str(out / "checkpoints"), save_vecnormalize=True)]
     if algo_name == "PPO":  # absent robot slots stay out of the policy update (no-op when none are absent)
-        from .sb3_vec import MaskAbsentSlots
+        from ..envs.sb3_vec import MaskAbsentSlots
 
         callbacks.append(MaskAbsentSlots())
     evaluator = None
@@ -310,7 +310,7 @@ def run_from_args(args):
 
 
 def main(argv=None):
-    """`python -m formation_env.training --config C --out D`."""
+    """`python -m formation_env.training.train --config C --out D`."""
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_train_arguments(parser)
     return run_from_args(parser.parse_args(argv))

@@ -6,9 +6,9 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from .observations import state_size, state_vector
-from .scenarios import get_scenario
-from .simulation import Simulation
+from ..sim.observations import state_size, state_vector
+from ..scenarios import get_scenario
+from ..sim.simulation import Simulation
 
 ENV_NAME = "formation_v0"
 
@@ -224,7 +224,7 @@ class FormationParallelEnv(ParallelEnv):
         if self.render_mode is None:
             return None
         if self._renderer is None:
-            from .render import PygameRenderer
+            from ..render import PygameRenderer
 
             self._renderer = PygameRenderer(self.render_mode, fps=self.metadata["render_fps"])
         return self._renderer.render(self.sim)

@@ -1,0 +1,7 @@
+"""Adapters over the engine: the PettingZoo parallel env (and its AEC view), the vector env, the
+SB3 VecEnv (module `sb3_vec`, needs the `rl` extra) and the residual-action vector env."""
+
+from .parallel import ENV_NAME, FormationParallelEnv
+from .vector import FormationVectorEnv, vector_env
+
+__all__ = ["ENV_NAME", "FormationParallelEnv", "FormationVectorEnv", "vector_env"]

@@ -1,0 +1,215 @@
+"""Observation layout: one flat float32 vector per robot, every field in the robot's own frame.
+
+The robot frame has its origin at the robot centre and its x axis along the robot heading.
+`ObservationLayout.fields()` is the single source of the table in docs/observations.md.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from .jit import jit
+
+# (name, unit, description) of the fixed head of the vector.
+HEAD = (
+    ("speed", "m/s", "own linear speed v commanded last step"),
+    ("turn_rate", "rad/s", "own turn rate omega commanded last step"),
+    ("radius", "m", "own body radius"),
+    ("progress", "1", "episode time / (max_cycles * dt), in [0, 1]"),
+    ("has_node", "1", "1 if a node is assigned, else 0 (then the node fields are 0)"),
+    ("node_index", "1", "index of the assigned node, -1 if none"),
+    ("node_x", "m", "assigned node position, robot frame"),
+    ("node_y", "m", "assigned node position, robot frame"),
+    ("node_cos", "1", "cos of node heading minus own heading"),
+    ("node_sin", "1", "sin of node heading minus own heading"),
+    ("node_vx", "m/s", "assigned node velocity (world velocity rotated into the robot frame)"),
+    ("node_vy", "m/s", "assigned node velocity, robot frame"),
+)
+# Per-neighbour block, repeated for the K nearest obstacles then the K nearest robots.
+NEIGHBOUR = (
+    ("mask", "1", "1 if this slot holds a body, 0 for padding (then all its fields are 0)"),
+    ("x", "m", "centre position, robot frame"),
+    ("y", "m", "centre position, robot frame"),
+    ("radius", "m", "body radius"),
+    ("vx", "m/s", "velocity (world velocity rotated into the robot frame)"),
+    ("vy", "m/s", "velocity, robot frame"),
+)
+
+
+@dataclass(frozen=True)
+class ObservationLayout:
+    """Sizes of the per-robot observation: the head, then `obstacles` nearest obstacles and
+    `robots` nearest other robots, each nearest-first by surface gap."""
+
+    obstacles: int
+    robots: int
+
+    @property
+    def size(self):
+        """Length of one robot's observation vector."""
+        return len(HEAD) + len(NEIGHBOUR) * (self.obstacles + self.robots)
+
+    @property
+    def obstacle_slice(self):
+        """Slice of the obstacle blocks; reshape to (obstacles, 6)."""
+        start = len(HEAD)
+        return slice(start, start + len(NEIGHBOUR) * self.obstacles)
+
+    @property
+    def robot_slice(self):
+        """Slice of the robot blocks; reshape to (robots, 6)."""
+        start = self.obstacle_slice.stop
+        return slice(start, start + len(NEIGHBOUR) * self.robots)
+
+    def fields(self):
+        """[(index, name, unit, description)] for every entry of the vector."""
+        rows = [(name, unit, desc) for name, unit, desc in HEAD]
+        for kind, count in (("obstacle", self.obstacles), ("robot", self.robots)):
+            for k in range(count):
+                rows += [(f"{kind}{k}_{name}", unit, desc) for name, unit, desc in NEIGHBOUR]
+        return [(i, *row) for i, row in enumerate(rows)]
+
+    def index(self, name):
+        """Position of the head field `name` in the vector."""
+        return [n for n, _, _ in HEAD].index(name)
+
+    def slots(self):
+        """The `Slots` the observation kernel takes."""
+        return Slots(self.obstacles, self.obstacle_slice.start, self.robots, self.robot_slice.start)
+
+
+class Slots(NamedTuple):
+    """Neighbour slots of each kind (0: that kind is not observed) and where their blocks
+    start in the vector."""
+
+    obstacles: int
+    obstacle_start: int
+    robots: int
+    robot_start: int
+
+
+@jit
+def _rank(gap, j):
+    """Place of gap[j] among gap (J,) nearest first, ties to the lower index (a stable sort's
+    order). Counted rather than sorted: no data-dependent branch."""
+    g, rank = gap[j], 0
+    for l in range(len(gap)):
+        rank += (gap[l] < g) | ((gap[l] == g) & (l < j))
+    return rank
+
+
+@jit
+def _block(row, at, valid, x, y, radius, vx, vy, c, s):
+    """One neighbour's 6 fields at row[at:]: mask, then body - robot offset (x, y) m, radius m
+    and velocity (vx, vy) m/s rotated into the frame of heading (c, s); zeros if not valid."""
+    keep = 1.0 if valid else 0.0
+    at = np.uint64(at)  # unsigned: no negative-index fix-up on each store
+    row[at] = keep
+    row[at + np.uint64(1)] = (x * c + y * s) * keep
+    row[at + np.uint64(2)] = (y * c - x * s) * keep
+    row[at + np.uint64(3)] = radius * keep
+    row[at + np.uint64(4)] = (vx * c + vy * s) * keep
+    row[at + np.uint64(5)] = (vy * c - vx * s) * keep
+
+
+@jit
+def _head(row, w, nodes, node, progress, b, i, c, s):
+    """The head fields of robot i of world b into row; node: its node index or -1."""
+    keep = 1.0 if node >= 0 else 0.0
+    k = max(node, 0)  # node 0 stands in, then zeroed
+    dx, dy = nodes.pos[b, k, 0] - w.pose[b, i, 0], nodes.pos[b, k, 1] - w.pose[b, i, 1]
+    ux, uy, vx, vy = nodes.dir[b, k, 0], nodes.dir[b, k, 1], nodes.vel[b, k, 0], nodes.vel[b, k, 1]
+    row[0], row[1], row[2], row[3] = w.velocity[b, i, 0], w.velocity[b, i, 1], w.radius[b, i], progress
+    row[4], row[5] = keep, node
+    row[6], row[7] = (dx * c + dy * s) * keep, (dy * c - dx * s) * keep
+    row[8], row[9] = (ux * c + uy * s) * keep, (uy * c - ux * s) * keep  # node heading - own heading
+    row[10], row[11] = (vx * c + vy * s) * keep, (vy * c - vx * s) * keep
+
+
+@jit
+def _obstacles(row, w, slots, gap, b, i, c, s):
+    """The slots.obstacles nearest obstacles of robot i of world b, by surface gap, into row."""
+    x, y, r = w.pose[b, i, 0], w.pose[b, i, 1], w.radius[b, i]
+    m = w.obstacle_radius.shape[1]
+    for j in range(m):
+        ox, oy = x - w.obstacle_pos[b, j, 0], y - w.obstacle_pos[b, j, 1]
+        gap[j] = math.sqrt(ox * ox + oy * oy) - (r + w.obstacle_radius[b, j]) if w.obstacle_mask[b, j] else np.inf
+    for j in range(m):  # each body straight into its slot, if it has one
+        slot = _rank(gap, j)
+        if slot < slots.obstacles:
+            _block(row, slots.obstacle_start + 6 * slot, w.obstacle_mask[b, j], w.obstacle_pos[b, j, 0] - x,
+                   w.obstacle_pos[b, j, 1] - y, w.obstacle_radius[b, j], w.obstacle_vel[b, j, 0],
+                   w.obstacle_vel[b, j, 1], c, s)
+
+
+@jit
+def _robots(row, w, slots, gap, trig, b, i):
+    """The slots.robots nearest other active robots of robot i of world b into row; trig
+    (2, N): cos and sin of every robot's heading."""
+    x, y, r = w.pose[b, i, 0], w.pose[b, i, 1], w.radius[b, i]
+    n = w.active.shape[1]
+    for j in range(n):
+        ox, oy = x - w.pose[b, j, 0], y - w.pose[b, j, 1]
+        gap[j] = math.sqrt(ox * ox + oy * oy) - (r + w.radius[b, j]) if j != i and w.active[b, j] else np.inf
+    for j in range(n):
+        slot = _rank(gap, j)
+        if slot < slots.robots:
+            v = w.velocity[b, j, 0]
+            _block(row, slots.robot_start + 6 * slot, j != i and w.active[b, j], w.pose[b, j, 0] - x,
+                   w.pose[b, j, 1] - y, w.radius[b, j], v * trig[0, j], v * trig[1, j], trig[0, i], trig[1, i])
+
+
+@jit
+def observe(out, w, nodes, assigned, progress, slots, observed, first, stop):
+    """Observations of worlds first..stop-1 into out (B, N, size) float32 (any contents): per
+    robot the head, then its nearest obstacles and robots (`Slots`), all in its own frame; zero
+    rows where observed (B, N) is False. w: `WorldState`; nodes: `Nodes`; assigned (B, N) node
+    or -1; progress (B,) in [0, 1]. Values are computed in float64, rounded once into out."""
+    n, m = w.active.shape[1], w.obstacle_radius.shape[1]
+    ko, kr = min(slots.obstacles, m), (min(slots.robots, n) if n > 1 else 0)
+    gap_o, gap_r, trig = np.empty(m), np.empty(n), np.empty((2, n))
+    for b in range(first, stop):
+        for i in range(n):
+            trig[0, i], trig[1, i] = math.cos(w.pose[b, i, 2]), math.sin(w.pose[b, i, 2])
+        for i in range(n):
+            row = out[b, i]
+            if not observed[b, i]:
+                row[:] = 0.0
+                continue
+            # padding past the bodies there are
+            row[slots.obstacle_start + 6 * ko: slots.obstacle_start + 6 * slots.obstacles] = 0.0
+            row[slots.robot_start + 6 * kr: slots.robot_start + 6 * slots.robots] = 0.0
+            _head(row, w, nodes, assigned[b, i], progress[b], b, i, trig[0, i], trig[1, i])
+            if ko:
+                _obstacles(row, w, slots, gap_o, b, i, trig[0, i], trig[1, i])
+            if kr:
+                _robots(row, w, slots, gap_r, trig, b, i)
+
+
+def state_vector(sim):
+    """Global state (B, S) float32 for centralized critics, world frame: per robot slot
+    (present, x, y, cos theta, sin theta, v, omega), per node (exists, x, y, vx, vy), main target
+    (x, y, cos theta, sin theta, v, omega), per obstacle (exists, x, y, radius, vx, vy), progress."""
+    wd = sim.world
+    b = wd.active.shape[0]
+    th = wd.pose[..., 2]
+    robots = np.stack([sim.present, wd.pose[..., 0], wd.pose[..., 1], np.cos(th), np.sin(th),
+                       wd.velocity[..., 0], wd.velocity[..., 1]], -1) * sim.present[..., None]
+    nodes = np.concatenate([sim.node_mask[..., None], sim.node_pos, sim.node_vel], -1) * sim.node_mask[..., None]
+    t = sim.target
+    target = np.stack([t[:, 0], t[:, 1], np.cos(t[:, 2]), np.sin(t[:, 2]), t[:, 3], t[:, 4]], -1)
+    obst = np.concatenate([wd.obstacle_mask[..., None], wd.obstacle_pos, wd.obstacle_radius[..., None],
+                           wd.obstacle_vel], -1) * wd.obstacle_mask[..., None]
+    progress = np.minimum(sim.step_count / sim.max_cycles, 1.0)[:, None]
+    parts = [robots.reshape(b, -1), nodes.reshape(b, -1), target, obst.reshape(b, -1), progress]
+    return np.concatenate(parts, -1).astype(np.float32)
+
+
+def state_size(dims):
+    """Length of `state_vector` for scenario dims (N, M, K, F, W)."""
+    n, m, k = dims[:3]
+    return 7 * n + 5 * k + 6 + 6 * m + 1

@@ -1,0 +1,154 @@
+"""One step of B worlds, compiled, in the documented order: scaled controls -> world physics ->
+(events, in Python, on the steps they are due) -> main target -> nodes -> assignment ->
+distance errors, rewards, observations. `Simulation` calls `quiet_step` on steps without
+events, `physics` and `after_events` around the events otherwise; both are the same stages.
+
+Arguments travel in named groups: the world's `WorldState`, the episode's `Episode` (the same
+objects from step to step), the `Settings` (numbers), the step's `Contacts` and `Outputs`.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from .assignment import serial_dictatorship
+from .jit import jit
+from .observations import Slots, observe
+from .rewards import reward_world
+from .structure import Nodes, move_target, place_nodes
+from .world import Touch, step_world
+
+
+class Episode(NamedTuple):
+    """What the steps of an episode read and write in place: target (B, 5) main targets (x m,
+    y m, theta rad, v m/s, omega rad/s); offset (B, K, 2) m nodes in the target's frame;
+    node_mask (B, K), present (B, N) bool; priority (B, N) int64 (Algorithm 1, lower first);
+    step_count (B,) int64; controls (B, N, 2) the step's (v m/s, omega rad/s)."""
+
+    target: np.ndarray
+    offset: np.ndarray
+    node_mask: np.ndarray
+    present: np.ndarray
+    priority: np.ndarray
+    step_count: np.ndarray
+    controls: np.ndarray
+
+
+class Settings(NamedTuple):
+    """The numbers of a step: action scaling (v_max m/s, omega_max rad/s, allow_reverse), dt s,
+    hysteresis m (assignment), max_cycles, per_second and weights (`rewards.reward_weights`),
+    slots (`observations.Slots`), and which stages run in the kernel: move_targets (targets on
+    their constant arcs), place (the nodes), priority (Algorithm 1; else `assigned` comes in)."""
+
+    v_max: float
+    omega_max: float
+    allow_reverse: bool
+    dt: float
+    hysteresis: float
+    max_cycles: int
+    per_second: bool
+    weights: np.ndarray
+    slots: Slots
+    move_targets: bool
+    place: bool
+    priority: bool
+
+
+class Contacts(NamedTuple):
+    """A step's contacts: was (`Touch`) before it, now (`Touch`, zeroed on entry) and the events
+    counts (B, N, 3) int64 (robots, obstacles, wall), zeroed on entry."""
+
+    was: Touch
+    now: Touch
+    counts: np.ndarray
+
+
+class Outputs(NamedTuple):
+    """What a step writes, new arrays each step: nodes (`Nodes`), assigned (B, N) int64 (-1: no
+    node; filled by the caller when not Settings.priority), error (B, N) m, rewards (B, N) and
+    obs (B, N, size) float32 (no rows: not observed)."""
+
+    nodes: Nodes
+    assigned: np.ndarray
+    error: np.ndarray
+    rewards: np.ndarray
+    obs: np.ndarray
+
+
+@jit
+def physics(actions, contacts, episode, w, s, first, stop):
+    """Worlds first..stop-1: actions (B, N, 2) in [-1, 1] scaled to controls (v = a0 v_max, or
+    (a0 + 1) v_max / 2 forward only; omega = a1 omega_max; zero for absent slots), the world
+    step (`world.step_world`, obstacles already moved), step_count + 1."""
+    half = 0.5 * s.v_max
+    for b in range(first, stop):
+        for i in range(episode.present.shape[1]):
+            a0, a1 = float(actions[b, i, 0]), float(actions[b, i, 1])
+            on = episode.present[b, i]
+            episode.controls[b, i, 0] = (a0 * s.v_max if s.allow_reverse else (a0 + 1.0) * half) if on else 0.0
+            episode.controls[b, i, 1] = a1 * s.omega_max if on else 0.0
+        episode.step_count[b] += 1
+    step_world(w, episode.controls, s.dt, contacts.was, contacts.now, contacts.counts, first, stop)
+
+
+@jit
+def locate(episode, nodes, s, first, stop):
+    """Worlds first..stop-1: the main targets along their arcs (if s.move_targets), then the
+    nodes into nodes (`Nodes`)."""
+    for b in range(first, stop):
+        if s.move_targets:
+            move_target(episode.target, s.dt, b)
+        place_nodes(episode.target, episode.offset, nodes, b)
+
+
+@jit
+def _assign(w, episode, nodes, previous, hysteresis, out, scratch, b):
+    """Algorithm 1 in world b into out (B, N) from the previous assignment (B, N); scratch:
+    (dist (N, K), order (N,) int64, taken (K,) bool)."""
+    dist, order, taken = scratch
+    for i in range(dist.shape[0]):
+        for j in range(dist.shape[1]):
+            dx, dy = w.pose[b, i, 0] - nodes.pos[b, j, 0], w.pose[b, i, 1] - nodes.pos[b, j, 1]
+            dist[i, j] = math.sqrt(dx * dx + dy * dy)
+    serial_dictatorship(dist, episode.node_mask[b], episode.present[b], episode.priority[b], previous[b], hysteresis,
+                        out[b], order, taken)
+
+
+@jit
+def _errors(w, nodes, assigned, error, b):
+    """Distance error (B, N) m of each robot of world b to its node; 0 without one."""
+    for i in range(assigned.shape[1]):
+        k = assigned[b, i]
+        dx, dy = w.pose[b, i, 0] - nodes.pos[b, max(k, 0), 0], w.pose[b, i, 1] - nodes.pos[b, max(k, 0), 1]
+        error[b, i] = math.sqrt(dx * dx + dy * dy) if k >= 0 else 0.0
+
+
+@jit
+def after_events(previous, observed, out, contacts, episode, w, s, first, stop):
+    """Worlds first..stop-1 after their events: targets and nodes (if s.place), the assignment
+    (if s.priority, from previous (B, N)), the distance errors, the rewards of the observed
+    (B, N) robots and, if out.obs has rows, the observations, into `Outputs` out."""
+    n, k = episode.present.shape[1], episode.node_mask.shape[1]
+    scratch = (np.empty((n, k)), np.empty(n, np.int64), np.empty(k, np.bool_))
+    progress = np.empty(stop)
+    if s.place:
+        locate(episode, out.nodes, s, first, stop)
+    for b in range(first, stop):
+        if s.priority:
+            _assign(w, episode, out.nodes, previous, s.hysteresis, out.assigned, scratch, b)
+        _errors(w, out.nodes, out.assigned, out.error, b)
+        reward_world(out.rewards, w, out.error, out.assigned, contacts.counts, contacts.now.any, episode.controls, s,
+                     observed, b)
+        progress[b] = min(episode.step_count[b] / s.max_cycles, 1.0)
+    if out.obs.shape[0]:
+        observe(out.obs, w, out.nodes, out.assigned, progress, s.slots, observed, first, stop)
+
+
+@jit
+def quiet_step(actions, previous, observed, out, contacts, episode, w, s, first, stop):
+    """A step of worlds first..stop-1 with no event due: `physics` then `after_events`."""
+    physics(actions, contacts, episode, w, s, first, stop)
+    after_events(previous, observed, out, contacts, episode, w, s, first, stop)
