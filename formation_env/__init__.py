@@ -11,7 +11,7 @@ from pettingzoo.utils.conversions import parallel_to_aec
 from .envs import ENV_NAME, FormationParallelEnv, FormationVectorEnv, vector_env
 from .scenarios import Scenario, get_scenario, load_scenario, register_scenario, scenario_names
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 raw_env = FormationParallelEnv
 

@@ -85,8 +85,8 @@ def _parse_param(text):
     return name, {"True": True, "False": False, "true": True, "false": False}.get(value, value)
 
 
-def main(argv=None):
-    """Entry point of the `formation-env` command."""
+def _parser():
+    """The argparse parser of every sub-command."""
     parser = argparse.ArgumentParser(prog="formation-env", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     run = sub.add_parser("run", help="run one episode and print what happened")
@@ -117,72 +117,89 @@ def main(argv=None):
     from formation_env.training.arguments import add_train_arguments
 
     add_train_arguments(sub.add_parser("train", help="train an SB3 policy from a config file (needs the rl extra)"))
+    return parser
+
+
+def _train(args, parser):
+    try:
+        from formation_env.training.train import run_from_args
+    except ImportError as err:
+        parser.error(f"train needs the rl extra (pip install 'formation-env[rl]'): {err}")
+    return run_from_args(args)
+
+
+def _suites(args, parser):
+    from formation_env.evaluation import load_suite, suite_names
+
+    for name in suite_names():
+        desc, entries = load_suite(name)
+        print(f"{name}: {desc}")
+        for e in entries:
+            extra = ", ".join(f"{k}={v}" for k, v in e.overrides.items())
+            print(f"    {e.label:16s} {e.scenario}{f' ({extra})' if extra else ''}")
+    return 0
+
+
+def _evaluate(args, parser):
+    from formation_env.evaluation import evaluate, format_table
+
+    if args.plots and args.out is None:
+        parser.error("--plots needs --out")
+    _, summary = evaluate(args.policy, args.suite, args.episodes, args.seed, args.out, args.workers,
+                          args.backend, progress=not args.no_progress, plots=args.plots)
+    print(format_table(summary))
+    if args.out:
+        print(f"episodes: {Path(args.out) / 'episodes.csv'}  summary: {Path(args.out) / 'summary.json'}")
+    return 0
+
+
+def _scenarios(args, parser):
+    import formation_env
+
+    for name in formation_env.scenario_names():
+        print(f"{name:16s} {formation_env.get_scenario(name).description}")
+    return 0
+
+
+def _run(args, parser):
+    if args.render == "human":
+        from formation_env.render import run_viewer
+
+        summary = run_viewer(args.scenario, args.policy, args.seed, args.max_cycles)
+        print(f"viewer closed after {summary['steps']} steps (seeds {summary['seeds']})")
+    elif args.record:
+        from formation_env.render import record_episode
+
+        info = record_episode(args.scenario, args.policy, args.seed, args.record, args.max_cycles)
+        print(f"recorded {info['frames']} frames ({info['width']}x{info['height']}) to {info['path']}")
+    else:
+        run_episode(args.scenario, args.policy, args.seed, args.render, args.max_cycles, args.frame)
+    return 0
+
+
+def _reproduce(args, parser):
+    from formation_env.evaluation.reproduce import check, format_check, write_check
+
+    rows = check(args.seeds, **dict(_parse_param(p) for p in args.param))
+    print(format_check(rows))
+    if args.out:
+        from formation_env.render import paper_figures
+
+        write_check(rows, args.out)
+        for path in paper_figures(args.out, seed=0):
+            print(f"  wrote {path}")
+    return 0 if all(r["pass"] for r in rows) else 1
+
+
+_COMMANDS = {"train": _train, "suites": _suites, "evaluate": _evaluate, "scenarios": _scenarios, "run": _run,
+             "reproduce": _reproduce}
+
+
+def main(argv=None):
+    """Entry point of the `formation-env` command; returns its exit status."""
+    parser = _parser()
     args = parser.parse_args(argv)
-
-    if args.command == "train":
-        try:
-            from formation_env.training.train import run_from_args
-        except ImportError as err:
-            parser.error(f"train needs the rl extra (pip install 'formation-env[rl]'): {err}")
-        return run_from_args(args)
-
-    if args.command == "suites":
-        from formation_env.evaluation import load_suite, suite_names
-
-        for name in suite_names():
-            desc, entries = load_suite(name)
-            print(f"{name}: {desc}")
-            for e in entries:
-                extra = ", ".join(f"{k}={v}" for k, v in e.overrides.items())
-                print(f"    {e.label:16s} {e.scenario}{f' ({extra})' if extra else ''}")
-        return 0
-    if args.command == "evaluate":
-        from formation_env.evaluation import evaluate, format_table
-
-        if args.plots and args.out is None:
-            parser.error("--plots needs --out")
-        _, summary = evaluate(args.policy, args.suite, args.episodes, args.seed, args.out, args.workers,
-                              args.backend, progress=not args.no_progress, plots=args.plots)
-        print(format_table(summary))
-        if args.out:
-            print(f"episodes: {Path(args.out) / 'episodes.csv'}  summary: {Path(args.out) / 'summary.json'}")
-        return 0
-
-    if args.command == "scenarios":
-        import formation_env
-
-        for name in formation_env.scenario_names():
-            sc = formation_env.get_scenario(name)
-            print(f"{name:16s} {sc.description}")
-        return 0
-    if args.command == "run":
-        if args.render == "human":
-            from formation_env.render import run_viewer
-
-            summary = run_viewer(args.scenario, args.policy, args.seed, args.max_cycles)
-            print(f"viewer closed after {summary['steps']} steps (seeds {summary['seeds']})")
-        elif args.record:
-            from formation_env.render import record_episode
-
-            info = record_episode(args.scenario, args.policy, args.seed, args.record, args.max_cycles)
-            print(f"recorded {info['frames']} frames ({info['width']}x{info['height']}) to {info['path']}")
-        else:
-            run_episode(args.scenario, args.policy, args.seed, args.render, args.max_cycles, args.frame)
-        return 0
-    if args.command == "reproduce":
-        from formation_env.evaluation.reproduce import check, format_check, write_check
-
-        params = dict(_parse_param(p) for p in args.param)
-        rows = check(args.seeds, **params)
-        print(format_check(rows))
-        if args.out:
-            from formation_env.render import paper_figures
-
-            write_check(rows, args.out)
-            for path in paper_figures(args.out, seed=0):
-                print(f"  wrote {path}")
-        return 0 if all(r["pass"] for r in rows) else 1
-    return 1
+    return _COMMANDS[args.command](args, parser)
 
 
 if __name__ == "__main__":

@@ -4,7 +4,7 @@
 # JSON under results/paper), then one episode of the default scenario paper_diamond drawn to PNG.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-python -m pip install -q -e ".[plots,fast]"
+python -m pip install -q -e ".[plots]"
 export SDL_VIDEODRIVER=${SDL_VIDEODRIVER:-dummy} PYGAME_HIDE_SUPPORT_PROMPT=1
 formation-env evaluate --policy reference --policy go_to_target --policy potential_field --policy random \
     --suite paper --episodes 5 --seed 0 --workers 2 --out results/paper

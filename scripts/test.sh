@@ -4,6 +4,6 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 python -m pip install -q --upgrade pip
-python -m pip install -q -c constraints.txt -e ".[dev,rl,plots,rllib,fast]"
+python -m pip install -q -c constraints.txt -e ".[dev,rl,plots,rllib]"
 export SDL_VIDEODRIVER=dummy SDL_AUDIODRIVER=dummy PYGAME_HIDE_SUPPORT_PROMPT=1
 python -m pytest -q "$@"

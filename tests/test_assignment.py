@@ -6,7 +6,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from formation_env.assignment import fixed_assignment, optimal_assignment, priority_assignment
+from formation_env.sim.assignment import fixed_assignment, optimal_assignment, priority_assignment
 
 
 def serial_dictatorship(dist, priority):

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import formation_env
-from formation_env.metrics import EpisodeRecorder, EpisodeTrace, converge_time, episode_metrics, formation_error
+from formation_env.evaluation.metrics import EpisodeRecorder, EpisodeTrace, converge_time, episode_metrics, formation_error
 
 
 def trace_of(errors, dt=0.1, contacts=None, n_nodes=None):

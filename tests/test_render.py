@@ -11,7 +11,7 @@ import pytest  # noqa: E402
 
 from formation_env.render import OBSTACLE_COLOUR, ROBOT_COLOURS, PygameRenderer  # noqa: E402
 from formation_env.scenarios import get_scenario  # noqa: E402
-from formation_env.simulation import Simulation  # noqa: E402
+from formation_env.sim.simulation import Simulation  # noqa: E402
 
 
 def make_sim(name="paper_obstacles", **overrides):

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from formation_env.structure import advance_target, node_offsets, node_states, shape_nodes
+from formation_env.sim.structure import advance_target, node_offsets, node_states, shape_nodes
 
 
 def test_node_velocity_matches_finite_difference_while_turning():

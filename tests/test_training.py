@@ -12,9 +12,9 @@ pytest.importorskip("stable_baselines3")
 import formation_env  # noqa: E402
 from formation_env.cli import main as cli  # noqa: E402
 from formation_env.policies import make_policy  # noqa: E402
-from formation_env.residual import ResidualVectorEnv  # noqa: E402
-from formation_env.training import load_config, train  # noqa: E402
-from formation_env.vector import FormationVectorEnv  # noqa: E402
+from formation_env.envs.residual import ResidualVectorEnv  # noqa: E402
+from formation_env.training.train import load_config, train  # noqa: E402
+from formation_env.envs.vector import FormationVectorEnv  # noqa: E402
 
 SMALL = dict(scenario="random", num_worlds=2, num_robots=3, num_obstacles=1, max_cycles=40)
 

@@ -1,0 +1,69 @@
+"""The package's shape (issue 20): small functions, few parameters, imports flowing one way."""
+
+import ast
+from pathlib import Path
+
+PACKAGE = Path(__file__).resolve().parents[1] / "formation_env"
+FILES = sorted(PACKAGE.rglob("*.py"))
+
+
+def functions():
+    for path in FILES:
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                yield path.relative_to(PACKAGE.parent), node
+
+
+def parameters(f):
+    a = f.args
+    return len(a.posonlyargs) + len(a.args) + len(a.kwonlyargs) + (a.vararg is not None) + (a.kwarg is not None)
+
+
+def test_no_function_is_longer_than_80_lines():
+    assert not [f"{p}:{f.lineno} {f.name}" for p, f in functions() if f.end_lineno - f.lineno + 1 > 80]
+
+
+def test_no_function_has_more_than_12_parameters():
+    assert not [f"{p}:{f.lineno} {f.name} ({parameters(f)})" for p, f in functions() if parameters(f) > 12]
+
+
+def test_the_package_stays_within_7000_lines():
+    assert sum(len(p.read_text().splitlines()) for p in FILES) <= 7000
+
+
+def _imports():
+    """{module: the formation_env modules it imports, anywhere in the file}."""
+    graph = {}
+    for path in FILES:
+        parts = list(path.relative_to(PACKAGE.parent).with_suffix("").parts)
+        face = parts[-1] == "__init__"
+        name = ".".join(parts[:-1] if face else parts)
+        here = name.split(".") if face else name.split(".")[:-1]
+        deps = set()
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                deps |= {a.name for a in node.names}
+            elif isinstance(node, ast.ImportFrom):
+                base = here[:len(here) - node.level + 1] if node.level else []
+                mod = ".".join(base + ([node.module] if node.module else []))
+                deps |= {mod} | {f"{mod}.{a.name}" for a in node.names}
+        graph[name] = deps
+    return {m: {d for d in deps if d in graph and d != m} for m, deps in graph.items()}
+
+
+def test_no_import_cycle():
+    """No module imports, through others, a module that imports it back (packages' faces,
+    which only hand names on, are stepped over)."""
+    graph = _imports()
+    faces = {m for m in graph if (PACKAGE.parent / m.replace(".", "/") / "__init__.py").exists()}
+
+    def reach(start):
+        seen, todo = set(), [start]
+        while todo:
+            for d in graph[todo.pop()] - faces - seen:
+                seen.add(d)
+                todo.append(d)
+        return seen
+
+    reached = {m: reach(m) for m in graph if m not in faces}
+    assert not sorted((m, d) for m in reached for d in reached[m] if d in reached and m in reached[d])
