@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 import formation_env
-from formation_env import docs_tables
-from formation_env.observations import state_size
+from tools import docs_tables
+from formation_env.sim.observations import state_size
 from formation_env.scenarios import _REGISTRY, load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -40,7 +40,7 @@ def test_generated_sections_match_the_code(name):
     fresh = docs_tables.render_file(text)
     if fresh != text:
         diff = "".join(difflib.unified_diff(text.splitlines(True), fresh.splitlines(True), f"docs/{name}", "generated", n=1))
-        pytest.fail(f"docs/{name} is stale; run `python -m formation_env.docs_tables`:\n{diff[:4000]}")
+        pytest.fail(f"docs/{name} is stale; run `python -m tools.docs_tables`:\n{diff[:4000]}")
 
 
 @pytest.mark.parametrize("name", sorted(EXPECTED_SECTIONS))

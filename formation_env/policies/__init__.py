@@ -1,6 +1,6 @@
 """Policies: reset(seed), act({agent: obs}) -> {agent: action}, act_batch((B, N, D)) -> (B, N, 2).
 
-reference        the paper's controller (formation_env.control), observations only
+reference        the paper's controller (policies.reference), observations only
 random           uniform actions, seeded by reset(seed)
 potential_field  artificial potential fields, the classic baseline
 go_to_target     the paper's attraction controller with obstacle avoidance switched off
