@@ -1,6 +1,7 @@
 """The reference policy on the paper's two experiments: the pass criteria of paper_spec.md
-section 11, on a few seeds run as one batch of worlds (formation_env/reproduce.py). The full
-20-seed table: `formation-env reproduce --seeds 20`.
+section 11, on a few seeds run as one batch of worlds (formation_env/evaluation/reproduce.py), and
+the policy's API and behaviour on recorded observations. The full 20-seed table:
+`formation-env reproduce --seeds 20`.
 """
 
 from __future__ import annotations
@@ -13,8 +14,8 @@ import numpy as np
 import pytest
 
 import formation_env
-from formation_env.policies import ReferencePolicy, make_policy, policy_names
-from formation_env.reproduce import TOL, check, diamond_criteria, obstacles_criteria, rollout
+from formation_env.policies import ReferencePolicy, make_policy, policy_names, unit_action
+from formation_env.evaluation.reproduce import TOL, check, diamond_criteria, obstacles_criteria, rollout
 
 SEEDS = 5
 
@@ -130,7 +131,7 @@ def test_world_restart_in_a_vector_env_clears_that_world_only():
     assert policy.diagnostics_batch["mode"][:, 0].tolist() == [1, 1]  # R1 was avoiding O1
     np.testing.assert_array_equal(policy.act_batch(obs), ReferencePolicy(venv).act_batch(obs))
     # the clock of the chatter guard restarted: one period old, not 61
-    np.testing.assert_allclose(policy.memory["sel"].time, venv.dt)
+    np.testing.assert_allclose(policy.memory.time, venv.dt)
 
 
 def test_dict_loop_survives_a_robot_leaving():
@@ -172,32 +173,119 @@ def test_random_policy_is_seeded():
         np.testing.assert_array_equal(first[agent], second[agent])
 
 
-def test_hot_path_has_no_loop_over_robots_or_obstacles():
-    """Vectorization: the controller's per-period code has no Python loop over robots, worlds or
-    obstacles. The only loops are over fixed counts (merge passes, closure squarings) and over
-    the fields of a memory or Bodies tuple. Construction and the dict adapter `diagnostics` are
-    excluded."""
-    import formation_env.control as control
-    from formation_env.policies import reference
+def test_one_compiled_call_per_period(monkeypatch):
+    """act_batch is one call of the compiled driver, with no Python loop over worlds, robots or
+    bodies around it; memory and diagnostics come back as named arrays."""
+    from formation_env.policies.reference import driver, policy as policy_module
 
-    allowed = {
-        "range(passes)", "range(int(np.ceil(np.log2(max(m, 2)))))",  # cluster merge passes, squarings
-        "bodies", "zip(bodies, sub)",  # the five arrays of a Bodies tuple
-        "mem.items()", "zip(old, new)", "MEMORY",  # the per-slot memory arrays
-    }
-    trees = [ast.parse(Path(inspect.getfile(m)).read_text())
-             for m in (control.attraction, control.limit_cycle, control.law, control.selection)]
-    cls = next(n for n in ast.parse(Path(inspect.getfile(reference)).read_text()).body
-               if isinstance(n, ast.ClassDef) and n.name == "ReferencePolicy")
-    cls.body = [n for n in cls.body if getattr(n, "name", "") not in ("diagnostics", "__init__")]
-    found = set()
-    for tree in trees + [cls]:
-        for node in ast.walk(tree):
-            if isinstance(node, (ast.For, ast.comprehension)):
-                found.add(ast.unparse(node.iter))
-            elif isinstance(node, ast.While):
-                found.add(ast.unparse(node.test))
-    assert found <= allowed, found - allowed
+    calls = []
+    monkeypatch.setattr(policy_module, "act", lambda *args: calls.append(1) or driver.act(*args))
+    venv = formation_env.vector_env("paper_obstacles", num_worlds=3, seed=0)
+    policy = ReferencePolicy(venv)
+    obs, _ = venv.reset()
+    for _ in range(5):
+        obs, *_ = venv.step(policy.act_batch(obs))
+    assert len(calls) == 5
+    assert isinstance(policy.memory, driver.Memory) and policy.memory.present.shape == (3, venv.num_slots)
+    assert list(policy.diagnostics_batch) == list(driver.Diagnostics._fields)
+    source = ast.parse(inspect.getsource(ReferencePolicy.act_batch).strip().replace("\n    ", "\n"))
+    assert not [n for n in ast.walk(source) if isinstance(n, (ast.For, ast.While, ast.comprehension))]
+
+
+def _recorded(scenario="paper_obstacles", worlds=2, steps=300, **kw):
+    """(venv, observations) of a closed-loop reference episode."""
+    venv = formation_env.vector_env(scenario, num_worlds=worlds, seed=2, **kw)
+    policy = ReferencePolicy(venv)
+    obs, _ = venv.reset()
+    seen = []
+    for _ in range(steps):
+        seen.append(obs)
+        obs, *_ = venv.step(policy.act_batch(obs))
+    return venv, seen
+
+
+@pytest.fixture(scope="module")
+def recorded():
+    return _recorded()
+
+
+def test_recorded_sequence_keeps_the_laws_properties(recorded):
+    """On a recorded episode: the diagnostics are consistent with each other and with the
+    actions; omega and the wheel speeds stay within their limits; reset replays the same."""
+    venv, seen = recorded
+    policy = ReferencePolicy(venv)
+    p, first, diagnostics = policy.params, [], []
+    for obs in seen:
+        actions = policy.act_batch(obs)
+        d = policy.diagnostics_batch
+        first.append(actions)
+        diagnostics.append(d)
+        on = d["mode"] >= 0
+        assert (np.isnan(d["setpoint"]) == ~on).all() and (np.abs(d["setpoint"][on]) <= np.pi).all()
+        np.testing.assert_allclose(d["lyapunov"][on], 0.5 * d["setpoint"][on] ** 2, rtol=1e-12)  # eq. (23)
+        avoid = d["mode"] == 1
+        assert ((d["direction"] != 0) == avoid).all() and ((d["phase"] != 0) == avoid).all()
+        assert ((d["obstacle"] >= 0) == avoid).all() and np.isfinite(d["obstacle_xy"][avoid]).all()
+        assert (np.abs(d["omega"]) <= p.omega_max).all() and (np.abs(d["omega_s"]) <= p.omega_max).all()
+        assert (np.abs(d["v"]) + 0.5 * np.abs(d["omega"]) * p.wheel_base <= p.v_wheel_max + 1e-12).all()
+        assert ((d["v"] == 0) & (d["omega"] == 0))[~on].all() and (d["v"] >= 0).all()
+        np.testing.assert_array_equal(actions, unit_action(d["v"], d["omega"], venv.scenario.v_max,
+                                                           venv.scenario.omega_max))
+    assert any((d["mode"] == 1).any() for d in diagnostics)  # the stretch has avoidance in it
+    policy.reset()
+    assert policy.memory is None and policy.diagnostics_batch == {}
+    for obs, actions in zip(seen, first):
+        np.testing.assert_array_equal(policy.act_batch(obs), actions)
+
+
+def test_float32_and_float64_observations_act_alike(recorded):
+    """The controller reads observations as float64 whatever they hold: a policy fed float32 and
+    one fed the same values as float64 (and one mixing both) agree bit for bit."""
+    venv, seen = recorded
+    policies = [ReferencePolicy(venv) for _ in range(3)]
+    for t, obs in enumerate(seen):
+        given = (obs, obs.astype(np.float64), obs.astype(np.float64) if t % 2 else obs)
+        out = [(pol.act_batch(o), pol.diagnostics_batch, pol.memory) for pol, o in zip(policies, given)]
+        for actions, diag, memory in out[1:]:
+            np.testing.assert_array_equal(actions, out[0][0])
+            for k in diag:
+                np.testing.assert_array_equal(diag[k], out[0][1][k])
+            for a, b in zip(memory, out[0][2]):
+                np.testing.assert_array_equal(a, b)
+
+
+def test_numba_disabled_runs_the_same_source(recorded, tmp_path):
+    """NUMBA_DISABLE_JIT=1 runs the controller as plain Python (to step through it in a
+    debugger): the same actions and diagnostics, on a stretch with avoidance in it."""
+    import os
+    import pickle
+    import subprocess
+    import sys
+
+    venv, seen = recorded
+    seq = np.stack(seen[:120])
+    policy = ReferencePolicy(venv)
+    expected = []
+    for obs in seq:
+        expected.append((policy.act_batch(obs), dict(policy.diagnostics_batch)))
+    assert any((d["mode"] == 1).any() for _, d in expected)
+    np.save(tmp_path / "obs.npy", seq)
+    script = (
+        "import pickle, sys, numpy as np, formation_env\n"
+        "from formation_env.policies import ReferencePolicy\n"
+        "venv = formation_env.vector_env('paper_obstacles', num_worlds=2, seed=2)\n"
+        "policy = ReferencePolicy(venv)\n"
+        "out = [(policy.act_batch(o), dict(policy.diagnostics_batch)) for o in np.load(sys.argv[1])]\n"
+        "pickle.dump(out, open(sys.argv[2], 'wb'))\n"
+    )
+    env = {**os.environ, "NUMBA_DISABLE_JIT": "1"}
+    subprocess.run([sys.executable, "-c", script, str(tmp_path / "obs.npy"), str(tmp_path / "out.pkl")], check=True,
+                   env=env)
+    got = pickle.load(open(tmp_path / "out.pkl", "rb"))
+    for (a, da), (b, db) in zip(expected, got):
+        np.testing.assert_array_equal(a, b)
+        for k in da:
+            np.testing.assert_array_equal(da[k], db[k])
 
 
 def test_check_table_has_every_criterion_and_passes():

@@ -1,84 +1,104 @@
-"""The control law shared by both controllers (paper Sec. IV, eqs. 20-23) and its saturation.
+"""The control law shared by attraction and avoidance (paper Sec. IV, eqs. 20-23), its
+saturation and our speed limits, for one robot.
 
-Elementwise over any batch shape, e.g. (B, N). Lengths in m, speeds in m/s, angles in rad,
-turn rates in rad/s, times in s. Only the set-point (P_S, theta_S, omega_S) changes between the
-attraction and avoidance controllers; everything here is common to both [P].
+Compiled scalar functions (numba, `formation_env.sim.jit`), callable from Python as they are.
+Lengths in m, speeds in m/s, angles in rad, turn rates in rad/s, times in s. Only the set-point
+(P_S, theta_S, omega_S) changes between the attraction and avoidance controllers; eqs. 20-23 are
+common to both [P]. Tags: [P] the paper's equation or rule, [X] ours.
 """
 
 from __future__ import annotations
 
-import numpy as np
+import math
 
-from ..world import wrap_angle
+from ...sim.jit import jit, wrap
 
 
+@jit
 def linear_speed(d_s, v_target, v_max, sigma):
-    """Linear speed v (m/s), eq. (20a): v_max - (v_max - v_T) exp(-d_S^2 / sigma^2).
+    """Linear speed v (m/s), eq. (20a) [P]: v_max - (v_max - v_T) exp(-d_S^2 / sigma^2).
 
-    d_S (m) is the distance to the set-point position P_S; far away v -> v_max, at P_S v = v_T,
-    so the robot is never slower than its node (b <= 1 in eq. 12). The OCR of the exponent is
-    unreadable; d_S^2 / sigma^2 is our dimensionally clean reading.
+    d_S (m) is the distance to the set-point position P_S, sigma (m); far away v -> v_max, at P_S
+    v = v_T, so the robot is never slower than its node (b <= 1 in eq. 12). The OCR of the
+    exponent is unreadable; d_S^2 / sigma^2 is our dimensionally clean reading [X].
     """
-    return v_max - (v_max - v_target) * np.exp(-np.square(d_s) / sigma**2)
+    return v_max - (v_max - v_target) * math.exp(-(d_s * d_s) / (sigma * sigma))
 
 
+@jit
 def heading_error(theta_s, theta):
-    """theta~ = theta_S - theta (rad), eq. (21), wrapped to (-pi, pi] so that a set-point crossing
-    +-pi never asks for a full turn."""
-    return wrap_angle(theta_s - theta)
+    """theta~ = theta_S - theta (rad), eq. (21) [P], wrapped to (-pi, pi] [X] so that a set-point
+    crossing +-pi never asks for a full turn."""
+    return wrap(theta_s - theta)
 
 
+@jit
 def turn_rate(omega_s, theta_tilde, k1):
-    """Turn rate omega (rad/s), eq. (20b): omega_S + k1 theta~. Unsaturated it gives
+    """Turn rate omega (rad/s), eq. (20b) [P]: omega_S + k1 theta~, k1 (1/s). Unsaturated it gives
     theta~_dot = -k1 theta~ (eq. 22), hence V_dot = -k1 theta~^2 (eq. 23)."""
     return omega_s + k1 * theta_tilde
 
 
+@jit
 def lyapunov(theta_tilde):
-    """Lyapunov function V = theta~^2 / 2 (rad^2), eq. (23)."""
-    return 0.5 * np.square(theta_tilde)
+    """Lyapunov function V = theta~^2 / 2 (rad^2), eq. (23) [P]."""
+    return 0.5 * (theta_tilde * theta_tilde)
 
 
-def setpoint_rate(theta_s, theta_s_prev, own_rotation, dt):
-    """omega_S (rad/s) by finite difference of a set-point given in the robot frame.
-
-    A world-frame set-point is theta_S + theta_robot, so its change over the period is the
-    change seen in the robot frame plus the robot's own rotation own_rotation = omega_prev dt
-    (rad; exact because the world integrates the unicycle exactly). The difference is wrapped,
-    so a set-point crossing +-pi gives a small rate, never a 2 pi / dt spike.
-    """
-    return wrap_angle(theta_s + own_rotation - theta_s_prev) / dt
-
-
+@jit
 def turn_before_go(v, theta_tilde):
-    """v max(0, cos theta~) (m/s): slow down while the heading error is large and stop while it
+    """v max(0, cos theta~) (m/s) [X]: slow down while the heading error is large and stop while it
     exceeds 90 deg, so a late, head-on avoidance turns on the spot instead of driving into the
-    margin [X]. Used in avoidance only: in attraction it would break v >= v_T (b <= 1)."""
-    return v * np.maximum(0.0, np.cos(theta_tilde))
+    margin. Used in avoidance only: in attraction it would break v >= v_T (b <= 1)."""
+    return v * max(0.0, math.cos(theta_tilde))
 
 
-def clearance_speed(v, bearing_cos, gap, alpha, allowance=0.0):
-    """Speed barrier [X]: the largest v <= the given v (m/s) whose approach rate toward every body,
-    v cos(beta), stays within alpha gap + allowance, so the surface gap can only shrink like
-    exp(-alpha t) and never closes.
+@jit
+def approach_limit(xy, vel, gap, is_robot, alpha):
+    """The largest speed (m/s) along the heading (+x, robot frame) at which the approach rate to
+    one body stays within alpha gap (+ the body's own speed away from the robot) [X]; inf for a
+    body behind or beside the robot, which imposes nothing (a robot can always turn away).
 
-    v (...) m/s; bearing_cos (..., M) cos of the angle between the heading and the direction to
-    body k; gap (..., M) surface gap (m); alpha (1/s), 0 switches the barrier off; allowance
-    (..., M) m/s the body's own speed away from the robot (negative when it comes closer). Bodies
-    behind the robot (cos beta <= 0) impose nothing, so a robot can always turn away and leave.
-    Inactive far from bodies: with alpha = 4 /s it bites only within v / alpha ~ 4 cm.
+    xy (m) the body's centre and vel (m/s) its velocity, robot frame; gap (m) the surface gap
+    this robot may close; alpha (1/s). A robot reacts in turn, so it is credited no speed away.
     """
-    if alpha <= 0.0:
-        return v
-    ahead = bearing_cos > 1e-9
-    limit = np.where(ahead, (alpha * gap + allowance) / np.where(ahead, bearing_cos, 1.0), np.inf)
-    return np.minimum(v, np.maximum(limit.min(-1, initial=np.inf), 0.0))
+    x, y = xy
+    dist = math.sqrt(x * x + y * y)
+    bearing = x / dist if dist > 0.0 else x  # cos of the body's bearing from the heading
+    if not bearing > 1e-9:
+        return math.inf
+    away = 0.0 if is_robot else (vel[0] * x + vel[1] * y) / dist
+    return (alpha * gap + away) / bearing
 
 
+@jit
+def barrier_speed(bodies, r_robot, alpha, margin):
+    """Speed barrier [X]: the largest v (m/s, >= 0) whose approach rate v cos(beta) toward every
+    observed body stays within alpha gap, so that a surface gap can only shrink like exp(-alpha t)
+    and never closes. inf when alpha (1/s) is 0 (off) or nothing is ahead.
+
+    bodies: `selection.Bodies` as observed (not clustered), robot frame; r_robot (m) own radius;
+    margin (m) the gap kept free. Robots share a gap (each closes at most half of it). Idle far
+    from bodies: with alpha = 4 /s it bites only within v / alpha ~ 4 cm.
+    """
+    if not alpha > 0.0:
+        return math.inf
+    lowest = math.inf
+    for j in range(len(bodies)):
+        if bodies[j].mask:
+            xy = (bodies[j].x, bodies[j].y)
+            gap = math.sqrt(xy[0] * xy[0] + xy[1] * xy[1]) - bodies[j].radius - r_robot - margin
+            share = 0.5 if bodies[j].robot else 1.0
+            vel = (bodies[j].vx, bodies[j].vy)
+            lowest = min(lowest, approach_limit(xy, vel, share * gap, bodies[j].robot, alpha))
+    return max(lowest, 0.0)
+
+
+@jit
 def saturate(v, omega, omega_max, v_wheel_max, wheel_base):
-    """Clip omega to +-omega_max, then scale v down so both wheel speeds |v +- omega L/2| stay
-    within v_wheel_max (m/s) [X]. omega is kept: the heading loop carries the Lyapunov argument.
-    Returns (v, omega)."""
-    omega = np.clip(omega, -omega_max, omega_max)
-    room = np.maximum(v_wheel_max - 0.5 * np.abs(omega) * wheel_base, 0.0)
-    return np.clip(v, -room, room), omega
+    """Clip omega to +-omega_max (rad/s), then scale v down so both wheel speeds |v +- omega L/2|
+    stay within v_wheel_max (m/s), L = wheel_base (m) [X]. omega is kept: the heading loop carries
+    the Lyapunov argument. Returns (v, omega)."""
+    omega = min(max(omega, -omega_max), omega_max)
+    room = max(v_wheel_max - 0.5 * abs(omega) * wheel_base, 0.0)
+    return min(max(v, -room), room), omega

@@ -48,6 +48,9 @@ through the `use_*` properties and `barrier`. Robots still avoid each other in s
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
+
+from . import limit_cycle
 
 
 @dataclass(frozen=True)
@@ -130,3 +133,52 @@ class ReferenceParams:
     @property
     def use_velocity_compensation(self):
         return self.velocity_compensation and not self.paper_strict
+
+
+class Gains(NamedTuple):
+    """ReferenceParams as the plain numbers the compiled controller reads (`from_params`), with
+    the effective switches resolved (paper_strict applied). Units as in the module table;
+    compensation is limit_cycle.OFF, APPROACH, FULL or NONE."""
+
+    dt: float
+    v_max: float
+    sigma: float
+    k1: float
+    delta: float
+    xi: float
+    mu: float
+    eps_d: float
+    omega_max: float
+    v_wheel_max: float
+    wheel_base: float
+    normalized: bool
+    speed_to_obstacle: bool
+    avoid_robots: bool
+    robot_range: float
+    compensation: int
+    shadow: bool
+    latch: bool
+    keep_range: float
+    clusters: bool
+    passes: int
+    chatter_guard: bool
+    window: float
+    hold: float
+    turn_before_go: bool
+    barrier: float
+    barrier_margin: float
+    match_tolerance: float
+    node_jump: float
+
+    @classmethod
+    def from_params(cls, p):
+        """Gains of a ReferenceParams p."""
+        modes = {"approach": limit_cycle.APPROACH, "full": limit_cycle.FULL, "none": limit_cycle.NONE}
+        mode = modes[p.robot_compensation] if p.use_velocity_compensation else limit_cycle.OFF
+        return cls(float(p.dt), float(p.v_max), float(p.sigma), float(p.k1), float(p.delta), float(p.xi),
+                   float(p.mu), float(p.eps_d), float(p.omega_max), float(p.v_wheel_max), float(p.wheel_base),
+                   bool(p.normalized_cycle), bool(p.speed_to_obstacle), bool(p.avoid_robots), float(p.robot_range),
+                   int(mode), bool(p.use_shadow_target), bool(p.use_latch), float(p.keep_direction_range),
+                   bool(p.use_clusters), int(p.cluster_passes), bool(p.use_chatter_guard), float(p.chatter_window),
+                   float(p.chatter_hold), bool(p.use_turn_before_go), float(p.barrier), float(p.barrier_margin),
+                   float(p.match_tolerance), float(p.node_jump))

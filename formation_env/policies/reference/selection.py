@@ -1,311 +1,283 @@
-"""Hierarchical set-point selection (paper Fig. 2 "Hierarchical Set-Point Selection" block).
+"""Hierarchical set-point selection (paper Fig. 2 "Hierarchical Set-Point Selection" block), for one robot.
 
-Decides, per robot, between attraction to the node and avoidance of one obstacle, and for
-avoidance the direction s and phase of Algorithm 2. The paper only says that hindering
-obstacles trigger avoidance of "the closest obstacle"; every other rule here is ours [X]
-(paper_spec sections 7 and 10) and documented in docs/reference_controller.md.
+Decides between attraction to the node and avoidance of one body, and for avoidance the
+direction s and phase of Algorithm 2. The paper only says that hindering obstacles trigger
+avoidance of "the closest obstacle" [P]; every other rule here is ours [X] (paper_spec sections
+7 and 10, docs/reference_controller.md).
 
-Everything is expressed in the robot frame: the robot sits at the origin. Shapes: (B, N) per
-robot, (B, N, M) per robot and candidate body (the observed obstacles then the observed
-robots), vectors with a trailing axis of 2. Lengths in m, speeds in m/s, times in s.
+Compiled functions (numba, `formation_env.sim.jit`), callable from Python as they are. Robot
+frame: the robot sits at the origin, heading +x. Lengths in m, speeds in m/s, times in s;
+vectors are (x, y) tuples; the K candidate bodies are the observed obstacles, then the
+observed robots, held in a `Bodies` of arrays (K,).
 """
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
 
+from ...sim.jit import jit
 from .limit_cycle import avoidance_direction, cycle_radius, influence_radius, obstacle_frame
-from .vectors import dot, norm
+from .vectors import length
 
 
-class Bodies(NamedTuple):
-    """Candidate obstacles around each robot, robot frame. xy (B,N,M,2) m, radius (B,N,M) m,
-    vel (B,N,M,2) m/s, mask (B,N,M) bool (slot holds a body), is_robot (B,N,M) bool."""
-
-    xy: np.ndarray
-    radius: np.ndarray
-    vel: np.ndarray
-    mask: np.ndarray
-    is_robot: np.ndarray
-
-
-class Memory(NamedTuple):
-    """What selection needs from the previous period, already moved into the current robot frame.
-
-    avoiding (B,N) bool; body_xy (B,N,2) m predicted centre of the body avoided last period;
-    body_is_robot (B,N) bool; r_i (B,N) m its influence radius; s (B,N) int direction;
-    switch_times (B,N,C) s times of the last C controller switches (-inf when none);
-    hold_until (B,N) s end of a chatter hold; time (B,N) s now.
-    """
-
-    avoiding: np.ndarray
-    body_xy: np.ndarray
-    body_is_robot: np.ndarray
-    r_i: np.ndarray
-    s: np.ndarray
-    switch_times: np.ndarray
-    hold_until: np.ndarray
-    time: np.ndarray
-
-    @classmethod
-    def fresh(cls, shape, history):
-        """Memory of robots that have just appeared: attraction, nothing latched, no switches."""
-        return cls(
-            avoiding=np.zeros(shape, bool),
-            body_xy=np.zeros(shape + (2,)),
-            body_is_robot=np.zeros(shape, bool),
-            r_i=np.zeros(shape),
-            s=np.zeros(shape, np.int64),
-            switch_times=np.full(shape + (history,), -np.inf),
-            hold_until=np.full(shape, -np.inf),
-            time=np.zeros(shape),
-        )
+# One candidate body of one robot, robot frame: x, y (m) centre, radius (m), vx, vy (m/s) velocity,
+# mask (the slot holds a body), robot (the body is a robot); then what selection derives: r_i (m)
+# influence radius, considered (may be avoided), group (lowest slot of the body's cluster). The
+# K bodies of a robot (observed obstacles, then observed robots) are one array (K,) of BODY, read
+# as bodies[j].x: one array, so handing them from function to function costs one reference count,
+# not ten; np.record elements keep the attribute access in plain Python (NUMBA_DISABLE_JIT=1).
+BODY = np.dtype((np.record, [("x", np.float64), ("y", np.float64), ("radius", np.float64), ("vx", np.float64),
+                             ("vy", np.float64), ("r_i", np.float64), ("group", np.int64), ("mask", np.bool_),
+                             ("robot", np.bool_), ("considered", np.bool_)]), align=True)
 
 
 class Selection(NamedTuple):
-    """Result per robot (B, N): avoiding bool; body int index into the M candidates (-1 in
-    attraction); s int (+1 CW, -1 CCW, 0 in attraction); repulsive bool; r_c, r_i (m);
-    body_xy (B,N,2) m, body_vel (B,N,2) m/s, body_is_robot bool of the avoided body; target_xy
-    (B,N,2) m after the shadow rule, shadowed bool (the shadow point is at rest); held bool (chatter
-    hold active); switched bool (controller or obstacle changed); switch_times, hold_until as
-    in `Memory`."""
+    """One period's choice for one robot: avoiding (bool); body (int) slot of the avoided body,
+    -1 in attraction; s (int) +1 CW, -1 CCW, 0 in attraction; repulsive (bool) phase of
+    Algorithm 2; r_c, r_i (m) cycle and influence radii (0 in attraction); body_xy (m),
+    body_vel (m/s), body_is_robot of the avoided body ((0, 0), False in attraction); target
+    (m) the node after the shadow rule, shadowed (bool, the shadow point is at rest); held (bool)
+    chatter hold active; switched (bool) controller or body changed (`record_switch`)."""
 
-    avoiding: np.ndarray
-    body: np.ndarray
-    s: np.ndarray
-    repulsive: np.ndarray
-    r_c: np.ndarray
-    r_i: np.ndarray
-    body_xy: np.ndarray
-    body_vel: np.ndarray
-    body_is_robot: np.ndarray
-    target_xy: np.ndarray
-    shadowed: np.ndarray
-    held: np.ndarray
-    switched: np.ndarray
-    switch_times: np.ndarray
-    hold_until: np.ndarray
+    avoiding: bool
+    body: int
+    s: int
+    repulsive: bool
+    r_c: float
+    r_i: float
+    body_xy: tuple
+    body_vel: tuple
+    body_is_robot: bool
+    target: tuple
+    shadowed: bool
+    held: bool
+    switched: bool
 
 
-def segment_hits_disk(p, q, centre, radius):
-    """Whether the closed segment [p, q] meets the closed disk (centre, radius): bool (...).
-
-    p, q, centre (..., 2) m broadcast together, radius (...) m. The closest point of the
-    segment is p + t* (q - p) with t* = clip((O - p).(q - p) / |q - p|^2, 0, 1); a point segment
-    (p = q) reduces to a point-in-disk test.
-    """
-    pq = q - p
-    len2 = dot(pq, pq)
-    t = np.clip(dot(centre - p, pq) / np.where(len2 > 0.0, len2, 1.0), 0.0, 1.0)
-    closest = p + t[..., None] * pq
-    gap = closest - centre
-    return dot(gap, gap) <= np.square(radius)
+@jit
+def segment_hits_disk(q, centre, radius):
+    """Whether the closed segment from the robot (origin) to q meets the closed disk (centre,
+    radius m). Its closest point is t* q with t* = clip(O.q / |q|^2, 0, 1); for q = 0 this is a
+    point-in-disk test."""
+    qx, qy = q
+    cx, cy = centre
+    len2 = qx * qx + qy * qy
+    t = min(max((cx * qx + cy * qy) / (len2 if len2 > 0.0 else 1.0), 0.0), 1.0)
+    gx, gy = t * qx - cx, t * qy - cy
+    return gx * gx + gy * gy <= radius * radius
 
 
-def cluster_obstacles(bodies, r_robot, delta, passes=2):
-    """Merge static obstacles whose circles of influence overlap into one enclosing circle [X].
+@jit
+def _overlap(bodies, a, b, r_robot, delta):
+    """Whether the circles of influence of static obstacles a and b (slots) overlap."""
+    dx, dy = bodies[b].x - bodies[a].x, bodies[b].y - bodies[a].y
+    reach = influence_radius(bodies[a].radius, r_robot, delta) + influence_radius(bodies[b].radius, r_robot, delta)
+    return math.sqrt(dx * dx + dy * dy) < reach
+
+
+@jit
+def group_obstacles(bodies, r_robot, delta):
+    """Label every slot with the lowest slot of its group (bodies.group): static obstacles whose
+    circles of influence overlap, transitively; robots and empty slots are alone. Returns
+    whether any two overlap."""
+    k = len(bodies)
+    for j in range(k):
+        bodies[j].group = j
+    linked = False
+    for a in range(k):
+        for b in range(a + 1, k):
+            static = bodies[a].mask and bodies[b].mask and not (bodies[a].robot or bodies[b].robot)
+            if static and _overlap(bodies, a, b, r_robot, delta):
+                linked = True
+                lo, hi = min(bodies[a].group, bodies[b].group), max(bodies[a].group, bodies[b].group)
+                for j in range(k):  # a group's label stays its lowest member
+                    if bodies[j].group == hi:
+                        bodies[j].group = lo
+    return linked
+
+
+@jit
+def enclosing_circle(bodies, leader):
+    """Centre (m), radius (m) and mean velocity (m/s) of the circle that encloses the group of
+    slot `leader` [X]: centred at the middle of the group's widest pair (the extreme points of
+    the two circles along their centre line), radius the smallest one enclosing every member
+    from that centre. Exact for two obstacles; for more it is conservative, up to about 1.5 times
+    the minimal radius (three equal obstacles at the corners of an equilateral triangle)."""
+    best, pa, pb = -math.inf, leader, leader
+    for a in range(len(bodies)):
+        for b in range(len(bodies)):
+            if bodies[a].group == leader and bodies[b].group == leader:
+                span = length((bodies[b].x - bodies[a].x, bodies[b].y - bodies[a].y)) + bodies[a].radius + bodies[b].radius
+                if span > best:
+                    best, pa, pb = span, a, b
+    a, b = bodies[pa], bodies[pb]
+    d_ab = length((b.x - a.x, b.y - a.y))
+    ux, uy = ((b.x - a.x) / d_ab, (b.y - a.y) / d_ab) if d_ab > 0.0 else (0.0, 0.0)
+    cx, cy = 0.5 * ((a.x - a.radius * ux) + (b.x + b.radius * ux)), 0.5 * ((a.y - a.radius * uy) + (b.y + b.radius * uy))
+    radius, vx, vy, count = -math.inf, 0.0, 0.0, 0
+    for j in range(len(bodies)):
+        if bodies[j].group == leader:
+            radius = max(radius, length((bodies[j].x - cx, bodies[j].y - cy)) + bodies[j].radius)
+            vx, vy, count = vx + bodies[j].vx, vy + bodies[j].vy, count + 1
+    return (cx, cy), radius, (vx / count, vy / count)
+
+
+@jit
+def cluster_obstacles(bodies, r_robot, delta, passes):
+    """Merge static obstacles whose circles of influence overlap into one enclosing circle [X],
+    in place.
 
     Between two such obstacles the robot cannot pass with its full margin, and avoiding them
     one at a time switches between two limit cycles (oscillations, dead ends: the "conflicting
-    situations" of Adouane 2009, whose rules were not available). Each connected group of
-    overlapping influence circles becomes a virtual obstacle: centre at the middle of the
-    group's widest pair (extreme points of the two circles along their centre line), radius
-    the smallest one enclosing every member from that centre. This is exact for two obstacles;
-    for more it is conservative, up to about 1.5 times the minimal radius (three equal obstacles at
-    the corners of an equilateral triangle). The virtual obstacle sits
-    in the slot of the group's lowest-index member; the other members are masked out. Passes
-    repeat the merge, since a virtual obstacle can overlap a further one. Robots are never
-    merged. Vectorized over (B, N) and over members (O(M^3) per robot, M is small).
-
-    bodies: `Bodies` (B,N,M); r_robot (B,N) m; delta (m). Returns a new `Bodies`.
+    situations" of Adouane 2009, whose rules were not available). Each group becomes a virtual
+    obstacle (`enclosing_circle`) in the slot of its lowest member; the other members are masked
+    out. `passes` repeat the merge, since a virtual obstacle can overlap a further one. Robots
+    are never merged. r_robot (m) own radius; delta (m) the safety margin.
     """
-    # Only slots that can hold a static obstacle take part (the observation puts robots in
-    # slots of their own), which keeps the O(M^3) part to the obstacle slots.
-    cols = np.flatnonzero(~bodies.is_robot.reshape(-1, bodies.is_robot.shape[-1]).all(0))
-    if len(cols) < 2:
-        return bodies
-    vector = lambda a: a.ndim > bodies.mask.ndim  # noqa: E731  (B,N,M,2) fields
-    sub = _merge(Bodies(*(a[..., cols, :] if vector(a) else a[..., cols] for a in bodies)), r_robot, delta, passes)
-    out = []
-    for full, part in zip(bodies, sub):
-        full = np.array(full)
-        if vector(full):
-            full[..., cols, :] = part
-        else:
-            full[..., cols] = part
-        out.append(full)
-    return Bodies(*out)
-
-
-def _merge(bodies, r_robot, delta, passes):
-    """`cluster_obstacles` on the candidate slots, rows (B*N) flattened. Only rows with two
-    overlapping influence circles are worked on: in any other row a pass changes nothing, and
-    a row left unchanged by one pass is left unchanged by the next."""
-    xy, radius, vel, mask, is_robot = bodies
-    lead, m = radius.shape[:-1], radius.shape[-1]
-
-    def rows_of(a, tail=()):
-        return np.array(np.broadcast_to(a, lead + (m,) + tail)).reshape((-1, m) + tail)
-
-    xy, vel, radius, mask, is_robot = rows_of(xy, (2,)), rows_of(vel, (2,)), rows_of(radius), rows_of(mask), rows_of(is_robot)
-    r_robot = np.broadcast_to(r_robot, lead).reshape(-1)
-    rows = np.arange(len(radius))
     for _ in range(passes):
-        hit, new = _merge_pass(xy[rows], radius[rows], vel[rows], mask[rows], is_robot[rows], r_robot[rows], delta)
-        if not len(hit):
-            break
-        rows = rows[hit]
-        xy[rows], radius[rows], vel[rows], mask[rows] = new
-    return Bodies(xy.reshape(lead + (m, 2)), radius.reshape(lead + (m,)), vel.reshape(lead + (m, 2)),
-                  mask.reshape(lead + (m,)), is_robot.reshape(lead + (m,)))
+        if not group_obstacles(bodies, r_robot, delta):
+            return
+        for k in range(len(bodies)):
+            members = 0
+            for j in range(k, len(bodies)):
+                members += bodies[j].group == k
+            if members > 1:  # k leads a group: its lowest member, so the others come after it
+                (cx, cy), radius, (vx, vy) = enclosing_circle(bodies, k)
+                bodies[k].x, bodies[k].y, bodies[k].radius, bodies[k].vx, bodies[k].vy = cx, cy, radius, vx, vy
+                for j in range(k + 1, len(bodies)):
+                    bodies[j].mask = bodies[j].mask and bodies[j].group != k
 
 
-def _merge_pass(xy, radius, vel, mask, is_robot, r_robot, delta):
-    """One merge pass over rows (R, M): (indices of the rows that merged something, their new
-    (xy, radius, vel, mask))."""
-    m = radius.shape[-1]
-    eye = np.eye(m, dtype=bool)
-    static = mask & ~is_robot
-    r_i = influence_radius(radius, r_robot[:, None], delta)
-    diff = xy[:, None, :, :] - xy[:, :, None, :]  # (R,M,M,2): from member a to member b
-    dist = norm(diff)
-    pair = static[:, :, None] & static[:, None, :]
-    adj = pair & (dist < r_i[:, :, None] + r_i[:, None, :])
-    hit = np.flatnonzero((adj & ~eye).any((-1, -2)))
-    if not len(hit):
-        return hit, None
-    xy, radius, vel, mask, static, dist, adj = xy[hit], radius[hit], vel[hit], mask[hit], static[hit], dist[hit], adj[hit]
-    reach = adj | (eye & static[:, :, None])
-    for _ in range(int(np.ceil(np.log2(max(m, 2))))):  # transitive closure by squaring
-        reach = np.einsum("...ij,...jk->...ik", reach.astype(np.int32), reach.astype(np.int32)) > 0
-    # Widest pair (a, b) inside the group of each member k: maximizes |O_a O_b| + r_a + r_b.
-    span = dist + radius[:, :, None] + radius[:, None, :]
-    both = reach[:, :, :, None] & reach[:, :, None, :]  # (R,k,a,b)
-    flat = np.where(both, span[:, None, :, :], -np.inf).reshape(*both.shape[:-2], m * m)
-    best = np.argmax(flat, axis=-1)
-    a, b = best // m, best % m
-    xa = np.take_along_axis(xy, a[..., None], -2)  # (R,K,2): the pair's centres per member k
-    xb = np.take_along_axis(xy, b[..., None], -2)
-    ra, rb = np.take_along_axis(radius, a, -1), np.take_along_axis(radius, b, -1)
-    d_ab = norm(xb - xa)
-    u = np.where((d_ab > 0.0)[..., None], (xb - xa) / np.where(d_ab > 0.0, d_ab, 1.0)[..., None], 0.0)
-    centre = 0.5 * ((xa - ra[..., None] * u) + (xb + rb[..., None] * u))
-    to_members = norm(xy[:, None, :, :] - centre[:, :, None, :])
-    enclosing = np.where(reach, to_members + radius[:, None, :], -np.inf).max(-1)
-    count = reach.sum(-1)
-    # A running sum in member order (cumsum), which a compiled loop reproduces; einsum's order is not fixed.
-    summed = np.cumsum(np.where(reach[..., None], vel[:, None, :, :], 0.0), axis=-2)[..., -1, :]
-    mean_vel = summed / np.maximum(count, 1)[..., None]
-    rep = np.argmax(reach, axis=-1)  # lowest-index member of each group
-    grouped = static & (count > 1)
-    keep = ~grouped | (rep == np.arange(m))
-    return hit, (np.where(grouped[..., None], centre, xy), np.where(grouped, enclosing, radius),
-                 np.where(grouped[..., None], mean_vel, vel), mask & keep)
+@jit
+def candidates(bodies, r_robot, delta, robot_range, avoid_robots):
+    """Influence radii R_I = R_O + R_R + Delta [P] (bodies.r_i, m) and which bodies may be avoided
+    (bodies.considered): every observed obstacle, and other robots as circles of their radius [P]
+    only within R_I + robot_range (m) [X], if avoid_robots."""
+    for j in range(len(bodies)):
+        r_i = influence_radius(bodies[j].radius, r_robot, delta)
+        bodies[j].r_i = r_i
+        near = avoid_robots and length((bodies[j].x, bodies[j].y)) < r_i + robot_range
+        bodies[j].considered = bodies[j].mask and (not bodies[j].robot or near)
 
 
-def shadow_target(target_xy, bodies, r_i, xi):
-    """Move a node that lies inside a static circle of influence to that circle's rim [X].
+@jit
+def shadow_target(target, bodies, xi):
+    """Move a node that lies inside a considered static circle of influence to that circle's rim
+    [X]: (target m, shadowed bool).
 
     Otherwise the segment robot -> node can never clear the disk and the robot orbits forever.
     The shadow point O + (R_I + xi) (p_T - O)/|p_T - O| is at rest (the robot waits there until
     the real node leaves the circle). With several containing circles the deepest one wins.
-    target_xy (B,N,2) m; bodies (B,N,M); r_i (B,N,M) m. Returns (xy (B,N,2), shadowed (B,N)).
     """
-    rel = target_xy[..., None, :] - bodies.xy
-    dist = np.hypot(rel[..., 0], rel[..., 1])
-    depth = np.where(bodies.mask & ~bodies.is_robot, r_i - dist, -np.inf)
-    k = np.argmax(depth, axis=-1)[..., None]
-    inside = np.take_along_axis(depth, k, -1)[..., 0] > 0.0
-    centre = np.take_along_axis(bodies.xy, k[..., None], -2)[..., 0, :]
-    rim = np.take_along_axis(r_i, k, -1)[..., 0] + xi
-    off = target_xy - centre
-    norm = np.hypot(off[..., 0], off[..., 1])
+    deepest, k = 0.0, -1
+    for j in range(len(bodies)):
+        if bodies[j].considered and not bodies[j].robot:
+            depth = bodies[j].r_i - length((target[0] - bodies[j].x, target[1] - bodies[j].y))
+            if depth > deepest:
+                deepest, k = depth, j
+    if k < 0:
+        return target, False
+    ox, oy = target[0] - bodies[k].x, target[1] - bodies[k].y
+    norm = length((ox, oy))
     # A node exactly on the centre has no outward direction: any unit vector does, +x here.
-    unit = np.where((norm > 0.0)[..., None], off / np.where(norm > 0.0, norm, 1.0)[..., None], [1.0, 0.0])
-    return np.where(inside[..., None], centre + rim[..., None] * unit, target_xy), inside
+    ux, uy = (ox / norm, oy / norm) if norm > 0.0 else (1.0, 0.0)
+    rim = bodies[k].r_i + xi
+    return (bodies[k].x + rim * ux, bodies[k].y + rim * uy), True
 
 
-def match_body(predicted_xy, predicted_is_robot, valid, bodies, tolerance):
-    """Index (B,N) of the observed body nearest to where the latched one should be now, -1 if no
-    body of the same kind lies within `tolerance` (m). Observation slots are sorted by distance
-    and change order as the robot moves, so identity is kept by position, not by slot."""
-    rel = bodies.xy - predicted_xy[..., None, :]
-    dist = np.hypot(rel[..., 0], rel[..., 1])
-    ok = bodies.mask & (bodies.is_robot == predicted_is_robot[..., None]) & valid[..., None]
-    dist = np.where(ok, dist, np.inf)
-    k = np.argmin(dist, axis=-1)
-    return np.where(np.take_along_axis(dist, k[..., None], -1)[..., 0] <= tolerance, k, -1)
+@jit
+def closest_hindering(target, bodies):
+    """The closest hindering body [P "the closest obstacle"]: slot, or -1 when none hinders.
+
+    A considered body hinders when the segment robot -> target meets its circle of influence
+    [R: Adouane's rule as recalled]; a robot inside the circle is always hindered. Closest means
+    by distance to the circle of influence, ties to the lower slot."""
+    best, k = math.inf, -1
+    for j in range(len(bodies)):
+        if bodies[j].considered and segment_hits_disk(target, (bodies[j].x, bodies[j].y), bodies[j].r_i):
+            clearance = length((bodies[j].x, bodies[j].y)) - bodies[j].r_i
+            if clearance < best:
+                best, k = clearance, j
+    return k
 
 
-def select(target_xy, has_target, bodies, r_robot, memory, params):
-    """One period of set-point selection for every robot; returns a `Selection`.
+@jit
+def match_body(predicted, is_robot, bodies, tolerance):
+    """Slot of the considered body nearest to where the latched one should be now (predicted, m),
+    -1 if no body of the same kind lies within tolerance (m) [X]. Observation slots are sorted by
+    distance and change order as the robot moves, so identity is kept by position, not slot."""
+    best, k = math.inf, -1
+    for j in range(len(bodies)):
+        if bodies[j].considered and bodies[j].robot == is_robot:
+            d = length((bodies[j].x - predicted[0], bodies[j].y - predicted[1]))
+            if d < best:
+                best, k = d, j
+    return k if best <= tolerance else -1
 
-    target_xy (B,N,2) m node position; has_target (B,N) bool; bodies `Bodies` (B,N,M) observed
-    obstacles then robots; r_robot (B,N) m own radius; memory `Memory`; params ReferenceParams.
+
+@jit
+def latched_direction(y_o, keep, s_before, latch):
+    """Direction s (int) of Algorithm 2 from y_o [P], or [X] the one of the episode before,
+    s_before, when latching is on (latch), keep holds (same body, or the next one close to the
+    last) and there was a direction."""
+    if latch and keep and s_before != 0:
+        return s_before
+    return avoidance_direction(y_o)
+
+
+@jit
+def record_switch(times, now, window, hold, hold_until):
+    """Chatter guard [X]: push the switch at time now (s) into the history times (C,) s, newest
+    first, in place; when the C-th newest switch lies within window (s) (more than C - 1 within
+    it), the current body is held for hold (s). Returns the new end of the hold (s)."""
+    for c in range(len(times) - 1, 0, -1):
+        times[c] = times[c - 1]
+    times[0] = now
+    return now + hold if now - times[-1] <= window else hold_until
+
+
+@jit
+def select(target, has_node, r_robot, bodies, past, g):
+    """One period of set-point selection for one robot: a `Selection`.
+
+    target (m) the node, has_node (bool); r_robot (m) own radius; bodies (`Bodies`, as observed,
+    rewritten by the clustering); past (`driver.Past`) the previous period's choice in the
+    current frame; g `Gains`. A switch goes into the history through `record_switch`.
 
     Rules, in order: (1) [X] clusters of overlapping static obstacles become one; (2) robots
     count as obstacles only within R_I + robot_range; (3) [X] a node inside a static circle of
-    influence is shadowed onto its rim; (4) a body hinders when the segment robot -> target
-    meets its circle of influence [R: Adouane's rule as recalled]; (5) the closest hindering
-    body, by distance to its circle of influence, is avoided [P: "the closest obstacle"]; no
-    hindering body -> attraction [P]; (6) [X] chatter guard: after more than
-    `chatter_switches` switches within `chatter_window` s the current obstacle is kept for
-    `chatter_hold` s while it is still observed; (7) direction s of Algorithm 2 from y_o,
-    [X] latched for the whole episode with one body and kept when the next body lies within
-    keep_direction_range R_I of the previous one; (8) phase and R_c of Algorithm 2.
+    influence is shadowed onto its rim; (4)-(5) the closest hindering body is avoided [P], none
+    -> attraction [P]; (6) [X] chatter guard: after more than `chatter_switches` switches within
+    `chatter_window` s the current body is kept for `chatter_hold` s while it is still observed;
+    (7) direction s of Algorithm 2, [X] latched for the whole episode with one body and kept
+    when the next body lies within keep_direction_range R_I of the previous one; (8) phase and
+    R_c of Algorithm 2.
     """
-    p = params
-    if p.use_clusters:
-        bodies = cluster_obstacles(bodies, r_robot, p.delta, p.cluster_passes)
-    r_i = influence_radius(bodies.radius, r_robot[..., None], p.delta)
-    dist = np.hypot(bodies.xy[..., 0], bodies.xy[..., 1])
-    near = dist < r_i + p.robot_range
-    considered = bodies.mask & np.where(bodies.is_robot, p.avoid_robots & near, True)
-    if p.use_shadow_target:
-        target_xy, shadowed = shadow_target(target_xy, bodies._replace(mask=considered), r_i, p.xi)
-    else:
-        shadowed = np.zeros(has_target.shape, bool)
-    origin = np.zeros_like(target_xy)
-    hind = considered & has_target[..., None] & segment_hits_disk(
-        origin[..., None, :], target_xy[..., None, :], bodies.xy, r_i
-    )
-    clearance = np.where(hind, dist - r_i, np.inf)
-    closest = np.argmin(clearance, axis=-1)
-    hindered = hind.any(-1)
-
-    matched = match_body(memory.body_xy, memory.body_is_robot, memory.avoiding, bodies._replace(mask=considered),
-                         p.match_tolerance)
-    held = (p.use_chatter_guard & has_target & memory.avoiding & (matched >= 0)
-            & (memory.time < memory.hold_until))
-    body = np.where(held, matched, np.where(hindered, closest, -1))
-    avoiding = body >= 0
-    k = np.clip(body, 0, None)[..., None]
-    pick = lambda arr: np.take_along_axis(arr, k, -1)[..., 0]  # noqa: E731
-    body_xy = np.take_along_axis(bodies.xy, k[..., None], -2)[..., 0, :]
-    body_vel = np.take_along_axis(bodies.vel, k[..., None], -2)[..., 0, :]
-    body_r_i = pick(r_i)
-    body_is_robot = pick(bodies.is_robot) & avoiding
-
-    x_o, y_o = obstacle_frame(-body_xy, target_xy - body_xy)
-    same = avoiding & memory.avoiding & (body == matched)
-    gap = body_xy - memory.body_xy
-    nearby = avoiding & memory.avoiding & (np.hypot(gap[..., 0], gap[..., 1]) < p.keep_direction_range * memory.r_i)
-    keep_s = p.use_latch & (same | nearby) & (memory.s != 0)
-    s = np.where(avoiding, np.where(keep_s, memory.s, avoidance_direction(y_o)), 0)
-    r_c, repulsive = cycle_radius(body_r_i, x_o, p.xi)
-    repulsive &= avoiding
-
-    switched = (avoiding != memory.avoiding) | (avoiding & ~same)
-    times = np.where(switched[..., None],
-                     np.concatenate([memory.time[..., None], memory.switch_times[..., :-1]], -1),
-                     memory.switch_times)
-    chatter = switched & (memory.time - times[..., -1] <= p.chatter_window)
-    hold_until = np.where(chatter, memory.time + p.chatter_hold, memory.hold_until)
-    return Selection(
-        avoiding=avoiding, body=body, s=s, repulsive=repulsive, r_c=np.where(avoiding, r_c, 0.0),
-        r_i=np.where(avoiding, body_r_i, 0.0), body_xy=body_xy, body_vel=body_vel, body_is_robot=body_is_robot,
-        target_xy=target_xy, shadowed=shadowed & has_target, held=held, switched=switched,
-        switch_times=times, hold_until=hold_until,
-    )
+    if g.clusters:
+        cluster_obstacles(bodies, r_robot, g.delta, g.passes)
+    candidates(bodies, r_robot, g.delta, g.robot_range, g.avoid_robots)
+    shadowed = False
+    if g.shadow:
+        target, shadowed = shadow_target(target, bodies, g.xi)
+    closest = closest_hindering(target, bodies) if has_node else -1
+    matched = match_body(past.body_xy, past.body_is_robot, bodies, g.match_tolerance) if past.avoiding else -1
+    held = g.chatter_guard and has_node and matched >= 0 and past.time < past.hold_until
+    k = matched if held else closest
+    avoiding = k >= 0
+    body_xy, body_vel, r_i, is_robot = (0.0, 0.0), (0.0, 0.0), 0.0, False
+    if avoiding:
+        body_xy, body_vel = (bodies[k].x, bodies[k].y), (bodies[k].vx, bodies[k].vy)
+        r_i, is_robot = bodies[k].r_i, bodies[k].robot
+    x_o, y_o = obstacle_frame((-body_xy[0], -body_xy[1]), (target[0] - body_xy[0], target[1] - body_xy[1]))
+    same = avoiding and k == matched
+    moved = length((body_xy[0] - past.body_xy[0], body_xy[1] - past.body_xy[1]))
+    nearby = avoiding and past.avoiding and moved < g.keep_range * past.r_i
+    s = latched_direction(y_o, same or nearby, past.s, g.latch) if avoiding else 0
+    r_c, repulsive = cycle_radius(r_i, x_o, g.xi)
+    switched = avoiding != past.avoiding or (avoiding and not same)
+    return Selection(avoiding=avoiding, body=k, s=s, repulsive=repulsive and avoiding, r_c=r_c if avoiding else 0.0,
+                     r_i=r_i, body_xy=body_xy, body_vel=body_vel, body_is_robot=is_robot, target=target,
+                     shadowed=shadowed and has_node, held=held, switched=switched)

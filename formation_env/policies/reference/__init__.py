@@ -1,0 +1,16 @@
+"""The paper's controller (Benzerrouk, Adouane, Lequievre, Martinet, IROS 2010) as a policy.
+
+`ReferencePolicy` acts on each robot's own observation; `ReferenceParams` holds its gains,
+margins and switches (module `params`, with the [P]/[X] source of each). The controller is one
+numba source: per-robot functions named after the paper's equations (attraction, limit_cycle,
+selection, law) run by one compiled loop over worlds and robots (driver).
+"""
+
+from .jit_cache import drop_stale_cache
+
+drop_stale_cache()  # before any compiled function of this folder is loaded from the disk cache
+
+from .params import ReferenceParams  # noqa: E402
+from .policy import MODES, PHASES, ReferencePolicy  # noqa: E402
+
+__all__ = ["MODES", "PHASES", "ReferenceParams", "ReferencePolicy"]

@@ -1,0 +1,409 @@
+"""One control period of the reference controller for every robot: the batched driver `act`.
+
+`act` is one compiled loop over worlds and robot slots. For each robot it reads the robot's own
+observation (`observe`, `observe_bodies`; robot frame: robot at the origin, heading 0, so
+theta~ = theta_S), moves its memory into the new frame (`recall`), selects attraction or
+avoidance (`selection.select`, the paper's hierarchical selection block), computes the set-point
+of eq. (12) or (19) with its rate omega_S and the law of eqs. (20)-(23) (`command`), then writes
+the next memory (`remember`), the diagnostics (`record`) and the action (`unit_action`).
+
+Memory from the previous period (latched body centre, node position, set-point angle) is moved
+into the new frame by the robot's own motion over dt, which the observation gives exactly (last
+commanded v and omega, integrated by the world along the same exact arc, `sim.jit.arc`).
+Shapes: B worlds, N robot slots, D observation columns, C switch times. Lengths in m, speeds in
+m/s, angles in rad, times in s. Tags: [P] the paper's equation or rule, [X] ours.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from ...sim.jit import arc, jit
+from ...sim.observations import HEAD, NEIGHBOUR
+from .attraction import attraction_setpoint, setpoint_rate
+from .law import barrier_speed, heading_error, linear_speed, lyapunov, saturate, turn_before_go, turn_rate
+from .limit_cycle import Cycle, compensation, cycle_setpoint, cycle_setpoint_rate
+from .selection import BODY, record_switch, select
+from .vectors import length
+
+
+_COLUMNS = ([name for name, _, _ in HEAD] + [f"b_{name}" for name, _, _ in NEIGHBOUR]
+            + ["obstacles", "robots", "k_o", "k_r", "block"])
+
+
+class Columns(NamedTuple("Columns", [(name, int) for name in _COLUMNS])):
+    """Where each quantity sits in one robot's observation vector (`sim.observations`): the head
+    columns by their HEAD names; b_* the offsets inside a neighbour block by their NEIGHBOUR
+    names; obstacles, robots the first columns of the k_o obstacle and k_r robot blocks of
+    `block` columns each."""
+
+    __slots__ = ()
+
+    @classmethod
+    def of(cls, layout):
+        """Columns of an `ObservationLayout`."""
+        head = {name: k for k, (name, _, _) in enumerate(HEAD)}
+        block = {f"b_{name}": k for k, (name, _, _) in enumerate(NEIGHBOUR)}
+        return cls(**head, **block, obstacles=layout.obstacle_slice.start, robots=layout.robot_slice.start,
+                   k_o=layout.obstacles, k_r=layout.robots, block=len(NEIGHBOUR))
+
+
+class Limits(NamedTuple):
+    """The scenario's action scaling: v_max (m/s), omega_max (rad/s), allow_reverse (bool)."""
+
+    v_max: float
+    omega_max: float
+    allow_reverse: bool
+
+
+class Memory(NamedTuple):
+    """What the controller keeps between periods, per (world, slot), in that period's robot frame:
+    present (B,N) bool; progress (B,) the world's last progress column (a drop = restart);
+    avoiding (B,N) bool; body_xy (B,N,2) m, body_vel (B,N,2) m/s, body_is_robot (B,N) bool,
+    r_i (B,N) m, s (B,N) int, repulsive (B,N) bool of the avoided body; switch_times (B,N,C) s
+    the last C controller switches, newest first (-inf: none); hold_until (B,N) s end of a
+    chatter hold; time (B,N) s the robot's clock; theta_s (B,N) rad the set-point; node_index
+    (B,N), node_xy (B,N,2) m, node_vel (B,N,2) m/s the node as observed; shadowed, frozen (B,N)
+    bool."""
+
+    present: np.ndarray
+    progress: np.ndarray
+    avoiding: np.ndarray
+    body_xy: np.ndarray
+    body_vel: np.ndarray
+    body_is_robot: np.ndarray
+    r_i: np.ndarray
+    s: np.ndarray
+    repulsive: np.ndarray
+    switch_times: np.ndarray
+    hold_until: np.ndarray
+    time: np.ndarray
+    theta_s: np.ndarray
+    node_index: np.ndarray
+    node_xy: np.ndarray
+    node_vel: np.ndarray
+    shadowed: np.ndarray
+    frozen: np.ndarray
+
+    @classmethod
+    def fresh(cls, b, n, history):
+        """The memory of b worlds of n slots that have seen nothing yet, C = history switch times."""
+        tails = {"body_xy": (2,), "body_vel": (2,), "node_xy": (2,), "node_vel": (2,), "switch_times": (history,)}
+        flags = ("present", "avoiding", "body_is_robot", "repulsive", "shadowed", "frozen")
+        dtype = {**dict.fromkeys(flags, np.bool_), "s": np.int64}
+        memory = cls(*(np.zeros((b, n) + tails.get(f, ()), dtype.get(f, np.float64)) if f != "progress"
+                       else np.full(b, np.inf)  # any progress counts as a restart: present robots start fresh
+                       for f in cls._fields))
+        forget_all(memory)
+        return memory
+
+
+# ReferencePolicy.diagnostics_batch: key and dtype, in order (meanings in its docstring).
+DIAGNOSTICS = {"mode": np.int64, "obstacle": np.int64, "obstacle_is_robot": np.bool_, "obstacle_xy": np.float64,
+               "direction": np.int64, "phase": np.int64, "setpoint": np.float64, "lyapunov": np.float64,
+               "omega_s": np.float64, "v": np.float64, "omega": np.float64, "shadowed": np.bool_, "held": np.bool_,
+               "unreachable": np.bool_}
+
+
+class Diagnostics(NamedTuple("Diagnostics", [(key, np.ndarray) for key in DIAGNOSTICS])):
+    """The diagnostics as arrays (B, N), obstacle_xy (B, N, 2) m."""
+
+    __slots__ = ()
+
+    @classmethod
+    def empty(cls, b, n):
+        """Uninitialized diagnostics of b worlds of n slots (`act` writes every entry)."""
+        return cls(*(np.empty((b, n, 2) if k == "obstacle_xy" else (b, n), t) for k, t in DIAGNOSTICS.items()))
+
+
+class Robot(NamedTuple):
+    """One robot's own observation, float64: v (m/s), omega (rad/s) last commanded; radius (m);
+    present (bool, radius > 0); has_node (bool); node_index; node (m), node_vel (m/s) robot frame;
+    theta_t (rad) node heading; v_t (m/s) node speed."""
+
+    v: float
+    omega: float
+    radius: float
+    present: bool
+    has_node: bool
+    node_index: float
+    node: tuple
+    node_vel: tuple
+    theta_t: float
+    v_t: float
+
+
+class Motion(NamedTuple):
+    """The robot's motion over the last period, as seen from its previous frame: x, y (m) its new
+    position, rotation (rad) its turn, cos and sin of the turn."""
+
+    x: float
+    y: float
+    rotation: float
+    cos: float
+    sin: float
+
+
+class Past(NamedTuple):
+    """The previous period's memory of one robot in the current frame (`recall`): body_xy and
+    node_xy are where the latched body and the node should be now (m); the rest as in `Memory`."""
+
+    avoiding: bool
+    body_xy: tuple
+    body_is_robot: bool
+    r_i: float
+    s: int
+    repulsive: bool
+    hold_until: float
+    time: float
+    theta_s: float
+    node_index: float
+    node_xy: tuple
+    shadowed: bool
+    frozen: bool
+
+
+class Command(NamedTuple):
+    """What the law commands one robot: has_node (bool); theta_s (rad) set-point, robot frame;
+    theta_tilde (rad) heading error; omega_s (rad/s) set-point rate; v (m/s), omega (rad/s) after
+    saturation (0 without a node); frozen, unreachable (bool) of the attraction set-point."""
+
+    has_node: bool
+    theta_s: float
+    theta_tilde: float
+    omega_s: float
+    v: float
+    omega: float
+    frozen: bool
+    unreachable: bool
+
+
+@jit
+def _read(obs, w, i, k):
+    """Column k of robot (w, i)'s observation as float64, whatever obs holds (numba's float() keeps
+    float32). Indexing obs itself, not a row view of it: a view would cost a reference count."""
+    return np.float64(obs[w, i, k])
+
+
+@jit
+def observe(obs, w, i, col):
+    """The `Robot` of robot (w, i) in observations obs (B, N, D) float32 or float64, columns col."""
+    radius = _read(obs, w, i, col.radius)
+    node_vel = (_read(obs, w, i, col.node_vx), _read(obs, w, i, col.node_vy))
+    return Robot(v=_read(obs, w, i, col.speed), omega=_read(obs, w, i, col.turn_rate), radius=radius,
+                 present=radius > 0.0, has_node=_read(obs, w, i, col.has_node) > 0.5 and radius > 0.0,
+                 node_index=_read(obs, w, i, col.node_index), node=(_read(obs, w, i, col.node_x),
+                                                                     _read(obs, w, i, col.node_y)),
+                 node_vel=node_vel, theta_t=math.atan2(_read(obs, w, i, col.node_sin), _read(obs, w, i, col.node_cos)),
+                 v_t=length(node_vel))
+
+
+@jit
+def observe_bodies(obs, w, i, col, bodies):
+    """Fill bodies (K = k_o + k_r of `selection.BODY`) from the neighbour blocks of robot (w, i)'s
+    observation in obs (B, N, D): the observed obstacles, then the observed robots."""
+    for j in range(col.k_o + col.k_r):
+        at = col.obstacles + col.block * j if j < col.k_o else col.robots + col.block * (j - col.k_o)
+        body = bodies[j]
+        body.mask = _read(obs, w, i, at + col.b_mask) > 0.5
+        body.x, body.y = _read(obs, w, i, at + col.b_x), _read(obs, w, i, at + col.b_y)
+        body.radius = _read(obs, w, i, at + col.b_radius)
+        body.vx, body.vy = _read(obs, w, i, at + col.b_vx), _read(obs, w, i, at + col.b_vy)
+        body.robot = j >= col.k_o
+
+
+@jit
+def ego_motion(v, omega, dt):
+    """The robot's `Motion` over dt (s) at (v m/s, omega rad/s): the exact arc the world integrates."""
+    x, y, rotation = arc(0.0, 0.0, 0.0, v, omega, dt)
+    return Motion(x, y, rotation, math.cos(rotation), math.sin(rotation))
+
+
+@jit
+def into_new_frame(point, motion):
+    """A point (m) given in the previous robot frame, expressed in the current one."""
+    dx, dy = point[0] - motion.x, point[1] - motion.y
+    return motion.cos * dx + motion.sin * dy, -motion.sin * dx + motion.cos * dy
+
+
+@jit
+def forget(memory, w, i):
+    """Memory of slot (w, i) as for a robot that has just appeared: attraction, nothing latched, no
+    switches, no node seen before."""
+    memory.avoiding[w, i], memory.body_is_robot[w, i], memory.repulsive[w, i] = False, False, False
+    memory.body_xy[w, i], memory.body_vel[w, i], memory.node_xy[w, i], memory.node_vel[w, i] = 0.0, 0.0, 0.0, 0.0
+    memory.r_i[w, i], memory.s[w, i], memory.switch_times[w, i], memory.hold_until[w, i] = 0.0, 0, -np.inf, -np.inf
+    memory.time[w, i], memory.theta_s[w, i], memory.node_index[w, i] = 0.0, 0.0, -1.0
+    memory.shadowed[w, i], memory.frozen[w, i] = False, False
+
+
+@jit
+def forget_all(memory):
+    """`forget` every slot of memory."""
+    for w in range(memory.present.shape[0]):
+        for i in range(memory.present.shape[1]):
+            forget(memory, w, i)
+
+
+@jit
+def recall(memory, w, i, motion, dt):
+    """The `Past` of slot (w, i): the latched body and the node moved on by their velocities over
+    dt (s), then into the current frame by the robot's own motion."""
+    body, body_vel, node, node_vel = memory.body_xy[w, i], memory.body_vel[w, i], memory.node_xy[w, i], memory.node_vel[w, i]
+    body_xy = into_new_frame((body[0] + body_vel[0] * dt, body[1] + body_vel[1] * dt), motion)
+    node_xy = into_new_frame((node[0] + node_vel[0] * dt, node[1] + node_vel[1] * dt), motion)
+    return Past(avoiding=memory.avoiding[w, i], body_xy=body_xy,
+                body_is_robot=memory.body_is_robot[w, i], r_i=memory.r_i[w, i], s=memory.s[w, i],
+                repulsive=memory.repulsive[w, i], hold_until=memory.hold_until[w, i], time=memory.time[w, i],
+                theta_s=memory.theta_s[w, i], node_index=memory.node_index[w, i],
+                node_xy=node_xy, shadowed=memory.shadowed[w, i],
+                frozen=memory.frozen[w, i])
+
+
+@jit
+def remember(memory, w, i, robot, sel, cmd, past, g):
+    """Write slot (w, i) of memory for the next period from this period's `Robot`, `Selection`,
+    `Command` and `Past`: a switch goes into the chatter guard's history (`record_switch`), the
+    clock advances by dt."""
+    hold_until = past.hold_until
+    if sel.switched:
+        hold_until = record_switch(memory.switch_times[w, i], past.time, g.window, g.hold, hold_until)
+    memory.present[w, i], memory.avoiding[w, i] = robot.present, sel.avoiding
+    memory.body_xy[w, i, 0], memory.body_xy[w, i, 1] = sel.body_xy
+    memory.body_vel[w, i, 0], memory.body_vel[w, i, 1] = sel.body_vel
+    memory.body_is_robot[w, i], memory.r_i[w, i], memory.s[w, i] = sel.body_is_robot, sel.r_i, sel.s
+    memory.repulsive[w, i], memory.hold_until[w, i], memory.time[w, i] = sel.repulsive, hold_until, past.time + g.dt
+    memory.theta_s[w, i], memory.node_index[w, i] = cmd.theta_s, robot.node_index
+    memory.node_xy[w, i, 0], memory.node_xy[w, i, 1] = robot.node
+    memory.node_vel[w, i, 0], memory.node_vel[w, i, 1] = robot.node_vel
+    memory.shadowed[w, i], memory.frozen[w, i] = sel.shadowed, cmd.frozen
+
+
+@jit
+def attraction(sel, v_t, theta_t, past, motion, g):
+    """Attraction set-point [P]: (theta_S rad, v m/s from eq. 20a, omega_S rad/s by finite
+    difference [X], frozen, unreachable) for the node at sel.target (after the shadow rule) moving
+    at v_t (m/s) along theta_t (rad)."""
+    d_target = length(sel.target)
+    v = min(max(linear_speed(d_target, v_t, g.v_max, g.sigma), 0.0), g.v_max)
+    theta_s, _, frozen, unreachable = attraction_setpoint(sel.target, theta_t, v_t, v, g.eps_d)
+    omega_s = 0.0 if frozen else setpoint_rate(theta_s, past.theta_s, motion.rotation, g.dt)
+    return theta_s, v, omega_s, frozen, unreachable
+
+
+@jit
+def avoidance(sel, v_t, barrier, g):
+    """Avoidance set-point [P]: (theta_S rad, v m/s, omega_S rad/s) on the limit cycle round the
+    selected body, eq. (19) with velocity compensation [X]; v from eq. (20a) with d_S to the body
+    centre (P_S = O, speed_to_obstacle) or to the target, then [X] turn-before-go and the speed
+    barrier (m/s); omega_S analytic along the robot's motion at that final v (heading +x)."""
+    rel = (-sel.body_xy[0], -sel.body_xy[1])
+    d_s = length(rel) if g.speed_to_obstacle else length(sel.target)
+    v_field = min(max(linear_speed(d_s, v_t, g.v_max, g.sigma), 0.0), g.v_max)
+    v_obs = compensation(rel, sel.body_vel, sel.body_is_robot, g.compensation)
+    cycle = Cycle(float(sel.s), sel.r_c, g.mu, g.normalized)
+    theta_s, speed = cycle_setpoint(rel, cycle, v_field, v_obs)
+    v = min(speed, g.v_max)
+    if g.turn_before_go:
+        v = turn_before_go(v, heading_error(theta_s, 0.0))
+    v = min(v, barrier)
+    rel_velocity = (v - sel.body_vel[0], 0.0 - sel.body_vel[1])
+    return theta_s, v, cycle_setpoint_rate(rel, rel_velocity, cycle, v_field, v_obs)
+
+
+@jit
+def restarts(fresh, sel, past, node_switch, frozen):
+    """Whether omega_S restarts from 0 [X]: the set-point is not the continuation of last period's
+    (a robot just appeared; controller, body, direction, phase, node or shadow state changed; in
+    attraction the freeze state changed)."""
+    return (fresh or sel.switched or sel.s != past.s or sel.repulsive != past.repulsive or node_switch
+            or sel.shadowed != past.shadowed or (not sel.avoiding and frozen != past.frozen))
+
+
+@jit
+def command(robot, sel, past, motion, fresh, barrier, g):
+    """The set-point of the selected controller and the law of eqs. (20)-(23) for one robot: a
+    `Command`.
+
+    robot `Robot`; sel `Selection`; past `Past`; motion `Motion`; fresh (bool) the robot has just
+    appeared or its world restarted; barrier (m/s) the speed barrier's limit; g `Gains`.
+    """
+    node_gap = length((robot.node[0] - past.node_xy[0], robot.node[1] - past.node_xy[1]))
+    node_switch = robot.node_index != past.node_index or node_gap > g.node_jump
+    v_t = 0.0 if sel.shadowed else robot.v_t  # the shadow point is at rest
+    theta_s, v, omega_s, frozen, unreachable = attraction(sel, v_t, robot.theta_t, past, motion, g)
+    v = min(v, barrier)
+    if sel.avoiding:
+        theta_s, v, omega_s = avoidance(sel, v_t, barrier, g)
+    omega_s = min(max(omega_s, -g.omega_max), g.omega_max)
+    if restarts(fresh, sel, past, node_switch, frozen):
+        omega_s = 0.0
+    tilde = heading_error(theta_s, 0.0)
+    v, omega = saturate(v, turn_rate(omega_s, tilde, g.k1), g.omega_max, g.v_wheel_max, g.wheel_base)
+    if not robot.has_node:
+        v, omega = 0.0, 0.0
+    return Command(robot.has_node, theta_s, tilde, omega_s, v, omega, frozen, unreachable)
+
+
+@jit
+def record(diag, w, i, sel, cmd):
+    """Write slot (w, i) of the `Diagnostics` from this period's `Selection` and `Command`."""
+    shown = sel.avoiding and cmd.has_node
+    diag.mode[w, i] = (1 if sel.avoiding else 0) if cmd.has_node else -1
+    diag.obstacle[w, i] = sel.body if shown else -1
+    diag.obstacle_is_robot[w, i] = sel.body_is_robot and shown
+    diag.obstacle_xy[w, i, 0] = sel.body_xy[0] if shown else np.nan
+    diag.obstacle_xy[w, i, 1] = sel.body_xy[1] if shown else np.nan
+    diag.direction[w, i] = sel.s if shown else 0
+    diag.phase[w, i] = (2 if sel.repulsive else 1) if shown else 0
+    diag.setpoint[w, i] = cmd.theta_tilde if cmd.has_node else np.nan  # theta~ = wrap(theta_S): heading 0
+    diag.lyapunov[w, i] = lyapunov(cmd.theta_tilde) if cmd.has_node else 0.0
+    diag.omega_s[w, i], diag.v[w, i], diag.omega[w, i] = cmd.omega_s, cmd.v, cmd.omega
+    diag.shadowed[w, i], diag.held[w, i] = sel.shadowed and cmd.has_node, sel.held and cmd.has_node
+    diag.unreachable[w, i] = cmd.unreachable and cmd.has_node and not shown
+
+
+@jit
+def unit_action(v, omega, limits):
+    """Physical (v m/s, omega rad/s) to the unit action (a0, a1), the inverse of the env's scaling
+    (`Limits`), clipped to [-1, 1] because the env rejects anything outside."""
+    a0 = v / limits.v_max if limits.allow_reverse else 2.0 * v / limits.v_max - 1.0
+    return min(max(a0, -1.0), 1.0), min(max(omega / limits.omega_max, -1.0), 1.0)
+
+
+@jit
+def act(obs, memory, g, col, limits, actions, diag):
+    """The batched driver: one period for every robot of obs (B, N, D) float32 or float64.
+
+    memory `Memory` (read and written); g `Gains`; col `Columns`; limits `Limits`; writes actions
+    (B, N, 2) float32 unit actions and diag `Diagnostics`. A world whose progress column went back
+    has restarted (vector envs reset worlds on their own): its robots start afresh, as do robots
+    that have just appeared. Only this loop and the small functions it inlines (`forget`,
+    `recall`, `remember`, `record`) touch the memory and diagnostics arrays; `select` and
+    `command` work on one robot's values (arrays handed to a function that is not inlined cost
+    reference counting per call).
+    """
+    bodies = np.empty(col.k_o + col.k_r, BODY)
+    for w in range(obs.shape[0]):
+        progress = -np.inf
+        for i in range(obs.shape[1]):
+            progress = max(progress, _read(obs, w, i, col.progress))
+        restarted = progress < memory.progress[w]
+        memory.progress[w] = progress
+        for i in range(obs.shape[1]):
+            robot = observe(obs, w, i, col)
+            observe_bodies(obs, w, i, col, bodies)
+            fresh = robot.present and (restarted or not memory.present[w, i])
+            if fresh:
+                forget(memory, w, i)
+            motion = ego_motion(robot.v, robot.omega, g.dt)
+            past = recall(memory, w, i, motion, g.dt)
+            barrier = barrier_speed(bodies, robot.radius, g.barrier, g.barrier_margin)  # before clustering
+            sel = select(robot.node, robot.has_node, robot.radius, bodies, past, g)
+            cmd = command(robot, sel, past, motion, fresh, barrier, g)
+            remember(memory, w, i, robot, sel, cmd, past, g)
+            record(diag, w, i, sel, cmd)
+            actions[w, i, 0], actions[w, i, 1] = unit_action(cmd.v, cmd.omega, limits)
