@@ -204,8 +204,11 @@ def compare(old, new):
             d32 = max(d32, float(np.abs(act_a.astype(np.float64) - act_b).max()))
             d_set = max(d_set, float(np.nanmax(np.abs(diag_a["setpoint"] - diag_b["setpoint"]), initial=0.0)))
             d_ws = max(d_ws, float(np.abs(diag_a["omega_s"] - diag_b["omega_s"]).max()))
+            if list(diag_a) != list(diag_b) or any(diag_a[k].dtype != diag_b[k].dtype for k in diag_a):
+                discrete["keys or dtypes"] = discrete.get("keys or dtypes", 0) + 1
+                first = t if first is None else first
             for k in DISCRETE:
-                if not np.array_equal(diag_a[k], diag_b[k]):
+                if not np.array_equal(diag_a[k], diag_b[k]) or diag_a[k].dtype != diag_b[k].dtype:
                     discrete[k] = discrete.get(k, 0) + 1
                     first = t if first is None else first
             if np.isnan(diag_a["setpoint"]).tolist() != np.isnan(diag_b["setpoint"]).tolist():

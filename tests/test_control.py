@@ -14,7 +14,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from formation_env.policies import unit_action
-from formation_env.policies.reference import attraction, driver, law, limit_cycle, params, policy, selection
+from formation_env.policies.reference import attraction, driver, law, limit_cycle, params, policy, selection, vectors
 from formation_env.policies.reference.attraction import (
     attraction_setpoint,
     line_of_sight,
@@ -60,7 +60,7 @@ from formation_env.policies.reference.selection import (
 from formation_env.sim.jit import arc, wrap
 
 angles = st.floats(-np.pi, np.pi)
-MODULES = (attraction, driver, law, limit_cycle, params, policy, selection)
+MODULES = (attraction, driver, law, limit_cycle, params, policy, selection, vectors)
 
 
 # --- attraction, eqs. (4)-(16) --------------------------------------------------------------
@@ -170,7 +170,8 @@ def test_jacobian_matches_finite_difference_of_the_field():
     rng = np.random.default_rng(3)
     for normalized in (True, False):
         for _ in range(50):
-            rel, cycle, h = tuple(rng.uniform(-0.4, 0.4, 2)), Cycle(rng.choice([1.0, -1.0]), 0.16, 1.3, normalized), 1e-7
+            rel, h = tuple(rng.uniform(-0.4, 0.4, 2)), 1e-7
+            cycle = Cycle(float(rng.choice([1.0, -1.0])), 0.16, 1.3, normalized)
             jac = np.array(cycle_jacobian(rel, cycle))
             for k in range(2):
                 step = np.eye(2)[k] * h
@@ -250,10 +251,12 @@ def test_eq20a_speed_blends_from_vmax_to_vt():
 
 
 @settings(max_examples=200, deadline=None)
-@given(d=st.floats(0.0, 3.0), v_t=st.floats(0.0, 0.15), gamma=angles, theta_t=angles)
+@given(d=st.floats(0.0, 3.0), v_t=st.one_of(st.just(0.0), st.floats(1e-4, 0.15)), gamma=angles, theta_t=angles)
 def test_eq20a_speed_keeps_b_at_most_one(d, v_t, gamma, theta_t):
     """The robot is never slower than its node under eq. (20a), so b <= 1 and eq. (12) has a
-    solution whatever the geometry (only the fallback's 1e-9 rounding allowance is crossed)."""
+    solution whatever the geometry. Rounding can put v an ulp of v_max below v_T at the node,
+    b = 1 + O(ulp(v_max) / v_T): the fallback's 1e-9 allowance absorbs that for any node speed
+    above 1e-7 m/s (the node speeds here start at 0.1 mm/s)."""
     v = linear_speed(d, v_t, 0.15, 0.15)
     assert v >= v_t - 1e-15 and speed_ratio(v_t, v) <= 1.0 + 1e-12
     assert not setpoint_angle(gamma, theta_t, speed_ratio(v_t, v))[1]
@@ -465,7 +468,8 @@ def _past(**kw):
 
 
 def _select(target, bodies, past=None, **kw):
-    return select(tuple(map(float, target)), True, 0.065, bodies, past or _past(), Gains.from_params(ReferenceParams(**kw)))
+    g = Gains.from_params(ReferenceParams(**kw))
+    return select(tuple(map(float, target)), True, 0.065, bodies, past or _past(), g)
 
 
 def test_selection_hierarchy_and_latching():
@@ -505,7 +509,8 @@ def test_selection_shadows_a_node_inside_an_influence_circle():
 def test_chatter_guard_holds_the_obstacle_after_repeated_switches():
     params = ReferenceParams()
     times = np.array([1.0, 0.9, 0.8, 0.7, -np.inf])
-    hold_until = record_switch(times, 1.2, params.chatter_window, params.chatter_hold, -np.inf)  # the 5th switch in 0.5 s
+    # the 5th switch within 0.5 s: more than chatter_switches = 4 within the window
+    hold_until = record_switch(times, 1.2, params.chatter_window, params.chatter_hold, -np.inf)
     assert hold_until == pytest.approx(1.2 + params.chatter_hold) and times.tolist() == [1.2, 1.0, 0.9, 0.8, 0.7]
     sparse = np.array([1.0, -np.inf, -np.inf, -np.inf, -np.inf])
     assert record_switch(sparse, 1.2, params.chatter_window, params.chatter_hold, -np.inf) == -np.inf
@@ -552,3 +557,23 @@ def test_functions_are_short_and_take_few_arguments():
                 lines = node.end_lineno - node.lineno + 1
                 count = len(node.args.args) + len(node.args.kwonlyargs)
                 assert lines <= 80 and count <= 12, (module.__name__, node.name, lines, count)
+
+
+def test_cached_code_is_dropped_when_any_source_changes(tmp_path):
+    """numba checks a cached function against its own file only; `act` has the other modules
+    compiled into it, so the folder's cache goes whenever any of its sources differs."""
+    from formation_env.policies.reference.jit_cache import drop_stale_cache
+
+    (tmp_path / "a.py").write_text("x = 1\n")
+    (tmp_path / "b.py").write_text("y = 1\n")
+    cache = tmp_path / "__pycache__"
+    cache.mkdir()
+    for name, text in (("a.f-1.py311.nbi", "index"), ("a.f-1.py311.1.nbc", "code"), ("a.cpython-311.pyc", "bytes")):
+        (cache / name).write_text(text)
+    sources = sorted(tmp_path.glob("*.py"))
+    assert drop_stale_cache(tmp_path, sources)  # no stamp yet: compiled from unknown sources
+    assert sorted(p.name for p in cache.iterdir()) == ["a.cpython-311.pyc", "jit_sources.sha256"]
+    (cache / "a.f-1.py311.nbi").write_text("index")
+    assert not drop_stale_cache(tmp_path, sources) and (cache / "a.f-1.py311.nbi").exists()
+    (tmp_path / "b.py").write_text("y = 2\n")  # a callee's file changed, not the caller's
+    assert drop_stale_cache(tmp_path, sources) and not (cache / "a.f-1.py311.nbi").exists()

@@ -252,9 +252,9 @@ def forget_all(memory):
 def recall(memory, w, i, motion, dt):
     """The `Past` of slot (w, i): the latched body and the node moved on by their velocities over
     dt (s), then into the current frame by the robot's own motion."""
-    body, body_vel, node, node_vel = memory.body_xy[w, i], memory.body_vel[w, i], memory.node_xy[w, i], memory.node_vel[w, i]
-    body_xy = into_new_frame((body[0] + body_vel[0] * dt, body[1] + body_vel[1] * dt), motion)
-    node_xy = into_new_frame((node[0] + node_vel[0] * dt, node[1] + node_vel[1] * dt), motion)
+    b, bv, n, nv = memory.body_xy, memory.body_vel, memory.node_xy, memory.node_vel
+    body_xy = into_new_frame((b[w, i, 0] + bv[w, i, 0] * dt, b[w, i, 1] + bv[w, i, 1] * dt), motion)
+    node_xy = into_new_frame((n[w, i, 0] + nv[w, i, 0] * dt, n[w, i, 1] + nv[w, i, 1] * dt), motion)
     return Past(avoiding=memory.avoiding[w, i], body_xy=body_xy,
                 body_is_robot=memory.body_is_robot[w, i], r_i=memory.r_i[w, i], s=memory.s[w, i],
                 repulsive=memory.repulsive[w, i], hold_until=memory.hold_until[w, i], time=memory.time[w, i],

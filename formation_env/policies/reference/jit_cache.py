@@ -21,7 +21,7 @@ def drop_stale_cache(folder=HERE, sources=SOURCES):
     """Delete folder/__pycache__/*.nbi and *.nbc unless they were compiled from `sources` as they
     are now; returns whether it deleted them. Does nothing without a writable __pycache__ (an
     installed package's sources do not change either)."""
-    digest = hashlib.sha256(b"".join(Path(p).read_bytes() for p in sources)).hexdigest()
+    digest = hashlib.sha256(b"".join(Path(p).read_bytes() for p in sources if Path(p).exists())).hexdigest()
     cache = Path(folder) / "__pycache__"
     stamp = cache / "jit_sources.sha256"
     try:

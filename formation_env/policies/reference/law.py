@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 
 from ...sim.jit import jit, wrap
+from .vectors import length
 
 
 @jit
@@ -63,7 +64,7 @@ def approach_limit(xy, vel, gap, is_robot, alpha):
     this robot may close; alpha (1/s). A robot reacts in turn, so it is credited no speed away.
     """
     x, y = xy
-    dist = math.sqrt(x * x + y * y)
+    dist = length(xy)
     bearing = x / dist if dist > 0.0 else x  # cos of the body's bearing from the heading
     if not bearing > 1e-9:
         return math.inf
@@ -77,7 +78,7 @@ def barrier_speed(bodies, r_robot, alpha, margin):
     observed body stays within alpha gap, so that a surface gap can only shrink like exp(-alpha t)
     and never closes. inf when alpha (1/s) is 0 (off) or nothing is ahead.
 
-    bodies: `selection.Bodies` as observed (not clustered), robot frame; r_robot (m) own radius;
+    bodies (K,) `selection.BODY` as observed (not clustered), robot frame; r_robot (m) own radius;
     margin (m) the gap kept free. Robots share a gap (each closes at most half of it). Idle far
     from bodies: with alpha = 4 /s it bites only within v / alpha ~ 4 cm.
     """
@@ -85,12 +86,10 @@ def barrier_speed(bodies, r_robot, alpha, margin):
         return math.inf
     lowest = math.inf
     for j in range(len(bodies)):
-        if bodies[j].mask:
-            xy = (bodies[j].x, bodies[j].y)
-            gap = math.sqrt(xy[0] * xy[0] + xy[1] * xy[1]) - bodies[j].radius - r_robot - margin
-            share = 0.5 if bodies[j].robot else 1.0
-            vel = (bodies[j].vx, bodies[j].vy)
-            lowest = min(lowest, approach_limit(xy, vel, share * gap, bodies[j].robot, alpha))
+        body = bodies[j]
+        if body.mask:
+            gap = (0.5 if body.robot else 1.0) * (length((body.x, body.y)) - body.radius - r_robot - margin)
+            lowest = min(lowest, approach_limit((body.x, body.y), (body.vx, body.vy), gap, body.robot, alpha))
     return max(lowest, 0.0)
 
 

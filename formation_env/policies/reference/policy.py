@@ -30,7 +30,7 @@ class ReferencePolicy(BatchPolicy):
     scaling saturates there); dt is always the scenario's.
 
     `memory` is a `driver.Memory` of arrays over (B worlds, N slots), None until the first call
-    and after `reset`. After each call, `diagnostics_batch` holds arrays (B, N): mode (-1 idle =
+    and after `reset`, updated in place by every call. After each call, `diagnostics_batch` holds arrays (B, N): mode (-1 idle =
     no node or absent, 0 attraction, 1 avoidance), obstacle (index into the observation's
     neighbour blocks: 0..K_o-1 obstacle slots, K_o..K_o+K_r-1 robot slots, the lowest member for
     a merged cluster; -1 in attraction), obstacle_is_robot, obstacle_xy (B,N,2) m robot frame,

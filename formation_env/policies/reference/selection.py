@@ -8,7 +8,7 @@ avoidance of "the closest obstacle" [P]; every other rule here is ours [X] (pape
 Compiled functions (numba, `formation_env.sim.jit`), callable from Python as they are. Robot
 frame: the robot sits at the origin, heading +x. Lengths in m, speeds in m/s, times in s;
 vectors are (x, y) tuples; the K candidate bodies are the observed obstacles, then the
-observed robots, held in a `Bodies` of arrays (K,).
+observed robots, held in one array (K,) of `BODY` records.
 """
 
 from __future__ import annotations
@@ -110,13 +110,15 @@ def enclosing_circle(bodies, leader):
     for a in range(len(bodies)):
         for b in range(len(bodies)):
             if bodies[a].group == leader and bodies[b].group == leader:
-                span = length((bodies[b].x - bodies[a].x, bodies[b].y - bodies[a].y)) + bodies[a].radius + bodies[b].radius
+                p, q = bodies[a], bodies[b]
+                span = length((q.x - p.x, q.y - p.y)) + p.radius + q.radius
                 if span > best:
                     best, pa, pb = span, a, b
     a, b = bodies[pa], bodies[pb]
     d_ab = length((b.x - a.x, b.y - a.y))
     ux, uy = ((b.x - a.x) / d_ab, (b.y - a.y) / d_ab) if d_ab > 0.0 else (0.0, 0.0)
-    cx, cy = 0.5 * ((a.x - a.radius * ux) + (b.x + b.radius * ux)), 0.5 * ((a.y - a.radius * uy) + (b.y + b.radius * uy))
+    cx = 0.5 * ((a.x - a.radius * ux) + (b.x + b.radius * ux))
+    cy = 0.5 * ((a.y - a.radius * uy) + (b.y + b.radius * uy))
     radius, vx, vy, count = -math.inf, 0.0, 0.0, 0
     for j in range(len(bodies)):
         if bodies[j].group == leader:
@@ -243,8 +245,8 @@ def record_switch(times, now, window, hold, hold_until):
 def select(target, has_node, r_robot, bodies, past, g):
     """One period of set-point selection for one robot: a `Selection`.
 
-    target (m) the node, has_node (bool); r_robot (m) own radius; bodies (`Bodies`, as observed,
-    rewritten by the clustering); past (`driver.Past`) the previous period's choice in the
+    target (m) the node, has_node (bool); r_robot (m) own radius; bodies (K,) `BODY` as observed
+    (the clustering rewrites them); past (`driver.Past`) the previous period's choice in the
     current frame; g `Gains`. A switch goes into the history through `record_switch`.
 
     Rules, in order: (1) [X] clusters of overlapping static obstacles become one; (2) robots
