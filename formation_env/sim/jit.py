@@ -16,6 +16,14 @@ import numba
 OPTIONS = {"cache": True, "nogil": True, "error_model": "numpy"}
 
 
+def plain(group):
+    """A NamedTuple of arrays and numbers (nested ones too) as plain tuples. Kernels called from
+    Python take their argument groups so and name them again on entry (`WorldState(*w)`):
+    numba's dispatcher types a plain tuple of arrays on its fast path, a NamedTuple through
+    Python, which costs more than a small step's work."""
+    return tuple(plain(x) if isinstance(x, tuple) else x for x in group)
+
+
 def jit(fn):
     """fn compiled with numba under `OPTIONS`."""
     return numba.njit(**OPTIONS)(fn)

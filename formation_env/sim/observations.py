@@ -13,6 +13,8 @@ from typing import NamedTuple
 import numpy as np
 
 from .jit import jit
+from .structure import nodes_of
+from .world import state_of
 
 # (name, unit, description) of the fixed head of the vector.
 HEAD = (
@@ -169,6 +171,7 @@ def observe(out, w, nodes, assigned, progress, slots, observed, first, stop):
     robot the head, then its nearest obstacles and robots (`Slots`), all in its own frame; zero
     rows where observed (B, N) is False. w: `WorldState`; nodes: `Nodes`; assigned (B, N) node
     or -1; progress (B,) in [0, 1]. Values are computed in float64, rounded once into out."""
+    w, nodes, slots = state_of(w), nodes_of(nodes), Slots(*slots)
     n, m = w.active.shape[1], w.obstacle_radius.shape[1]
     ko, kr = min(slots.obstacles, m), (min(slots.robots, n) if n > 1 else 0)
     gap_o, gap_r, trig = np.empty(m), np.empty(n), np.empty((2, n))
@@ -180,9 +183,10 @@ def observe(out, w, nodes, assigned, progress, slots, observed, first, stop):
             if not observed[b, i]:
                 row[:] = 0.0
                 continue
-            # padding past the bodies there are
-            row[slots.obstacle_start + 6 * ko: slots.obstacle_start + 6 * slots.obstacles] = 0.0
-            row[slots.robot_start + 6 * kr: slots.robot_start + 6 * slots.robots] = 0.0
+            if ko < slots.obstacles:  # padding past the bodies there are
+                row[slots.obstacle_start + 6 * ko: slots.obstacle_start + 6 * slots.obstacles] = 0.0
+            if kr < slots.robots:
+                row[slots.robot_start + 6 * kr: slots.robot_start + 6 * slots.robots] = 0.0
             _head(row, w, nodes, assigned[b, i], progress[b], b, i, trig[0, i], trig[1, i])
             if ko:
                 _obstacles(row, w, slots, gap_o, b, i, trig[0, i], trig[1, i])

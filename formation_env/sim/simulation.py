@@ -16,6 +16,7 @@ from .observations import ObservationLayout, observe
 from .rewards import reward_weights
 from .step import Contacts, Episode, Outputs, Settings, after_events, locate, physics, quiet_step
 from .structure import Nodes, advance_target, node_offsets
+from .jit import plain
 from .world import World
 
 _EPS_T = 1e-9
@@ -92,13 +93,15 @@ class Simulation:
         self.terminated[w] = False
         self.observed = self.present | self.terminated
         out = self._outputs(False)
-        locate(self._episode(), out.nodes, self._given, 0, self.num_worlds)  # targets stay where they start
+        episode, _, given = self._kernel_args()
+        locate(episode, plain(out.nodes), given, 0, self.num_worlds)  # targets stay where they start
         sel = np.zeros(self.num_worlds, bool)
         sel[w] = True
         new = self._assignment(out.nodes, np.where(sel[:, None], -1, self.assigned))
         out.assigned[:] = np.where(sel[:, None], new, self.assigned)
-        after_events(self.assigned, self.observed, out, Contacts(self.world.touch, self.world.touch, self.contacts),
-                     self._episode(), self.world.kernel_state(), self._given, 0, self.num_worlds)
+        contacts = plain(Contacts(self.world.touch, self.world.touch, self.contacts))
+        after_events(self.assigned, self.observed, plain(out), contacts, episode, self.world.kernel_args(), given, 0,
+                     self.num_worlds)
         self._took(out)
         self.reward[w] = 0.0
         self._until_end = self.max_cycles - int(self.step_count.max())  # steps before a world can truncate
@@ -186,52 +189,53 @@ class Simulation:
         if a.shape != self._controls.shape:
             raise ValueError(f"actions must have shape {self._controls.shape} (worlds, robot slots, 2), got {a.shape}")
         a = np.ascontiguousarray(a if a.dtype in _FLOATS else a.astype(np.float64))  # one kernel per dtype
-        wd, episode = self.world, self._episode()
-        state = wd.move_obstacles(self.dt)
+        wd, (episode, settings, given) = self.world, self._kernel_args()
+        wd.move_obstacles(self.dt)
+        state = wd.kernel_args()
         now, counts = wd.new_contacts()
         contacts = Contacts(wd.touch, now, counts)
         out = self._outputs(observe)
+        flat = (tuple(out.nodes), *out[1:])  # jit.plain, spelled out: this runs every step
         if self._priority and self._quiet > 0:
             # Nobody leaves: who is observed is who is present (the same array: until the next
             # step or reset, which replace `observed` before they write `present`).
             self.terminated, self.observed = self._nobody, self.present
-            quiet_step(a, self.assigned, self.observed, out, contacts, episode, state, self._settings, 0, self.num_worlds)
+            quiet_step(a, self.assigned, self.observed, flat, (tuple(wd.touch), tuple(now), counts), episode, state, settings, 0,
+                       self.num_worlds)
         else:
-            physics(a, contacts, episode, state, self._settings, 0, self.num_worlds)
+            physics(a, plain(contacts), episode, state, settings, 0, self.num_worlds)
             wd.touch = now  # a robot that joins below refreshes it
             if self._quiet <= 0 and (self.step_count >= self._next_event).any():
                 formation = self.formation_index
                 self.terminated = self._events(self._all_worlds)
                 if not np.array_equal(formation, self.formation_index):
                     self._update_formation()
-                    episode = self._episode()
+                    episode, settings, given = self._kernel_args()
             else:  # nothing is due anywhere: _events would change nothing
                 self.terminated = self._nobody
             self.observed = self.present | self.terminated  # (B, N): present, or left this step
-            settings = self._settings
             if not self._priority:
-                locate(episode, out.nodes, settings, 0, self.num_worlds)
+                locate(episode, flat[0], settings, 0, self.num_worlds)
                 out.assigned[:] = self._assignment(out.nodes, self.assigned)
-                settings = self._given
+                settings = given
             contacts = contacts._replace(now=wd.touch)
-            after_events(self.assigned, self.observed, out, contacts, episode, state, settings, 0, self.num_worlds)
+            after_events(self.assigned, self.observed, flat, plain(contacts), episode, state, settings, 0, self.num_worlds)
         wd.touch, self.contacts = contacts.now, counts
         self._set_ends()
         self._took(out)
         return out.obs if observe else None
 
-    @property
-    def _given(self):
-        """Settings for `after_events` with the nodes placed and the assignment made already."""
-        return self._settings._replace(move_targets=False, place=False, priority=False)
-
-    def _episode(self):
-        """The `Episode` of the kernels: kept until a reset or formation change replaces one of
-        its arrays, or waypoint steering starts or stops (the settings say who moves targets)."""
+    def _kernel_args(self):
+        """(episode, settings, given) as the kernels take them (`jit.plain`): the `Episode`, the
+        `Settings` and the same settings for `after_events` with the nodes placed and the
+        assignment made already. Kept until a reset or formation change replaces an array of the
+        episode, or a new max_cycles the settings."""
         if self._kept is None:
-            self._kept = Episode(self.target, self.node_offset, self.node_mask, self.present, self.priority,
-                                 self.step_count, self._controls)
-            self._settings = self._settings._replace(move_targets=not self._follow, place=True, priority=self._priority)
+            s = self._settings._replace(move_targets=not self._follow, place=True, priority=self._priority)
+            given = s._replace(move_targets=False, place=False, priority=False)
+            episode = Episode(self.target, self.node_offset, self.node_mask, self.present, self.priority,
+                              self.step_count, self._controls)
+            self._settings, self._kept = s, (plain(episode), plain(s), plain(given))
         return self._kept
 
     def _outputs(self, observe):
@@ -352,6 +356,6 @@ class Simulation:
         """Per-robot observations (B, N, obs_dim) float32 (zeros for absent slots)."""
         out = np.empty((*self.present.shape, self._obs_size), np.float32)
         progress = np.minimum(self.step_count / self.max_cycles, 1.0)
-        observe(out, self.world.kernel_state(), Nodes(self.node_pos, self.node_vel, self.node_dir), self.assigned,
-                progress, self.layout.slots(), self.observed, 0, self.num_worlds)
+        observe(out, self.world.kernel_args(), (self.node_pos, self.node_vel, self.node_dir), self.assigned, progress,
+                tuple(self.layout.slots()), self.observed, 0, self.num_worlds)
         return out

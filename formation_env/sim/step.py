@@ -4,7 +4,8 @@ distance errors, rewards, observations. `Simulation` calls `quiet_step` on steps
 events, `physics` and `after_events` around the events otherwise; both are the same stages.
 
 Arguments travel in named groups: the world's `WorldState`, the episode's `Episode` (the same
-objects from step to step), the `Settings` (numbers), the step's `Contacts` and `Outputs`.
+objects from step to step), the `Settings` (numbers), the step's `Contacts` and `Outputs`;
+from Python as `jit.plain` tuples, named again on entry (`_named`).
 """
 
 from __future__ import annotations
@@ -18,8 +19,8 @@ from .assignment import serial_dictatorship
 from .jit import jit
 from .observations import Slots, observe
 from .rewards import reward_world
-from .structure import Nodes, move_target, place_nodes
-from .world import Touch, step_world
+from .structure import Nodes, move_target, nodes_of, place_nodes
+from .world import Touch, state_of, step_world, touch_of
 
 
 class Episode(NamedTuple):
@@ -79,10 +80,29 @@ class Outputs(NamedTuple):
 
 
 @jit
+def _settings_of(s):
+    """s (`Settings` or its `jit.plain` tuple) as `Settings`."""
+    return Settings(s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7], Slots(*s[8]), s[9], s[10], s[11])
+
+
+@jit
+def _named(contacts, episode, w, s):
+    """The groups of a kernel called from Python, given as `jit.plain` tuples or named already."""
+    was, now, counts = contacts
+    return Contacts(touch_of(was), touch_of(now), counts), Episode(*episode), state_of(w), _settings_of(s)
+
+
+@jit
+def _outputs_of(out):
+    return Outputs(nodes_of(out[0]), out[1], out[2], out[3], out[4])
+
+
+@jit
 def physics(actions, contacts, episode, w, s, first, stop):
     """Worlds first..stop-1: actions (B, N, 2) in [-1, 1] scaled to controls (v = a0 v_max, or
     (a0 + 1) v_max / 2 forward only; omega = a1 omega_max; zero for absent slots), the world
     step (`world.step_world`, obstacles already moved), step_count + 1."""
+    contacts, episode, w, s = _named(contacts, episode, w, s)
     half = 0.5 * s.v_max
     for b in range(first, stop):
         for i in range(episode.present.shape[1]):
@@ -98,6 +118,7 @@ def physics(actions, contacts, episode, w, s, first, stop):
 def locate(episode, nodes, s, first, stop):
     """Worlds first..stop-1: the main targets along their arcs (if s.move_targets), then the
     nodes into nodes (`Nodes`)."""
+    episode, nodes, s = Episode(*episode), nodes_of(nodes), _settings_of(s)
     for b in range(first, stop):
         if s.move_targets:
             move_target(episode.target, s.dt, b)
@@ -131,6 +152,8 @@ def after_events(previous, observed, out, contacts, episode, w, s, first, stop):
     """Worlds first..stop-1 after their events: targets and nodes (if s.place), the assignment
     (if s.priority, from previous (B, N)), the distance errors, the rewards of the observed
     (B, N) robots and, if out.obs has rows, the observations, into `Outputs` out."""
+    contacts, episode, w, s = _named(contacts, episode, w, s)
+    out = _outputs_of(out)
     n, k = episode.present.shape[1], episode.node_mask.shape[1]
     scratch = (np.empty((n, k)), np.empty(n, np.int64), np.empty(k, np.bool_))
     progress = np.empty(stop)

@@ -112,7 +112,14 @@ def place_nodes(target, offset, nodes, b):
 
 
 @jit
+def nodes_of(t):
+    """t (`Nodes` or its `plain` tuple) as `Nodes`."""
+    return Nodes(*t)
+
+
+@jit
 def _place_all(target, offset, nodes):
+    nodes = nodes_of(nodes)
     for b in range(target.shape[0]):
         place_nodes(target, offset, nodes, b)
 
@@ -127,7 +134,7 @@ def node_states(target, offset):
     """`Nodes` (B, K) of main targets (B, 5) = (x, y, theta, v, omega) and node offsets
     (B, K, 2) m in their frames (`node_offsets`); see `place_nodes`."""
     nodes = Nodes.empty(*offset.shape[:2])
-    _place_all(target, offset, nodes)
+    _place_all(target, offset, tuple(nodes))
     return nodes
 
 

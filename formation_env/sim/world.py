@@ -25,7 +25,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .jit import arc, jit
+from .jit import arc, jit, plain
 
 CONTACT_GAP = 1e-6  # m: bodies closer than this are touching
 OVERLAP_TOL = 1e-9  # m: rounding allowance when checking that nothing overlaps
@@ -89,6 +89,18 @@ class Touch(NamedTuple):
     def zeros(cls, b, n, m):
         """Nobody touches anybody in b worlds of n robots and m obstacles."""
         return cls(np.zeros((b, n, n), bool), np.zeros((b, n, m), bool), np.zeros((b, n), bool), np.zeros((b, n), bool))
+
+
+@jit
+def state_of(w):
+    """w (a `WorldState` or its `plain` tuple) as a `WorldState`."""
+    return WorldState(*w)
+
+
+@jit
+def touch_of(t):
+    """t (a `Touch` or its `plain` tuple) as a `Touch`."""
+    return Touch(*t)
 
 
 @jit
@@ -286,6 +298,7 @@ def step_world(w, controls, dt, was, now, counts, first, stop):
     omega rad/s), resolve the attempted overlaps, flag the contacts (depth > -w.gap) into now
     (`Touch`, zeroed) and count into counts (B, N, 3) int64 (zeroed) those not in was. Attempted
     overlaps count as contacts even when resolved away. Obstacles have moved before this."""
+    w, was, now = state_of(w), touch_of(was), touch_of(now)
     n = w.active.shape[1]
     scratch = np.empty((3, 2, n))
     start, z, move = scratch[0], scratch[1], scratch[2]
@@ -307,6 +320,7 @@ def step_world(w, controls, dt, was, now, counts, first, stop):
 @jit
 def touch_now(w, now):
     """Who touches whom (`Touch` now, zeroed) in every world of w, without counting events."""
+    w, now = state_of(w), touch_of(now)
     for b in range(w.active.shape[0]):
         _touching(w, w.gap, now, b)
         for i in range(w.active.shape[1]):
@@ -333,6 +347,7 @@ def gaps(w, b, i):
 @jit
 def _all_gaps(w, out):
     """gaps of every active robot into out (3, B, N) m (+inf for inactive slots)."""
+    w = state_of(w)
     out[:] = np.inf
     for b in range(w.active.shape[0]):
         for i in range(w.active.shape[1]):
@@ -343,6 +358,7 @@ def _all_gaps(w, out):
 @jit
 def _all_overlaps(w, out):
     """out (B, N) bool: robot overlaps a robot, an obstacle or a wall beyond w.tol."""
+    w = state_of(w)
     for b in range(w.active.shape[0]):
         zx, zy = w.pose[b, :, 0].copy(), w.pose[b, :, 1].copy()
         for i in range(w.active.shape[1]):
@@ -385,7 +401,7 @@ class World:
 
     def invalidate(self):
         """Forget the kept wall bounds and kernel state (after writing radii, obstacles, arena)."""
-        self._state = None
+        self._state = self._plain = None
 
     def kernel_state(self):
         """The `WorldState` of this world (the same object until `invalidate`)."""
@@ -397,6 +413,12 @@ class World:
                                      self.obstacle_vel, self.obstacle_radius, self.obstacle_mask, lo, hi,
                                      bool(np.isfinite(self.arena).any()), PROJECTION_PASSES, OVERLAP_TOL, CONTACT_GAP)
         return self._state
+
+    def kernel_args(self):
+        """`kernel_state()` as the `plain` tuple kernels called from Python take."""
+        if self._state is None or self._plain is None:
+            self._plain = plain(self.kernel_state())
+        return self._plain
 
     @property
     def touching(self):
@@ -421,28 +443,29 @@ class World:
         Inactive slots do not move. Returns the contact events that started this step, per
         robot: counts (B, N, 3) int64 of (other robots, obstacles, wall 0/1).
         """
-        state = self.move_obstacles(dt)
+        self.move_obstacles(dt)
         now, counts = self.new_contacts()
-        step_world(state, np.ascontiguousarray(controls, float), dt, self.touch, now, counts, 0, self.shape[0])
+        step_world(self.kernel_args(), np.ascontiguousarray(controls, float), dt, plain(self.touch), plain(now), counts,
+                   0, self.shape[0])
         self.touch = now
         return counts
 
     def refresh_contacts(self):
         """Re-read who touches whom (after robots appear or vanish) without counting events."""
         self.touch = Touch.zeros(*self.shape)
-        touch_now(self.kernel_state(), self.touch)
+        touch_now(self.kernel_args(), plain(self.touch))
 
     def overlaps(self):
         """Per-robot flag (B, N): overlaps a robot, an obstacle or a wall beyond rounding."""
         out = np.empty(self.active.shape, bool)
-        _all_overlaps(self.kernel_state(), out)
+        _all_overlaps(self.kernel_args(), out)
         return out
 
     def gaps(self):
         """Smallest surface gaps (3, B, N) m of each active robot to another robot, an obstacle
         and a wall (+inf where there is none, and for inactive slots)."""
         out = np.empty((3, *self.active.shape))
-        _all_gaps(self.kernel_state(), out)
+        _all_gaps(self.kernel_args(), out)
         return out
 
     def min_gaps(self):
