@@ -15,9 +15,9 @@ from .assignment import assign
 from .observations import ObservationLayout, observe
 from .rewards import reward_weights
 from .step import Contacts, Episode, Outputs, Settings, after_events, locate, physics, quiet_step
-from .structure import Nodes, advance_target, node_offsets
+from .structure import advance_target, node_offsets
 from .jit import plain
-from .world import World
+from .world import Touch, World
 
 _EPS_T = 1e-9
 _FLOATS = (np.dtype(np.float32), np.dtype(np.float64))  # action dtypes the kernels take as they are
@@ -94,13 +94,13 @@ class Simulation:
         self.observed = self.present | self.terminated
         out = self._outputs(False)
         episode, _, given = self._kernel_args()
-        locate(episode, plain(out.nodes), given, 0, self.num_worlds)  # targets stay where they start
+        locate(episode, out.nodes, given, 0, self.num_worlds)  # targets stay where they start
         sel = np.zeros(self.num_worlds, bool)
         sel[w] = True
         new = self._assignment(out.nodes, np.where(sel[:, None], -1, self.assigned))
         out.assigned[:] = np.where(sel[:, None], new, self.assigned)
         contacts = plain(Contacts(self.world.touch, self.world.touch, self.contacts))
-        after_events(self.assigned, self.observed, plain(out), contacts, episode, self.world.kernel_args(), given, 0,
+        after_events(self.assigned, self.observed, tuple(out), contacts, episode, self.world.kernel_args(), given, 0,
                      self.num_worlds)
         self._took(out)
         self.reward[w] = 0.0
@@ -193,18 +193,18 @@ class Simulation:
         wd.move_obstacles(self.dt)
         state = wd.kernel_args()
         now, counts = wd.new_contacts()
-        contacts = Contacts(wd.touch, now, counts)
         out = self._outputs(observe)
-        flat = (tuple(out.nodes), *out[1:])  # jit.plain, spelled out: this runs every step
+        flat = tuple(out)
         if self._priority and self._quiet > 0:
             # Nobody leaves: who is observed is who is present (the same array: until the next
             # step or reset, which replace `observed` before they write `present`).
             self.terminated, self.observed = self._nobody, self.present
-            quiet_step(a, self.assigned, self.observed, flat, (tuple(wd.touch), tuple(now), counts), episode, state, settings, 0,
+            quiet_step(a, self.assigned, self.observed, flat, (tuple(wd.touch), now, counts), episode, state, settings, 0,
                        self.num_worlds)
+            wd.touch = Touch(*now)
         else:
-            physics(a, plain(contacts), episode, state, settings, 0, self.num_worlds)
-            wd.touch = now  # a robot that joins below refreshes it
+            physics(a, (tuple(wd.touch), now, counts), episode, state, settings, 0, self.num_worlds)
+            wd.touch = Touch(*now)  # a robot that joins below refreshes it
             if self._quiet <= 0 and (self.step_count >= self._next_event).any():
                 formation = self.formation_index
                 self.terminated = self._events(self._all_worlds)
@@ -215,12 +215,13 @@ class Simulation:
                 self.terminated = self._nobody
             self.observed = self.present | self.terminated  # (B, N): present, or left this step
             if not self._priority:
-                locate(episode, flat[0], settings, 0, self.num_worlds)
+                locate(episode, out.nodes, settings, 0, self.num_worlds)
                 out.assigned[:] = self._assignment(out.nodes, self.assigned)
                 settings = given
-            contacts = contacts._replace(now=wd.touch)
-            after_events(self.assigned, self.observed, flat, plain(contacts), episode, state, settings, 0, self.num_worlds)
-        wd.touch, self.contacts = contacts.now, counts
+            # after_events reads the contacts now (refreshed if a robot joined) and the counts
+            after_events(self.assigned, self.observed, flat, (now, tuple(wd.touch), counts), episode, state, settings, 0,
+                         self.num_worlds)
+        self.contacts = counts
         self._set_ends()
         self._took(out)
         return out.obs if observe else None
@@ -241,18 +242,19 @@ class Simulation:
     def _outputs(self, observe):
         """New `Outputs` for a step (observations only if `observe`)."""
         (b, k), n = self.node_mask.shape, self.assigned.shape[1]
-        return Outputs(Nodes.empty(b, k), np.empty((b, n), np.int64), np.empty((b, n)), np.empty((b, n)),
+        return Outputs(np.empty((3, b, k, 2)), np.empty((b, n), np.int64), np.empty((b, n)), np.empty((b, n)),
                        np.empty((b if observe else 0, n, self._obs_size), np.float32))
 
     def _took(self, out):
         """Keep a step's `Outputs` as the Simulation's arrays."""
-        (self.node_pos, self.node_vel, self.node_dir), self.assigned = out.nodes, out.assigned
+        (self.node_pos, self.node_vel, self.node_dir), self.assigned = out.nodes, out.assigned  # nodes: (3, B, K, 2)
         self.distance_error, self.reward = out.error, out.rewards
 
     def _assignment(self, nodes, previous):
-        """The scenario's assignment (B, N) int64 of robots to `nodes` from `previous` (B, N)."""
+        """The scenario's assignment (B, N) int64 of robots to nodes (the (3, B, K, 2) block of
+        `Outputs`) from `previous` (B, N)."""
         sc, pose = self.scenario, self.world.pose
-        d = pose[:, :, None, :2] - nodes.pos[:, None, :, :]
+        d = pose[:, :, None, :2] - nodes[0][:, None, :, :]
         dist = np.sqrt(d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1])  # (B, N, K) m
         return assign(sc.assignment, dist, self.present, self.node_mask, self.priority, previous, sc.hysteresis)
 

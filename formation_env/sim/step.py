@@ -68,7 +68,8 @@ class Contacts(NamedTuple):
 
 
 class Outputs(NamedTuple):
-    """What a step writes, new arrays each step: nodes (`Nodes`), assigned (B, N) int64 (-1: no
+    """What a step writes, new arrays each step: nodes (`Nodes`; from Python the (3, B, K, 2)
+    block of pos, vel, dir), assigned (B, N) int64 (-1: no
     node; filled by the caller when not Settings.priority), error (B, N) m, rewards (B, N) and
     obs (B, N, size) float32 (no rows: not observed)."""
 

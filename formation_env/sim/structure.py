@@ -113,8 +113,8 @@ def place_nodes(target, offset, nodes, b):
 
 @jit
 def nodes_of(t):
-    """t (`Nodes` or its `plain` tuple) as `Nodes`."""
-    return Nodes(*t)
+    """t (`Nodes`, its `plain` tuple or the (3, B, K, 2) block of pos, vel, dir) as `Nodes`."""
+    return Nodes(t[0], t[1], t[2])
 
 
 @jit

@@ -433,9 +433,11 @@ class World:
         return state
 
     def new_contacts(self):
-        """Zeroed outputs of a step's contacts: (`Touch`, event counts (B, N, 3) int64)."""
-        b, n, m = self.shape
-        return Touch.zeros(b, n, m), np.zeros((b, n, 3), np.int64)
+        """Zeroed outputs of a step's contacts: (a `Touch`'s arrays as a plain tuple, event
+        counts (B, N, 3) int64)."""
+        (b, n), m = self.active.shape, self.obstacle_mask.shape[1]
+        return (np.zeros((b, n, n), bool), np.zeros((b, n, m), bool), np.zeros((b, n), bool),
+                np.zeros((b, n), bool)), np.zeros((b, n, 3), np.int64)
 
     def step(self, controls, dt):
         """Advance every world by dt (s) under controls (B, N, 2) = (v m/s, omega rad/s).
@@ -445,9 +447,9 @@ class World:
         """
         self.move_obstacles(dt)
         now, counts = self.new_contacts()
-        step_world(self.kernel_args(), np.ascontiguousarray(controls, float), dt, plain(self.touch), plain(now), counts,
-                   0, self.shape[0])
-        self.touch = now
+        step_world(self.kernel_args(), np.ascontiguousarray(controls, float), dt, tuple(self.touch), now, counts, 0,
+                   self.shape[0])
+        self.touch = Touch(*now)
         return counts
 
     def refresh_contacts(self):
