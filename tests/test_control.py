@@ -557,23 +557,3 @@ def test_functions_are_short_and_take_few_arguments():
                 lines = node.end_lineno - node.lineno + 1
                 count = len(node.args.args) + len(node.args.kwonlyargs)
                 assert lines <= 80 and count <= 12, (module.__name__, node.name, lines, count)
-
-
-def test_cached_code_is_dropped_when_any_source_changes(tmp_path):
-    """numba checks a cached function against its own file only; `act` has the other modules
-    compiled into it, so the folder's cache goes whenever any of its sources differs."""
-    from formation_env.policies.reference.jit_cache import drop_stale_cache
-
-    (tmp_path / "a.py").write_text("x = 1\n")
-    (tmp_path / "b.py").write_text("y = 1\n")
-    cache = tmp_path / "__pycache__"
-    cache.mkdir()
-    for name, text in (("a.f-1.py311.nbi", "index"), ("a.f-1.py311.1.nbc", "code"), ("a.cpython-311.pyc", "bytes")):
-        (cache / name).write_text(text)
-    sources = sorted(tmp_path.glob("*.py"))
-    assert drop_stale_cache(tmp_path, sources)  # no stamp yet: compiled from unknown sources
-    assert sorted(p.name for p in cache.iterdir()) == ["a.cpython-311.pyc", "jit_sources.sha256"]
-    (cache / "a.f-1.py311.nbi").write_text("index")
-    assert not drop_stale_cache(tmp_path, sources) and (cache / "a.f-1.py311.nbi").exists()
-    (tmp_path / "b.py").write_text("y = 2\n")  # a callee's file changed, not the caller's
-    assert drop_stale_cache(tmp_path, sources) and not (cache / "a.f-1.py311.nbi").exists()

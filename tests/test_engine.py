@@ -107,3 +107,24 @@ def test_numba_disable_jit_runs_the_same_code_as_plain_python(tmp_path):
                        env={**os.environ, "NUMBA_DISABLE_JIT": switch})
         runs[switch] = np.load(path)
     np.testing.assert_allclose(runs["1"], runs["0"], rtol=0, atol=1e-9)
+
+
+def test_a_kernel_is_cached_under_a_stamp_of_every_kernel_source(tmp_path):
+    """numba checks a cached kernel against its own file only; ours are stamped with all of
+    the package's kernel sources, so an edit of a callee's file (world.py for step.py's kernels)
+    makes every cached kernel stale."""
+    from formation_env.policies.reference import driver
+    from formation_env.sim.jit import KernelCache, sources_stamp
+
+    for fn in (world.step_world, step.quiet_step, driver.act):
+        assert isinstance(fn._cache._impl._locator, KernelCache)
+        assert fn._cache._impl._locator.get_source_stamp() == sources_stamp()
+    for folder in ("sim", "policies/reference"):
+        (tmp_path / folder).mkdir(parents=True)
+        (tmp_path / folder / "a.py").write_text("x = 1\n")
+    (tmp_path / "outside.py").write_text("z = 1\n")
+    before = sources_stamp(tmp_path)
+    (tmp_path / "outside.py").write_text("z = 2\n")  # not a kernel source
+    assert sources_stamp.__wrapped__(tmp_path) == before
+    (tmp_path / "policies/reference/a.py").write_text("x = 2\n")
+    assert sources_stamp.__wrapped__(tmp_path) != before

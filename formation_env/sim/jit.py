@@ -3,13 +3,58 @@
 Kernels are plain Python that numba compiles on first call and caches on disk beside the
 sources. `NUMBA_DISABLE_JIT=1` (numba's own switch) runs every one of them as plain Python:
 step through a stage in a debugger, or measure coverage, that way.
+
+numba checks a cached kernel against its own file only, yet a kernel has the kernels it calls
+compiled into it (from other files). So the package's kernels are cached under a stamp of all
+of their sources (`KernelCache`): after an edit of any of them, every cached kernel is stale
+and compiled again; nothing is deleted.
 """
 
 from __future__ import annotations
 
+import functools
+import hashlib
 import math
+from pathlib import Path
 
 import numba
+from numba.core import caching
+
+PACKAGE = Path(__file__).resolve().parents[1]
+KERNEL_SOURCES = ("sim", "policies/reference")  # folders of the package whose .py files hold kernels
+
+
+@functools.lru_cache(maxsize=None)
+def sources_stamp(root=PACKAGE, folders=KERNEL_SOURCES):
+    """sha256 (hex) of every kernel source under root/folders, in a fixed order."""
+    digest = hashlib.sha256()
+    for path in sorted(p for f in folders for p in (root / f).glob("*.py")):
+        digest.update(path.relative_to(root).as_posix().encode() + b"\0" + path.read_bytes())
+    return digest.hexdigest()
+
+
+_InTree = getattr(caching, "InTreeCacheLocator", None) or caching._InTreeCacheLocator  # numba < 0.61: private
+
+
+class KernelCache(_InTree):
+    """numba's in-tree cache locator (beside the sources, in __pycache__) for the package's kernel
+    files, whose freshness is `sources_stamp()` rather than the file's own."""
+
+    @classmethod
+    def from_function(cls, py_func, py_file):
+        """This locator for a function of a kernel source of the package, else None."""
+        folder = Path(py_file).resolve().parent
+        if not any(folder == PACKAGE / f for f in KERNEL_SOURCES):
+            return None
+        return super().from_function(py_func, py_file)
+
+    def get_source_stamp(self):
+        return sources_stamp()
+
+
+_Impl = getattr(caching, "CacheImpl", None) or caching._CacheImpl
+if KernelCache not in _Impl._locator_classes:
+    _Impl._locator_classes.insert(0, KernelCache)
 
 # cache: compiled once per machine; nogil: other Python threads run during a step; numpy's
 # error model: a division by zero gives inf or nan, as numpy does, instead of raising.

@@ -6,11 +6,7 @@ numba source: per-robot functions named after the paper's equations (attraction,
 selection, law) run by one compiled loop over worlds and robots (driver).
 """
 
-from .jit_cache import drop_stale_cache
-
-drop_stale_cache()  # before any compiled function of this folder is loaded from the disk cache
-
-from .params import ReferenceParams  # noqa: E402
-from .policy import MODES, PHASES, ReferencePolicy  # noqa: E402
+from .params import ReferenceParams
+from .policy import MODES, PHASES, ReferencePolicy
 
 __all__ = ["MODES", "PHASES", "ReferenceParams", "ReferencePolicy"]
