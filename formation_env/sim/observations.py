@@ -166,12 +166,11 @@ def _robots(row, w, slots, gap, trig, b, i):
 
 
 @jit
-def observe(out, w, nodes, assigned, progress, slots, observed, first, stop):
+def observe_worlds(out, w, nodes, assigned, progress, slots, observed, first, stop):
     """Observations of worlds first..stop-1 into out (B, N, size) float32 (any contents): per
     robot the head, then its nearest obstacles and robots (`Slots`), all in its own frame; zero
     rows where observed (B, N) is False. w: `WorldState`; nodes: `Nodes`; assigned (B, N) node
     or -1; progress (B,) in [0, 1]. Values are computed in float64, rounded once into out."""
-    w, nodes, slots = state_of(w), nodes_of(nodes), Slots(*slots)
     n, m = w.active.shape[1], w.obstacle_radius.shape[1]
     ko, kr = min(slots.obstacles, m), (min(slots.robots, n) if n > 1 else 0)
     gap_o, gap_r, trig = np.empty(m), np.empty(n), np.empty((2, n))
@@ -217,3 +216,9 @@ def state_size(dims):
     """Length of `state_vector` for scenario dims (N, M, K, F, W)."""
     n, m, k = dims[:3]
     return 7 * n + 5 * k + 6 + 6 * m + 1
+
+
+@jit
+def observe(out, w, nodes, assigned, progress, slots, observed, first, stop):
+    """`observe_worlds`, called from Python: w, nodes and slots as plain tuples (or named)."""
+    observe_worlds(out, state_of(w), nodes_of(nodes), assigned, progress, Slots(*slots), observed, first, stop)

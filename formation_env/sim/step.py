@@ -17,10 +17,10 @@ import numpy as np
 
 from .assignment import serial_dictatorship
 from .jit import jit
-from .observations import Slots, observe
+from .observations import Slots, observe_worlds
 from .rewards import reward_world
 from .structure import Nodes, move_target, nodes_of, place_nodes
-from .world import Touch, state_of, step_world, touch_of
+from .world import Touch, advance, state_of, touch_of
 
 
 class Episode(NamedTuple):
@@ -99,11 +99,10 @@ def _outputs_of(out):
 
 
 @jit
-def physics(actions, contacts, episode, w, s, first, stop):
+def _physics(actions, contacts, episode, w, s, first, stop):
     """Worlds first..stop-1: actions (B, N, 2) in [-1, 1] scaled to controls (v = a0 v_max, or
     (a0 + 1) v_max / 2 forward only; omega = a1 omega_max; zero for absent slots), the world
-    step (`world.step_world`, obstacles already moved), step_count + 1."""
-    contacts, episode, w, s = _named(contacts, episode, w, s)
+    step (`world.advance`, obstacles already moved), step_count + 1."""
     half = 0.5 * s.v_max
     for b in range(first, stop):
         for i in range(episode.present.shape[1]):
@@ -112,14 +111,13 @@ def physics(actions, contacts, episode, w, s, first, stop):
             episode.controls[b, i, 0] = (a0 * s.v_max if s.allow_reverse else (a0 + 1.0) * half) if on else 0.0
             episode.controls[b, i, 1] = a1 * s.omega_max if on else 0.0
         episode.step_count[b] += 1
-    step_world(w, episode.controls, s.dt, contacts.was, contacts.now, contacts.counts, first, stop)
+    advance(w, episode.controls, s.dt, contacts.was, contacts.now, contacts.counts, first, stop)
 
 
 @jit
-def locate(episode, nodes, s, first, stop):
+def _locate(episode, nodes, s, first, stop):
     """Worlds first..stop-1: the main targets along their arcs (if s.move_targets), then the
     nodes into nodes (`Nodes`)."""
-    episode, nodes, s = Episode(*episode), nodes_of(nodes), _settings_of(s)
     for b in range(first, stop):
         if s.move_targets:
             move_target(episode.target, s.dt, b)
@@ -149,17 +147,15 @@ def _errors(w, nodes, assigned, error, b):
 
 
 @jit
-def after_events(previous, observed, out, contacts, episode, w, s, first, stop):
+def _after_events(previous, observed, out, contacts, episode, w, s, first, stop):
     """Worlds first..stop-1 after their events: targets and nodes (if s.place), the assignment
     (if s.priority, from previous (B, N)), the distance errors, the rewards of the observed
     (B, N) robots and, if out.obs has rows, the observations, into `Outputs` out."""
-    contacts, episode, w, s = _named(contacts, episode, w, s)
-    out = _outputs_of(out)
     n, k = episode.present.shape[1], episode.node_mask.shape[1]
     scratch = (np.empty((n, k)), np.empty(n, np.int64), np.empty(k, np.bool_))
     progress = np.empty(stop)
     if s.place:
-        locate(episode, out.nodes, s, first, stop)
+        _locate(episode, out.nodes, s, first, stop)
     for b in range(first, stop):
         if s.priority:
             _assign(w, episode, out.nodes, previous, s.hysteresis, out.assigned, scratch, b)
@@ -168,11 +164,33 @@ def after_events(previous, observed, out, contacts, episode, w, s, first, stop):
                      observed, b)
         progress[b] = min(episode.step_count[b] / s.max_cycles, 1.0)
     if out.obs.shape[0]:
-        observe(out.obs, w, out.nodes, out.assigned, progress, s.slots, observed, first, stop)
+        observe_worlds(out.obs, w, out.nodes, out.assigned, progress, s.slots, observed, first, stop)
+
+
+# The kernels called from Python: their groups come as `jit.plain` tuples, named once here.
+@jit
+def physics(actions, contacts, episode, w, s, first, stop):
+    """`_physics` of worlds first..stop-1."""
+    contacts, episode, w, s = _named(contacts, episode, w, s)
+    _physics(actions, contacts, episode, w, s, first, stop)
+
+
+@jit
+def locate(episode, nodes, s, first, stop):
+    """`_locate` of worlds first..stop-1."""
+    _locate(Episode(*episode), nodes_of(nodes), _settings_of(s), first, stop)
+
+
+@jit
+def after_events(previous, observed, out, contacts, episode, w, s, first, stop):
+    """`_after_events` of worlds first..stop-1."""
+    contacts, episode, w, s = _named(contacts, episode, w, s)
+    _after_events(previous, observed, _outputs_of(out), contacts, episode, w, s, first, stop)
 
 
 @jit
 def quiet_step(actions, previous, observed, out, contacts, episode, w, s, first, stop):
-    """A step of worlds first..stop-1 with no event due: `physics` then `after_events`."""
-    physics(actions, contacts, episode, w, s, first, stop)
-    after_events(previous, observed, out, contacts, episode, w, s, first, stop)
+    """A step of worlds first..stop-1 with no event due: `_physics` then `_after_events`."""
+    contacts, episode, w, s = _named(contacts, episode, w, s)
+    _physics(actions, contacts, episode, w, s, first, stop)
+    _after_events(previous, observed, _outputs_of(out), contacts, episode, w, s, first, stop)

@@ -293,12 +293,11 @@ def _resolve(w, start, z, move, b):
 
 
 @jit
-def step_world(w, controls, dt, was, now, counts, first, stop):
+def advance(w, controls, dt, was, now, counts, first, stop):
     """Worlds first..stop-1 of `WorldState` w one dt s on: integrate controls (B, N, 2) = (v m/s,
     omega rad/s), resolve the attempted overlaps, flag the contacts (depth > -w.gap) into now
     (`Touch`, zeroed) and count into counts (B, N, 3) int64 (zeroed) those not in was. Attempted
     overlaps count as contacts even when resolved away. Obstacles have moved before this."""
-    w, was, now = state_of(w), touch_of(was), touch_of(now)
     n = w.active.shape[1]
     scratch = np.empty((3, 2, n))
     start, z, move = scratch[0], scratch[1], scratch[2]
@@ -315,6 +314,12 @@ def step_world(w, controls, dt, was, now, counts, first, stop):
             _touching(w, w.gap, now, b)
         if touch:
             _events(now, was, counts, b)
+
+
+@jit
+def step_world(w, controls, dt, was, now, counts, first, stop):
+    """`advance`, called from Python: w, was and now as `plain` tuples (or named)."""
+    advance(state_of(w), controls, dt, touch_of(was), touch_of(now), counts, first, stop)
 
 
 @jit
