@@ -173,10 +173,12 @@ def observe_worlds(out, w, nodes, assigned, progress, slots, observed, first, st
     or -1; progress (B,) in [0, 1]. Values are computed in float64, rounded once into out."""
     n, m = w.active.shape[1], w.obstacle_radius.shape[1]
     ko, kr = min(slots.obstacles, m), (min(slots.robots, n) if n > 1 else 0)
-    gap_o, gap_r, trig = np.empty(m), np.empty(n), np.empty((2, n))
-    for b in range(first, stop):
+    gap_o, gap_r, headings = np.empty(m), np.empty(n), np.empty((stop - first, 2, n))
+    for b in range(first, stop):  # the libm calls in a loop of their own: in the main loop they make it spill
         for i in range(n):
-            trig[0, i], trig[1, i] = math.cos(w.pose[b, i, 2]), math.sin(w.pose[b, i, 2])
+            headings[b - first, 0, i], headings[b - first, 1, i] = math.cos(w.pose[b, i, 2]), math.sin(w.pose[b, i, 2])
+    for b in range(first, stop):
+        trig = headings[b - first]
         for i in range(n):
             row = out[b, i]
             if not observed[b, i]:
