@@ -1,7 +1,6 @@
 """Two versions in one process: how much faster is the working tree's step than revision REV's?
 
-`python -m benchmarks.against REV [--worlds B] [--robots N] [--obstacles M] [--rounds R]
-[--numpy]` exports formation_env at git revision REV (as `benchmarks.equivalence` does), imports
+`python -m benchmarks.against REV [--worlds B | --parallel] [--robots N] [--obstacles M] [--rounds R]` exports formation_env at git revision REV (as `benchmarks.equivalence` does), imports
 it beside the working tree's under another name, and times windows of vector-env steps of the two
 in turn, the order reversed every round, on the same random actions. The machine's drift, which
 can move runs minutes apart more than a change does, then moves both alike. Prints the median
@@ -33,26 +32,44 @@ def load(name, folder):
     return module
 
 
-def compare(old, new, b, n, m, rounds, warmup=20, seed=0):
-    """Interleaved step windows of vector_env("random", b worlds, n robots, m obstacles) of the
-    packages old and new: {"old_us", "new_us": median us per step, "ratio": median of the
-    per-round old / new, "iqr": (q1, q3) of those ratios}."""
-    envs = {}
-    for key, package in (("old", old), ("new", new)):
-        envs[key] = package.vector_env("random", num_worlds=b, seed=seed, num_robots=n, num_obstacles=m)
-        envs[key].reset()
-    actions = np.random.default_rng(seed).uniform(-1, 1, (400, b, envs["new"].num_slots, 2)).astype(np.float32)
-    for env in envs.values():
+def _vector(package, b, n, m, seed):
+    env = package.vector_env("random", num_worlds=b, seed=seed, num_robots=n, num_obstacles=m)
+    env.reset()
+    return env.step
+
+
+def _parallel(package, b, n, m, seed):
+    """A step(actions (1, N, 2)) of parallel_env("random") that starts a new episode when one ends."""
+    env = package.parallel_env("random", num_robots=n, num_obstacles=m)
+    env.reset(seed=seed)
+    slots = {a: i for i, a in enumerate(env.possible_agents)}
+
+    def step(actions):
+        if not env.agents:
+            env.reset(seed=seed)
+        env.step({a: actions[0, slots[a]] for a in env.agents})
+    return step
+
+
+def compare(old, new, b, n, m, rounds, warmup=20, seed=0, parallel=False):
+    """Interleaved step windows of vector_env("random", b worlds, n robots, m obstacles), or of
+    parallel_env("random") (`parallel`, b = 1), of the packages old and new: {"old_us",
+    "new_us": median us per step, "ratio": median of the per-round old / new, "iqr": (q1, q3)
+    of those ratios}."""
+    make = _parallel if parallel else _vector
+    envs = {key: make(package, b, n, m, seed) for key, package in (("old", old), ("new", new))}
+    actions = np.random.default_rng(seed).uniform(-1, 1, (400, b, n, 2)).astype(np.float32)
+    for step in envs.values():
         for i in range(warmup):
-            env.step(actions[i])
+            step(actions[i])
     window = max(5, 2000 // b) if b < 1024 else 5  # >= 2000 world-steps: long against the timer at every B
     times = {"old": [], "new": []}
     at = warmup
     for r in range(rounds):
         for key in ("old", "new") if r % 2 else ("new", "old"):
-            env, start = envs[key], time.perf_counter()
+            step, start = envs[key], time.perf_counter()
             for i in range(window):
-                env.step(actions[(at + i) % len(actions)])
+                step(actions[(at + i) % len(actions)])
             times[key].append((time.perf_counter() - start) / window)
         at += window
     ratios = [o / w for o, w in zip(times["old"], times["new"])]
@@ -68,6 +85,7 @@ def main(argv=None):
     parser.add_argument("--robots", type=int, default=4)
     parser.add_argument("--obstacles", type=int, default=4)
     parser.add_argument("--rounds", type=int, default=40)
+    parser.add_argument("--parallel", action="store_true", help="parallel_env (one world) instead of the vector env")
     args = parser.parse_args(argv)
     import formation_env as new
 
@@ -76,8 +94,10 @@ def main(argv=None):
         old = load("formation_env_old", tmp)
         if Path(old.__file__).parent == Path(new.__file__).parent:
             raise SystemExit("both versions are the same files")
-        r = compare(old, new, args.worlds, args.robots, args.obstacles, args.rounds)
-    print(f"{args.rev} against the working tree, vector env {args.worlds}x{args.robots}x{args.obstacles}, "
+        worlds = 1 if args.parallel else args.worlds
+        r = compare(old, new, worlds, args.robots, args.obstacles, args.rounds, parallel=args.parallel)
+    what = "parallel env " if args.parallel else f"vector env {worlds}x"
+    print(f"{args.rev} against the working tree, {what}{args.robots}x{args.obstacles}, "
           f"{args.rounds} rounds: old {r['old_us']:.1f} us, new {r['new_us']:.1f} us per step; "
           f"old/new {r['ratio']:.3f} (IQR {r['iqr'][0]:.3f}-{r['iqr'][1]:.3f})")
 
