@@ -4,7 +4,8 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from formation_env.sim.world import World, integrate_unicycle, wrap_angle
+from formation_env.sim.jit import arc
+from formation_env.sim.world import World, wrap_angle
 
 
 def make_world(xy, radius=0.065, obstacles=(), arena=None, heading=None):
@@ -24,7 +25,7 @@ def make_world(xy, radius=0.065, obstacles=(), arena=None, heading=None):
 
 def test_straight_line_is_exact():
     pose = np.array([1.0, -2.0, 0.3])
-    out = integrate_unicycle(pose, 0.1, 0.0, 2.0)
+    out = arc(*pose, 0.1, 0.0, 2.0)
     np.testing.assert_allclose(out, [1.0 + 0.2 * np.cos(0.3), -2.0 + 0.2 * np.sin(0.3), 0.3], atol=1e-15)
 
 
@@ -32,7 +33,7 @@ def test_circle_matches_closed_form_over_many_steps():
     v, omega, dt, steps = 0.1, 0.7, 0.05, 400
     pose = np.array([0.0, 0.0, 0.0])
     for _ in range(steps):
-        pose = integrate_unicycle(pose, v, omega, dt)
+        pose = arc(*pose, v, omega, dt)
     t = steps * dt
     r = v / omega
     expected = [r * np.sin(omega * t), r * (1 - np.cos(omega * t)), wrap_angle(omega * t)]
@@ -40,7 +41,7 @@ def test_circle_matches_closed_form_over_many_steps():
 
 
 def test_tiny_turn_rate_has_no_cancellation():
-    out = integrate_unicycle(np.zeros(3), 1.0, 1e-12, 1.0)
+    out = arc(0.0, 0.0, 0.0, 1.0, 1e-12, 1.0)
     np.testing.assert_allclose(out[:2], [1.0, 5e-13], rtol=1e-9, atol=1e-20)
     assert abs(out[2] - 1e-12) < 1e-15
 

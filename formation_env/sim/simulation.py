@@ -62,7 +62,7 @@ class Simulation:
         self._settings = Settings(float(sc.v_max), float(sc.omega_max), bool(sc.allow_reverse), self.dt,
                                   float(sc.hysteresis), int(value), bool(sc.reward.per_second), reward_weights(sc.reward),
                                   self.layout.slots(), False, False, False)
-        self._kept = None  # `_episode` sets the stage flags
+        self._kept = None  # `_kernel_args` sets the stage flags
         if self.world is not None:
             self._until_end = value - int(self.step_count.max())  # steps before a world can truncate
 
@@ -343,11 +343,6 @@ class Simulation:
     def contacts_wall(self):
         """(B, N) int64: 1 where a wall contact started this step."""
         return self.contacts[..., 2]
-
-    @property
-    def node_heading(self):
-        """(B, K) rad: each node's heading, the angle of `node_dir` (B, K, 2) = (cos, sin)."""
-        return np.arctan2(self.node_dir[..., 1], self.node_dir[..., 0])
 
     @property
     def time(self):

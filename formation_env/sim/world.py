@@ -37,22 +37,6 @@ def wrap_angle(a):
     return np.pi - np.mod(np.pi - a, 2.0 * np.pi)
 
 
-@jit
-def _arcs(pose, v, omega, dt, out):
-    for q in range(pose.shape[0]):
-        out[q, 0], out[q, 1], out[q, 2] = arc(pose[q, 0], pose[q, 1], pose[q, 2], v[q], omega[q], dt)
-
-
-def integrate_unicycle(pose, v, omega, dt):
-    """Poses (..., 3) = (x m, y m, theta rad) after the exact unicycle arc (`jit.arc`) over dt s
-    at constant v (m/s) and omega (rad/s), which broadcast to pose[..., 0]."""
-    pose = np.asarray(pose, float)
-    v, omega = (np.broadcast_to(np.asarray(x, float), pose.shape[:-1]).reshape(-1) for x in (v, omega))
-    out = np.empty((v.size, 3))
-    _arcs(np.ascontiguousarray(pose.reshape(-1, 3)), np.ascontiguousarray(v), np.ascontiguousarray(omega), float(dt), out)
-    return out.reshape(pose.shape)
-
-
 class WorldState(NamedTuple):
     """What the world kernels read and write: the `World`'s arrays (shapes there), the wall
     bounds of each robot's centre lo, hi (B, N, 2) m = arena +- radius, and the resolution
