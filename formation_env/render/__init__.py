@@ -1,20 +1,14 @@
-"""Rendering of a `Simulation`: `PygameRenderer` and the colours it draws with; the interactive
-viewer (`run_viewer`), episode videos (`record_episode`, `RecordEpisode`) and the paper's
-figures (`paper_figures`).
+"""Drawing (`PygameRenderer`), the viewer (`run_viewer`), videos (`record_episode`) and the
+paper's figures (`paper_figures`); names load on first use, so importing `formation_env` needs
+neither pygame nor a display (nor imageio or matplotlib)."""
 
-Names are loaded on first use, so importing `formation_env` needs neither pygame nor a display
-(nor imageio or matplotlib).
-"""
-
-_MODULES = {
-    "PygameRenderer": "pygame_renderer", "ROBOT_COLOURS": "pygame_renderer", "OBSTACLE_COLOUR": "pygame_renderer",
-    "robot_colour": "pygame_renderer", "RENDER_MODES": "pygame_renderer",
-    "run_viewer": "viewer", "Viewer": "viewer", "ViewerControls": "viewer", "ViewerState": "viewer",
-    "Rollout": "viewer", "world_overlay": "viewer",
-    "record_episode": "recording", "RecordEpisode": "recording", "VideoFile": "recording",
-    "paper_figures": "figures", "run_experiment": "figures",
-}
-_EXPORTS = tuple(_MODULES)
+_MODULES = {name: module for module, names in {  # exported name -> the module defining it
+    "pygame_renderer": ("PygameRenderer", "ROBOT_COLOURS", "OBSTACLE_COLOUR", "robot_colour", "RENDER_MODES"),
+    "viewer": ("run_viewer", "Viewer", "ViewerControls", "ViewerState", "Rollout", "world_overlay"),
+    "recording": ("record_episode", "RecordEpisode", "VideoFile"),
+    "figures": ("paper_figures", "run_experiment"),
+}.items() for name in names}
+__all__ = list(_MODULES)
 
 
 def __getattr__(name):
@@ -26,7 +20,4 @@ def __getattr__(name):
 
 
 def __dir__():
-    return sorted(list(globals()) + list(_EXPORTS))
-
-
-__all__ = list(_EXPORTS)
+    return sorted(list(globals()) + __all__)

@@ -1,24 +1,13 @@
-"""The paper's result figures, re-made from simulation (Benzerrouk et al., IROS 2010, Figs. 6-7).
-
-For each experiment (paper_diamond = Fig. 6, paper_obstacles = Fig. 7) one episode of the policy
-is recorded at every control period and drawn as the paper's panels:
-(b) real trajectories in metres, with the obstacles, their influence circles and the virtual
-structure at a few instants; (c) distance error of each robot to its node over time, with the
-moment robot 4 joins marked (Fig. 6) and the obstacle-avoidance intervals shaded (Fig. 7);
-(d) Lyapunov function V = theta~^2 / 2 of each robot over time (log scale).
-Panel (a) of the paper is a photograph of the platform and has no analogue.
-
-Robot slot i (agent robot_i) is the paper's robot i + 1 ("R1" ... "R4" in the legends).
-matplotlib (Agg backend) is imported when figures are drawn.
-"""
+"""The paper's Figs. 6-7 (Benzerrouk et al., IROS 2010) panels (b)-(d) re-made from simulation;
+robot slot i is the paper's robot i + 1 ("R1", ...). matplotlib (Agg) is imported when drawing."""
 
 from __future__ import annotations
 
 import csv
+import functools
 import io
 import math
 import os
-import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -26,13 +15,11 @@ import numpy as np
 
 from ..evaluation.metrics import CONVERGE_EPSILON
 from .pygame_renderer import INFLUENCE_MARGIN, robot_colour
+from .recording import _temp_beside
 from .viewer import make_rollout
 
 # scenario -> instants (s) at which panel (b) draws the robots and the structure.
-EXPERIMENTS = {
-    "paper_diamond": (0.0, 20.0, 40.0, 55.0, 90.0),
-    "paper_obstacles": (0.0, 8.0, 16.0, 30.0, 60.0),
-}
+EXPERIMENTS = {"paper_diamond": (0.0, 20.0, 40.0, 55.0, 90.0), "paper_obstacles": (0.0, 8.0, 16.0, 30.0, 60.0)}
 MODE_CODES = {"idle": -1, "attraction": 0, "avoidance": 1}  # mode (T, N) int; -2: robot absent
 ABSENT = -2
 # body (T, N) int: the world obstacle slot avoided (>= 0), or one of these.
@@ -44,18 +31,14 @@ CONVERGED = CONVERGE_EPSILON  # m: the "formation reached" line drawn on panel (
 
 @dataclass
 class ExperimentTrace:
-    """One recorded episode: T samples (t = 0, dt, ..., every control period), N robot slots,
-    K node slots, M obstacles.
+    """One recorded episode: T samples (t = 0, dt, ...), N robot slots, K node slots, M obstacles.
 
-    t (T,) s; present (T, N) bool; pose (T, N, 3) m, m, rad; error (T, N) m, distance to the
-    assigned node (nan when absent or without a node); lyapunov (T, N) rad^2 from the policy's
-    diagnostics (nan when absent, without a node, or the policy reports none); mode (T, N) int:
-    MODE_CODES, ABSENT when absent; body (T, N) int: obstacle slot avoided, NO_BODY, BODY_ROBOT
-    (another robot) or BODY_CLUSTER (merged obstacles); target (T, 3) main target (x m, y m,
-    theta rad); node_pos (T, K, 2) m; node_mask (T, K) bool; robot_radius (N,) m; obstacles (M, 3) (x, y, radius) m of the live
-    obstacles; influence_radius (M,) m = R_O + max R_R + Delta; joins [(slot, t s)] of robots
-    that appeared after t = 0; reshapes [t s] of formation changes.
-    """
+    t (T,) s; present (T, N) bool; pose (T, N, 3) m, m, rad; error (T, N) m to the node and
+    lyapunov (T, N) rad^2 (nan when absent, without a node or unreported); mode (T, N) int
+    (MODE_CODES or ABSENT); body (T, N) int (obstacle slot, NO_BODY, BODY_ROBOT, BODY_CLUSTER);
+    target (T, 3) (x m, y m, theta rad); node_pos (T, K, 2) m; node_mask (T, K) bool;
+    robot_radius (N,) m; obstacles (M, 3) live (x, y, radius) m; influence_radius (M,) m =
+    R_O + max R_R + Delta; joins [(slot, t s)] after t = 0; reshapes [t s]."""
 
     scenario: str
     seed: int
@@ -89,19 +72,8 @@ class ExperimentTrace:
         return sorted(out, key=lambda r: (r[1], r[0]))
 
 
-# --- recording ---------------------------------------------------------------------------------
-def _body_code(info):
-    """`body` code of one robot's overlay entry (see ExperimentTrace)."""
-    if info["mode"] != "avoidance":
-        return NO_BODY
-    if info["body_kind"] == "robot":
-        return BODY_ROBOT
-    return BODY_CLUSTER if info["obstacle"] is None else info["obstacle"]
-
-
 def _sample(rollout):
-    """The trace fields (ExperimentTrace names, plus "formation" index) for the state now; the
-    policy has already acted on it (see Rollout), so its diagnostics describe this state."""
+    """The trace fields (ExperimentTrace names, plus "formation" index) of the state now."""
     sim = rollout.sim
     n = sim.present.shape[1]
     present = sim.present[0].copy()
@@ -112,24 +84,17 @@ def _sample(rollout):
         i = int(agent.rsplit("_", 1)[-1])
         mode[i] = MODE_CODES.get(info["mode"], MODE_CODES["idle"])
         lyap[i] = info["lyapunov"]
-        body[i] = _body_code(info)
+        if info["mode"] == "avoidance":
+            avoided = BODY_ROBOT if info["body_kind"] == "robot" else info["obstacle"]
+            body[i] = BODY_CLUSTER if avoided is None else avoided
     return {"t": float(sim.time[0]), "present": present, "pose": sim.world.pose[0].copy(),
             "error": np.where(has, sim.distance_error[0], np.nan), "lyapunov": np.where(has, lyap, np.nan),
             "mode": mode, "body": body, "target": sim.target[0, :3].copy(), "node_pos": sim.node_pos[0].copy(),
             "node_mask": sim.node_mask[0].copy(), "formation": int(sim.formation_index[0])}
 
 
-def _events(t, present, formation):
-    """joins [(slot, t)] of robots absent at t = 0 that appear later, reshapes [t] (s)."""
-    joins = [(int(i), float(t[np.argmax(present[:, i])])) for i in range(present.shape[1])
-             if present[:, i].any() and not present[0, i]]
-    reshapes = [float(t[k]) for k in np.flatnonzero(np.diff(formation) != 0) + 1]
-    return joins, reshapes
-
-
 def run_experiment(scenario, seed=0, policy="reference"):
-    """Run one full episode of `policy` (registered name or factory(env) -> Policy, see
-    `viewer.make_rollout`) on `scenario` with `seed`; returns its `ExperimentTrace`."""
+    """One full episode of `policy` (see `viewer.make_rollout`) on `scenario` with `seed`, as an `ExperimentTrace`."""
     import formation_env
 
     env = formation_env.parallel_env(scenario)
@@ -147,15 +112,16 @@ def run_experiment(scenario, seed=0, policy="reference"):
     finally:
         env.close()
     cols = {k: np.array([r[k] for r in rows]) for k in rows[0]}
-    joins, reshapes = _events(cols["t"], cols["present"], cols.pop("formation"))
+    t, present, formation = cols["t"], cols["present"], cols.pop("formation")
+    joins = [(int(i), float(t[np.argmax(present[:, i])])) for i in range(present.shape[1])
+             if present[:, i].any() and not present[0, i]]  # robots absent at t = 0 that appear later
+    reshapes = [float(t[k]) for k in np.flatnonzero(np.diff(formation) != 0) + 1]
     return ExperimentTrace(scenario=env.scenario.name, seed=seed, **cols, robot_radius=radius, obstacles=obstacles,
                            influence_radius=obstacles[:, 2] + radius.max() + delta, joins=joins, reshapes=reshapes)
 
 
-# --- atomic files --------------------------------------------------------------------------------
 def _replace_into(path, write):
-    """Call write(tmp_path) for a temporary file beside `path`, then move it onto `path`."""
-    tmp = path.with_name(f".{path.stem}.{os.getpid()}-{uuid.uuid4().hex[:8]}.tmp{path.suffix}")
+    tmp = _temp_beside(path)
     try:
         write(tmp)
         os.replace(tmp, path)
@@ -179,11 +145,6 @@ def write_csv(path, header, rows):
     return _replace_into(Path(path), lambda tmp: tmp.write_text(buf.getvalue()))
 
 
-def _save_png(fig, path):
-    return _replace_into(Path(path), lambda tmp: fig.savefig(tmp, format="png", dpi=120, bbox_inches="tight"))
-
-
-# --- CSV tables ------------------------------------------------------------------------------------
 def _robots(tr):
     return range(tr.present.shape[1])
 
@@ -225,15 +186,13 @@ def body_name(code):
 
 
 def events_table(tr):
-    """Header and rows: event ("join" | "reshape" | "avoidance"), robot (slot, empty for a
-    reshape), t_start, t_end (s; a join or reshape is an instant: t_end = t_start), body (what
-    is avoided: "obstacle <j>", "robot" or "cluster"; empty for joins and reshapes)."""
+    """Header and rows: event ("join" | "reshape" | "avoidance"), robot (slot; empty: reshape),
+    t_start, t_end (s; equal for an instant), body ("obstacle <j>" | "robot" | "cluster")."""
     rows = [["join", i, t, t, ""] for i, t in tr.joins] + [["reshape", "", t, t, ""] for t in tr.reshapes]
     rows += [["avoidance", i, a, b, body_name(c)] for i, a, b, c in tr.avoidance_intervals()]
     return ["event", "robot", "t_start", "t_end", "body"], sorted(rows, key=lambda r: r[2])
 
 
-# --- panels ------------------------------------------------------------------------------------------
 def _rgb(slot):
     return tuple(c / 255.0 for c in robot_colour(slot))
 
@@ -242,12 +201,8 @@ def _label(slot):
     return f"R{slot + 1} (robot_{slot})"
 
 
-def _sample_at(tr, time):
-    return int(min(np.searchsorted(tr.t, time - 1e-9), len(tr.t) - 1))
-
-
 def _draw_structure(ax, tr, k):
-    """The virtual structure at sample k: target, nodes, and the polygon through the nodes."""
+    """The virtual structure at sample k: target, nodes and their polygon."""
     nodes = tr.node_pos[k][tr.node_mask[k]]
     tx, ty = tr.target[k, :2]
     order = np.argsort(np.arctan2(nodes[:, 1] - ty, nodes[:, 0] - tx))
@@ -265,7 +220,7 @@ def plot_trajectories(ax, tr, instants):
     for (x, y, r), r_i in zip(tr.obstacles, tr.influence_radius):
         ax.add_patch(Circle((x, y), r, color="0.3", zorder=3))
         ax.add_patch(Circle((x, y), r_i, fill=False, ls=":", ec="0.4", zorder=3))
-    for k in sorted({_sample_at(tr, s) for s in instants}):
+    for k in sorted({int(min(np.searchsorted(tr.t, s - 1e-9), len(tr.t) - 1)) for s in instants}):
         _draw_structure(ax, tr, k)
         for i in np.flatnonzero(tr.present[k]):
             ax.add_patch(Circle(tr.pose[k, i, :2], tr.robot_radius[i], fc=_rgb(i) + (0.35,), ec=_rgb(i), zorder=4))
@@ -275,16 +230,14 @@ def plot_trajectories(ax, tr, instants):
             ax.plot(xy[:, 0], xy[:, 1], color=_rgb(i), lw=1.2, label=_label(i), zorder=5)
             ax.plot(*xy[0], "s", color=_rgb(i), ms=4, zorder=5)
     ax.plot(tr.target[:, 0], tr.target[:, 1], color="k", lw=0.6, alpha=0.5, label="main target")
-    ax.set_aspect("equal")
-    ax.set_xlabel("X (m)")
-    ax.set_ylabel("Y (m)")
+    ax.set(aspect="equal", xlabel="X (m)", ylabel="Y (m)")
     # Outside the axes: inside it would cover the start of some path.
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
 
 
-def _mark_events(ax, tr):
-    """Joins as vertical lines; each robot's avoidance intervals as a faint full-height span
-    plus a solid bar in its own lane along the top (spans of several robots overlap)."""
+def _time_axes(ax, tr, ylabel, ylim):
+    """Axes of panels (c) and (d), with joins as vertical lines and each robot's avoidance as a
+    faint full-height span plus a solid bar in its own lane along the top (spans overlap)."""
     for i, t in tr.joins:
         ax.axvline(t, color=_rgb(i), ls="--", lw=1)
         ax.annotate(f"R{i + 1} added (t = {t:.0f} s)", (t, 0.8), xycoords=("data", "axes fraction"),
@@ -298,6 +251,8 @@ def _mark_events(ax, tr):
         ax.axvspan(a, b, color=_rgb(i), alpha=0.08, lw=0)
         top = 1.0 - LANE * i
         ax.axvspan(a, b, ymin=top - LANE, ymax=top, color=_rgb(i), alpha=0.7, lw=0, label=label)
+    ax.set(xlabel="t (s)", ylabel=ylabel, xlim=(tr.t[0], tr.t[-1]), ylim=ylim)
+    ax.legend(fontsize=7)
 
 
 def plot_errors(ax, tr):
@@ -305,81 +260,52 @@ def plot_errors(ax, tr):
     for i in _robots(tr):
         ax.plot(tr.t, tr.error[:, i], color=_rgb(i), lw=1, label=_label(i))
     ax.axhline(CONVERGED, color="0.5", lw=0.6, ls=":")
-    _mark_events(ax, tr)
-    ax.set_xlabel("t (s)")
-    ax.set_ylabel("distance to node (m)")
-    ax.set_xlim(tr.t[0], tr.t[-1])
     # Headroom above the curves for the avoidance lanes along the top.
-    ax.set_ylim(0.0, 1.15 * max(float(np.nanmax(tr.error, initial=0.0)), CONVERGED))
-    ax.legend(fontsize=7)
+    _time_axes(ax, tr, "distance to node (m)", (0.0, 1.15 * max(float(np.nanmax(tr.error, initial=0.0)), CONVERGED)))
 
 
 def plot_lyapunov(ax, tr):
     """Panel (d): V_i(t) = theta~_i^2 / 2 (rad^2), log scale clipped at LYAPUNOV_FLOOR."""
     for i in _robots(tr):
         ax.semilogy(tr.t, np.maximum(tr.lyapunov[:, i], LYAPUNOV_FLOOR), color=_rgb(i), lw=0.8, label=_label(i))
-    _mark_events(ax, tr)
-    ax.set_xlabel("t (s)")
-    ax.set_ylabel(r"$V = \tilde\theta^2/2$ (rad$^2$, floor 1e-12)")
-    ax.set_xlim(tr.t[0], tr.t[-1])
-    ax.set_ylim(LYAPUNOV_FLOOR / 2, 1e3)  # V <= pi^2 / 2 ~ 4.9; the rest is room for the lanes
-    ax.legend(fontsize=7)
+    # V <= pi^2 / 2 ~ 4.9; the room above is for the lanes.
+    _time_axes(ax, tr, r"$V = \tilde\theta^2/2$ (rad$^2$, floor 1e-12)", (LYAPUNOV_FLOOR / 2, 1e3))
 
 
-# --- the whole set -------------------------------------------------------------------------------------
-def _figure(plot, *args, size=(6.4, 3.6), title=None):
+def write_experiment(tr, out_dir, instants):
+    """The files of one experiment <s> in `out_dir`, returned as Paths: <s>_b_trajectories.csv,
+    <s>_b_obstacles.csv, <s>_c_distance_error.csv, <s>_d_lyapunov.csv, <s>_events.csv (from the
+    *_table functions, in this order), then <s>_b_trajectories.png, <s>_c_distance_error.png and
+    <s>_d_lyapunov.png."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=size)
-    plot(ax, *args)
-    if title:
-        ax.set_title(title, fontsize=9)
-    return fig, plt
-
-
-def write_experiment(tr, out_dir, instants):
-    """The PNG and CSV files of one experiment in `out_dir`; returns their Paths."""
-    out = Path(out_dir)
-    stem = tr.scenario
-    written = [write_csv(out / f"{stem}_b_trajectories.csv", *trajectories_table(tr)),
-               write_csv(out / f"{stem}_b_obstacles.csv", *obstacles_table(tr)),
-               write_csv(out / f"{stem}_c_distance_error.csv", *error_table(tr)),
-               write_csv(out / f"{stem}_d_lyapunov.csv", *lyapunov_table(tr)),
-               write_csv(out / f"{stem}_events.csv", *events_table(tr))]
+    out, stem = Path(out_dir), tr.scenario
+    tables = {"b_trajectories": trajectories_table, "b_obstacles": obstacles_table,
+              "c_distance_error": error_table, "d_lyapunov": lyapunov_table, "events": events_table}
+    written = [write_csv(out / f"{stem}_{name}.csv", *table(tr)) for name, table in tables.items()]
     panels = [("b_trajectories", plot_trajectories, (tr, instants), (7.0, 4.5), "(b) real trajectories"),
               ("c_distance_error", plot_errors, (tr,), (6.4, 3.6), "(c) distance error to the node"),
               ("d_lyapunov", plot_lyapunov, (tr,), (6.4, 3.6), "(d) Lyapunov function")]
     for name, plot, args, size, title in panels:
-        fig, plt = _figure(plot, *args, size=size, title=f"{stem}, seed {tr.seed}: {title}")
+        fig, ax = plt.subplots(figsize=size)
         try:
-            written.append(_save_png(fig, out / f"{stem}_{name}.png"))
+            plot(ax, *args)
+            ax.set_title(f"{stem}, seed {tr.seed}: {title}", fontsize=9)
+            save = functools.partial(fig.savefig, format="png", dpi=120, bbox_inches="tight")
+            written.append(_replace_into(out / f"{stem}_{name}.png", save))
         finally:
             plt.close(fig)
     return written
 
 
 def paper_figures(out_dir, seed=0, policy="reference"):
-    """Re-make the paper's Fig. 6 (paper_diamond) and Fig. 7 (paper_obstacles) panels in `out_dir`.
-
-    Each experiment runs one full episode (90 s and 60 s simulated, every dt = 0.05 s recorded)
-    of `policy` (registered name or factory(env) -> Policy) with `seed`.
-    Files per experiment <s>, each written atomically; every CSV has a header row, one row per
-    sample (or per obstacle / event) and an empty cell for nan (robot absent, no node):
-
-    - <s>_b_trajectories.png / .csv: t (s), target_x, target_y (m), target_theta (rad),
-      robot_i_x, robot_i_y (m), robot_i_theta (rad) per robot slot i, node_k_x, node_k_y (m)
-      per node slot k; <s>_b_obstacles.csv: obstacle, x, y, radius, influence_radius (m).
-    - <s>_c_distance_error.png / .csv: t, robot_i_error (m) per slot, then robot_i_mode per
-      slot ("attraction" | "avoidance" | "idle").
-    - <s>_d_lyapunov.png / .csv: t, robot_i_lyapunov (rad^2, V = theta~^2 / 2) per slot.
-    - <s>_events.csv: event ("join" | "reshape" | "avoidance"), robot, t_start, t_end (s),
-      body ("obstacle <j>" | "robot" | "cluster" for avoidance).
-
-    Returns the Paths written (CSV and PNG), in order.
-    """
+    """Re-make the paper's Fig. 6 (paper_diamond) and Fig. 7 (paper_obstacles) panels in `out_dir`
+    from one full episode each (90 s and 60 s, every dt = 0.05 s) of `policy` (see
+    `viewer.make_rollout`) with `seed`; returns the Paths written. Per experiment, atomically:
+    the CSVs of `write_experiment` (a header row, nan as an empty cell) and the panels' PNGs."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     written = []

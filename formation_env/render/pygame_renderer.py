@@ -1,12 +1,6 @@
-"""Top-down pygame view of one world of a `Simulation`.
-
-World frame: x right, y up, metres. Screen frame: pixels, origin top-left, y down. The camera
-maps a world point to the screen with a fixed scale (`pixels_per_metre`) around a centre that
-follows the main target, or, for camera="arena", a scale and centre that fit a finite arena.
-
-pygame is imported when a `PygameRenderer` is built, not when this module is imported, so the
-colour constants are usable (and the package importable) without pygame or a display.
-"""
+"""Top-down pygame view of one world of a `Simulation`. World frame: x right, y up, metres; screen:
+pixels, origin top-left, y down. pygame is imported when a `PygameRenderer` is built, so the
+colour constants need neither pygame nor a display."""
 
 from __future__ import annotations
 
@@ -16,28 +10,18 @@ from collections import deque
 
 import numpy as np
 
-# RGB colours, 0-255. Robot slot i is drawn in robot_colour(i); the palette (tab10 without its
-# red, which marks contacts, and its grey, which is the obstacles') repeats after 8 slots.
-ROBOT_COLOURS = (
-    (31, 119, 180),  # blue
-    (255, 127, 14),  # orange
-    (44, 160, 44),  # green
-    (148, 103, 189),  # purple
-    (140, 86, 75),  # brown
-    (227, 119, 194),  # pink
-    (188, 189, 34),  # olive
-    (23, 190, 207),  # cyan
-)
+# RGB colours, 0-255. Robot slot i is drawn in robot_colour(i): tab10 without its red (contacts)
+# and grey (obstacles), i.e. blue, orange, green, purple, brown, pink, olive, cyan, repeating.
+ROBOT_COLOURS = ((31, 119, 180), (255, 127, 14), (44, 160, 44), (148, 103, 189),
+                 (140, 86, 75), (227, 119, 194), (188, 189, 34), (23, 190, 207))
 OBSTACLE_COLOUR = (70, 70, 70)
 BACKGROUND_COLOUR = (255, 255, 255)
 GRID_COLOUR = (232, 232, 232)
-WALL_COLOUR = (0, 0, 0)
 INFLUENCE_COLOUR = (150, 150, 170)
 AVOIDED_COLOUR = (255, 140, 0)
 CONTACT_COLOUR = (230, 0, 0)
 STRUCTURE_COLOUR = (160, 160, 160)
-TARGET_COLOUR = (0, 0, 0)
-TEXT_COLOUR = (0, 0, 0)
+WALL_COLOUR = TARGET_COLOUR = TEXT_COLOUR = (0, 0, 0)
 
 GRID_SPACING = 0.5  # m
 INFLUENCE_MARGIN = 0.04  # m: influence radius of an obstacle = R_O + R_R + this margin
@@ -62,14 +46,9 @@ def _lighter(colour, amount=0.6):
 
 
 def cycle_arrow(centre, robot_xy, radius, direction, lead, length):
-    """Arrowhead on a limit cycle, world frame: (tip, left, right), each a (2,) array in m.
-
-    centre: (2,) m, the avoided body's centre; robot_xy: (2,) m, where the robot is (its angle
-    around `centre` places the arrow); radius: R_c m; direction: +1 clockwise, -1
-    counter-clockwise (world frame, y up); lead: rad, how far ahead of the robot along the
-    orbit the tip sits; length: m, from the tip back to the base of the arrowhead. The tip
-    points along the orbit, so the arrow shows which way the robot turns around the body.
-    """
+    """Arrowhead (tip, left, right), each (2,) world m, on the limit cycle of radius R_c m around
+    `centre` (2,) m, `lead` rad ahead of the robot at `robot_xy` (2,) m, pointing the way it turns
+    (direction +1 clockwise, -1 counter-clockwise, y up); length: m from tip to base."""
     c = np.asarray(centre, float)[:2]
     rel = np.asarray(robot_xy, float)[:2] - c
     a = math.atan2(rel[1], rel[0]) - direction * lead  # clockwise: the angle decreases
@@ -80,32 +59,41 @@ def cycle_arrow(centre, robot_xy, radius, direction, lead, length):
     return tip, back + half, back - half
 
 
-def _slot_of(key):
-    """Robot slot from an overlay key: an int, or an agent name ending in "_<slot>"."""
-    if isinstance(key, (int, np.integer)):
-        return int(key)
-    tail = str(key).rsplit("_", 1)[-1]
-    return int(tail) if tail.isdigit() else None
+def _avoiding(overlay):
+    """(slot or None, entry) of each "avoidance" entry; keys are slots or names ending in "_<slot>"."""
+    for key, info in overlay.items():
+        if not isinstance(info, dict) or info.get("mode") != "avoidance":
+            continue
+        if isinstance(key, (int, np.integer)):
+            yield int(key), info
+        else:
+            tail = str(key).rsplit("_", 1)[-1]
+            yield (int(tail) if tail.isdigit() else None), info
+
+
+def _cycle_of(info):
+    """(centre (2,) m, R_c m, direction +1 | -1 | 0) of an avoidance entry, None if unusable."""
+    try:
+        centre = np.asarray(info.get("body_xy"), float).reshape(-1)[:2]
+        r_c = float(info.get("cycle_radius"))
+    except (TypeError, ValueError):
+        return None
+    if centre.shape != (2,) or not np.all(np.isfinite(centre)) or not (math.isfinite(r_c) and r_c > 0):
+        return None
+    try:
+        direction = int(np.sign(float(info.get("direction") or 0)))
+    except (TypeError, ValueError):
+        direction = 0
+    return centre, r_c, direction
 
 
 class PygameRenderer:
-    """Draws world `world_index` of a `Simulation` (see `render`).
-
-    render_mode: "rgb_array" (frames as arrays, never a window) or "human" (a window).
-    width, height: frame size in pixels. pixels_per_metre: scale of the "follow" camera (and of
-    "arena" when the arena is unbounded). camera: "follow" centres on the main target; "arena"
-    fits a finite arena in the window. fps: frame rate the "human" window is held to.
-    trail_length: positions kept per robot for its trail (one per simulated step rendered).
-    policy_name: shown in the HUD ("policy: NAME") when not None; `render(policy_name=...)`
-    overrides it for one frame. The attribute can be set at any time; `reset` keeps it.
-
-    Trails and the collision counts in the HUD accumulate over successive `render` calls of
-    the same episode: render after every step to see every position and every contact event
-    (a re-render of an unchanged step adds nothing). They restart by themselves when the
-    simulated time goes backwards (a new episode) or the world index changes, or on `reset()`.
-    The counts are sums of the per-robot `contacts_*` events, so a robot-robot contact counts
-    once for each of the two robots.
-    """
+    """Draws one world of a `Simulation` (see `render`), as arrays ("rgb_array") or in a window
+    ("human"); width, height: px; pixels_per_metre: scale of camera "follow" (on the main target),
+    and of "arena" (fits a finite arena) when unbounded; fps: the window's; trail_length: positions
+    kept per robot; policy_name: HUD line "policy: NAME" when not None. Trails and contact counts
+    (per robot: a robot-robot contact counts twice) grow with each newly simulated step rendered
+    and restart when time goes back, the world changes, or on `reset`."""
 
     metadata = {"render_modes": RENDER_MODES}
 
@@ -129,13 +117,10 @@ class PygameRenderer:
         # Camera of the latest frame: world point (m) at the window centre, and pixels per metre.
         self.centre = np.zeros(2)
         self.scale = self.pixels_per_metre
-        self._window = None
-        self._clock = None
-        self._font = None
-        self._font_tried = False
+        self._window = self._clock = None
+        self._font = False  # not tried yet; None where pygame.font cannot start
         self.reset()
 
-    # --- public --------------------------------------------------------------------------
     def reset(self):
         """Forget trails and collision counts (call at the start of an episode)."""
         self.trails = {}  # robot slot -> deque of (x, y) m, oldest first
@@ -146,65 +131,60 @@ class PygameRenderer:
         """Close the window, if one was opened."""
         if self._window is not None:
             self._pg.display.quit()
-            self._window = None
-            self._clock = None
+            self._window = self._clock = None
 
     def world_to_pixel(self, xy):
-        """Pixel (px, py) ints of world point xy = (x, y) m under the latest frame's camera
-        (the window centre shows `self.centre`; y grows upward in the world, downward on
-        screen). Before any frame the centre is (0, 0) m."""
+        """Pixel (px, py) ints of world point xy (m) under the latest frame's camera (at (0, 0) m before any)."""
         x, y = self._to_px(np.asarray(xy, float)[None, :2])[0]
         return int(x), int(y)
 
     def render(self, sim, world_index=0, overlay=None, policy_name=None):
-        """Draw world `world_index` of `sim` (a Simulation).
-
-        overlay: optional {robot slot or agent name: {"mode": "avoidance" | "attraction" |
-        "idle", "obstacle": obstacle slot or None, "body_xy": (2,) world m or None,
-        "cycle_radius": R_c m or None, "direction": +1 CW | -1 CCW | 0, "phase": "attractive" |
-        "repulsive" | "none", ...}} from a policy (`viewer.world_overlay` gives one; missing
-        keys are allowed). For each robot in "avoidance" mode the influence circle of the
-        obstacle it avoids is highlighted and, when body_xy and cycle_radius are given, its limit
-        cycle is drawn: a dashed circle of radius R_c around body_xy in the robot's colour, with
-        an arrowhead on it just ahead of the robot pointing the way the robot turns (none when
-        direction is 0), filled in the attractive phase, hollow in the repulsive one, and
-        labelled "att" / "rep" beside it.
-        policy_name: shown in the HUD as "policy: NAME" (default: the `policy_name` attribute).
-        Returns the frame as a uint8 array (height, width, 3) in "rgb_array" mode, None in
-        "human" mode.
-        """
-        pg = self._pg
-        w = int(world_index)
+        """Draw world `world_index` of `sim`; returns the frame, uint8 (height, width, 3), or None
+        in "human" mode. overlay (see `viewer.world_overlay`, keys may be missing): an avoiding
+        robot's obstacle is highlighted and its limit cycle (radius "cycle_radius" m around
+        "body_xy" (2,) m) dashed in its colour, the arrowhead showing "direction" (filled when
+        "phase" is attractive, hollow when repulsive). policy_name: for this frame only."""
+        pg, w = self._pg, int(world_index)
         self._advance(sim, w)
         self._set_camera(sim, w)
         if self.render_mode == "human":
-            surface = self._open_window()
+            if self._window is None:
+                pg.display.init()
+                self._window = pg.display.set_mode((self.width, self.height))
+                pg.display.set_caption("formation_env")
+                self._clock = pg.time.Clock()
+            surface = self._window
             pg.event.pump()  # keeps the window responsive (and closable) between frames
         else:
             surface = pg.Surface((self.width, self.height))
-        name = self.policy_name if policy_name is None else policy_name
-        self._draw(surface, sim, w, overlay or {}, name)
+        # Painter's order: references, obstacles over them, robots over everything, so a robot's
+        # (and an obstacle's) centre pixel shows its own colour. Limit cycles lie outside the
+        # bodies they circle (R_c > R_O): drawn after the obstacles, they hide no centre.
+        surface.fill(BACKGROUND_COLOUR)
+        self._draw_grid(surface)
+        self._draw_arena(surface, sim.world.arena[w])
+        self._draw_trails(surface)
+        self._draw_structure(surface, sim, w)
+        self._draw_obstacles(surface, sim, w, overlay or {})
+        self._draw_cycles(surface, sim, w, overlay or {})
+        self._draw_text(surface, sim, w, self.policy_name if policy_name is None else policy_name)
+        self._draw_robots(surface, sim, w)
         if self.render_mode == "human":
             pg.display.flip()
             self._clock.tick(self.fps)
             return None
         return np.ascontiguousarray(pg.surfarray.array3d(surface).transpose(1, 0, 2), dtype=np.uint8)
 
-    # --- state kept across frames --------------------------------------------------------
     def _advance(self, sim, w):
-        """Extend trails and collision counts when `sim` has moved on since the last frame."""
         now = float(sim.time[w])
         if self._last is not None and (self._last[0] != w or now < self._last[1]):
             self.reset()
         if self._last is not None and now == self._last[1]:
             return
-        first = self._last is None
+        if self._last is not None:  # contacts_* are the events of the latest step only
+            for kind in self.collisions:
+                self.collisions[kind] += int(np.sum(getattr(sim, f"contacts_{kind}")[w]))
         self._last = (w, now)
-        if not first:
-            # contacts_* are the events of the latest step only, hence summed here.
-            self.collisions["robot"] += int(np.sum(sim.contacts_robot[w]))
-            self.collisions["obstacle"] += int(np.sum(sim.contacts_obstacle[w]))
-            self.collisions["wall"] += int(np.sum(sim.contacts_wall[w]))
         if self.trail_length == 0:
             return
         for i in np.flatnonzero(sim.present[w]):
@@ -230,42 +210,15 @@ class PygameRenderer:
     def _px_len(self, metres):
         return max(1, int(round(metres * self.scale)))
 
-    def _open_window(self):
-        pg = self._pg
-        if self._window is None:
-            pg.display.init()
-            self._window = pg.display.set_mode((self.width, self.height))
-            pg.display.set_caption("formation_env")
-            self._clock = pg.time.Clock()
-        return self._window
-
     def _get_font(self):
         """The HUD font, or None where pygame.font cannot start (text is then skipped)."""
-        if not self._font_tried:
-            self._font_tried = True
+        if self._font is False:
             try:
                 self._pg.font.init()
                 self._font = self._pg.font.Font(None, 18)
             except Exception:
                 self._font = None
         return self._font
-
-    # --- drawing -------------------------------------------------------------------------
-    def _draw(self, surface, sim, w, overlay, policy_name):
-        # Painter's order: references first, obstacles over them, robots over everything, so
-        # a robot's (and an obstacle's) centre pixel always shows its own colour. Limit cycles
-        # lie outside the bodies they circle (R_c > R_O), so drawing them after the obstacles
-        # hides no obstacle centre.
-        surface.fill(BACKGROUND_COLOUR)
-        self._draw_grid(surface)
-        self._draw_arena(surface, sim.world.arena[w])
-        self._draw_trails(surface)
-        self._draw_structure(surface, sim, w)
-        self._draw_obstacles(surface, sim, w, overlay)
-        self._draw_cycles(surface, sim, w, overlay)
-        self._draw_labels(surface, sim, w)
-        self._draw_hud(surface, sim, w, policy_name)
-        self._draw_robots(surface, sim, w)
 
     def _visible_bounds(self):
         """(x_min, x_max, y_min, y_max) m of the world the window shows."""
@@ -274,14 +227,13 @@ class PygameRenderer:
         return cx - hw, cx + hw, cy - hh, cy + hh
 
     def _draw_grid(self, surface):
-        pg = self._pg
         x0, x1, y0, y1 = self._visible_bounds()
         for x in np.arange(math.ceil(x0 / GRID_SPACING), math.floor(x1 / GRID_SPACING) + 1) * GRID_SPACING:
             px = self.world_to_pixel((x, 0.0))[0]
-            pg.draw.line(surface, GRID_COLOUR, (px, 0), (px, self.height - 1))
+            self._pg.draw.line(surface, GRID_COLOUR, (px, 0), (px, self.height - 1))
         for y in np.arange(math.ceil(y0 / GRID_SPACING), math.floor(y1 / GRID_SPACING) + 1) * GRID_SPACING:
             py = self.world_to_pixel((0.0, y))[1]
-            pg.draw.line(surface, GRID_COLOUR, (0, py), (self.width - 1, py))
+            self._pg.draw.line(surface, GRID_COLOUR, (0, py), (self.width - 1, py))
 
     def _draw_arena(self, surface, arena):
         # Each finite side is a wall of its own, so half-bounded arenas draw correctly too.
@@ -289,15 +241,8 @@ class PygameRenderer:
         x0, x1, y0, y1 = arena
         lo_x, hi_x = max(x0, vx0 - 1), min(x1, vx1 + 1)
         lo_y, hi_y = max(y0, vy0 - 1), min(y1, vy1 + 1)
-        walls = []
-        if np.isfinite(x0):
-            walls.append(((x0, lo_y), (x0, hi_y)))
-        if np.isfinite(x1):
-            walls.append(((x1, lo_y), (x1, hi_y)))
-        if np.isfinite(y0):
-            walls.append(((lo_x, y0), (hi_x, y0)))
-        if np.isfinite(y1):
-            walls.append(((lo_x, y1), (hi_x, y1)))
+        walls = [((x, lo_y), (x, hi_y)) for x in (x0, x1) if np.isfinite(x)]
+        walls += [((lo_x, y), (hi_x, y)) for y in (y0, y1) if np.isfinite(y)]
         for a, b in walls:
             self._pg.draw.line(surface, WALL_COLOUR, self.world_to_pixel(a), self.world_to_pixel(b), 3)
 
@@ -320,86 +265,62 @@ class PygameRenderer:
             pg.draw.line(surface, _lighter(robot_colour(i), 0.3), robot, tuple(nodes[sim.assigned[w, i]]), 1)
         for k in live:
             pg.draw.circle(surface, STRUCTURE_COLOUR, tuple(nodes[k]), 5, 1)
-        # Main target: a triangle pointing along its heading, with a cross on its centre.
-        th, size = target[2], 9
-        c, s = math.cos(th), -math.sin(th)  # screen y is down, so the heading's y flips
-        tip = (t_px[0] + size * c, t_px[1] + size * s)
-        left = (t_px[0] - 0.6 * size * c - 0.5 * size * s, t_px[1] - 0.6 * size * s + 0.5 * size * c)
-        right = (t_px[0] - 0.6 * size * c + 0.5 * size * s, t_px[1] - 0.6 * size * s - 0.5 * size * c)
-        pg.draw.polygon(surface, TARGET_COLOUR, [tip, left, right], 1)
+        # Main target: a triangle (9 px) pointing along its heading, with a cross on its centre.
+        c, s = math.cos(target[2]), -math.sin(target[2])  # screen y is down, so the heading's y flips
+        corners = ((9, 0), (-0.6 * 9, 0.5 * 9), (-0.6 * 9, -0.5 * 9))  # along, across the heading
+        triangle = [(t_px[0] + a * c - b * s, t_px[1] + a * s + b * c) for a, b in corners]
+        pg.draw.polygon(surface, TARGET_COLOUR, triangle, 1)
         pg.draw.line(surface, TARGET_COLOUR, (t_px[0] - 3, t_px[1]), (t_px[0] + 3, t_px[1]))
         pg.draw.line(surface, TARGET_COLOUR, (t_px[0], t_px[1] - 3), (t_px[0], t_px[1] + 3))
 
     def _draw_obstacles(self, surface, sim, w, overlay):
-        wd = sim.world
-        live = np.flatnonzero(wd.obstacle_mask[w])
-        present = sim.present[w]
+        pg, wd, present = self._pg, sim.world, sim.present[w]
         # R_R of the largest robot, so the circle bounds every robot's influence zone.
         r_robot = float(wd.radius[w][present].max()) if present.any() else float(wd.radius[w].max(initial=0.0))
-        avoided = set()
-        for key, info in overlay.items():
-            if not isinstance(info, dict) or info.get("mode") != "avoidance":
-                continue
-            slot, ob = _slot_of(key), info.get("obstacle")
-            if slot is not None and ob is not None and 0 <= int(ob) < len(wd.obstacle_mask[w]):
-                avoided.add((slot, int(ob)))
+        influence = wd.obstacle_radius[w] + r_robot + INFLUENCE_MARGIN
+        n_obstacles = len(wd.obstacle_mask[w])
+        avoided = {(slot, int(info["obstacle"])) for slot, info in _avoiding(overlay) if slot is not None
+                   and info.get("obstacle") is not None and 0 <= int(info["obstacle"]) < n_obstacles}
         centres = self._to_px(wd.obstacle_pos[w])
+        live = np.flatnonzero(wd.obstacle_mask[w])
         for j in live:
-            radius = self._px_len(wd.obstacle_radius[w, j] + r_robot + INFLUENCE_MARGIN)
-            self._dashed_circle(surface, INFLUENCE_COLOUR, tuple(centres[j]), radius)
+            self._dashed_circle(surface, INFLUENCE_COLOUR, tuple(centres[j]), self._px_len(influence[j]))
         for slot, j in sorted(avoided):
             if wd.obstacle_mask[w, j]:
-                radius = self._px_len(wd.obstacle_radius[w, j] + r_robot + INFLUENCE_MARGIN)
-                self._pg.draw.circle(surface, AVOIDED_COLOUR, tuple(centres[j]), radius, 2)
+                pg.draw.circle(surface, AVOIDED_COLOUR, tuple(centres[j]), self._px_len(influence[j]), 2)
                 if 0 <= slot < len(present) and present[slot]:
-                    self._pg.draw.line(surface, AVOIDED_COLOUR, self.world_to_pixel(wd.pose[w, slot, :2]),
-                                       tuple(centres[j]), 1)
+                    robot = self.world_to_pixel(wd.pose[w, slot, :2])
+                    pg.draw.line(surface, AVOIDED_COLOUR, robot, tuple(centres[j]), 1)
         for j in live:
-            self._pg.draw.circle(surface, OBSTACLE_COLOUR, tuple(centres[j]), self._px_len(wd.obstacle_radius[w, j]))
+            pg.draw.circle(surface, OBSTACLE_COLOUR, tuple(centres[j]), self._px_len(wd.obstacle_radius[w, j]))
 
     def _draw_cycles(self, surface, sim, w, overlay):
         """The limit cycle of every avoiding robot (see `render`)."""
-        pg = self._pg
-        present = sim.present[w]
-        for key, info in overlay.items():
-            if not isinstance(info, dict) or info.get("mode") != "avoidance":
+        pg, present = self._pg, sim.present[w]
+        for slot, info in _avoiding(overlay):
+            cycle = _cycle_of(info) if slot is not None and slot >= 0 else None
+            if cycle is None:
                 continue
-            slot = _slot_of(key)
-            body, r_c = info.get("body_xy"), info.get("cycle_radius")
-            if slot is None or slot < 0 or body is None or r_c is None:
-                continue
-            try:
-                centre, r_c = np.asarray(body, float).reshape(-1)[:2], float(r_c)
-            except (TypeError, ValueError):
-                continue
-            if centre.shape != (2,) or not np.all(np.isfinite(centre)) or not (math.isfinite(r_c) and r_c > 0):
-                continue
+            centre, r_c, direction = cycle
             colour = robot_colour(slot)
             c_px = self.world_to_pixel(centre)
             r_px = min(self._px_len(r_c), _MAX_PX)
             self._dashed_circle(surface, colour, c_px, r_px, dash_px=CYCLE_DASH_PX)
-            try:
-                direction = int(np.sign(float(info.get("direction") or 0)))
-            except (TypeError, ValueError):
-                direction = 0
             if direction == 0:
                 continue
             if slot < len(present) and present[slot]:
                 # Just ahead of the robot, clear of its disk (drawn over everything afterwards).
                 robot_xy = sim.world.pose[w, slot, :2]
-                gap_px = self._px_len(sim.world.radius[w, slot]) + 2 * ARROW_PX
-                lead = min(gap_px / r_px, ARROW_MAX_LEAD)
+                lead = min((self._px_len(sim.world.radius[w, slot]) + 2 * ARROW_PX) / r_px, ARROW_MAX_LEAD)
             else:  # no robot to place it by: the top of the circle
                 robot_xy, lead = centre + np.array([0.0, r_c]), 0.0
             points = cycle_arrow(centre, robot_xy, r_c, direction, lead, ARROW_PX / self.scale)
             arrow = [tuple(p) for p in self._to_px(np.asarray(points))]
             phase = info.get("phase")
-            # Phase: a filled arrowhead while attracted to the cycle, a hollow one (background
-            # inside, so the circle does not run through it) while repelled.
-            if phase == "attractive":
-                pg.draw.polygon(surface, colour, arrow)
-            else:
-                pg.draw.polygon(surface, BACKGROUND_COLOUR, arrow)
+            # Filled while attracted to the cycle; hollow while repelled, with the background
+            # inside so that the circle does not run through it.
+            pg.draw.polygon(surface, colour if phase == "attractive" else BACKGROUND_COLOUR, arrow)
+            if phase != "attractive":
                 pg.draw.polygon(surface, colour, arrow, 1)
             self._draw_phase_label(surface, colour, c_px, arrow[0], PHASE_LABELS.get(phase))
 
@@ -425,7 +346,7 @@ class PygameRenderer:
         for k in range(0, n, 2):
             self._pg.draw.line(surface, colour, pts[k], pts[k + 1], 1)
 
-    def _draw_labels(self, surface, sim, w):
+    def _draw_text(self, surface, sim, w, policy_name):
         font = self._get_font()
         if font is None:
             return
@@ -435,19 +356,11 @@ class PygameRenderer:
             text = font.render(str(i), True, TEXT_COLOUR)
             # Up-right of the disk; the disks are drawn afterwards, so a label never hides one.
             surface.blit(text, (x + r + 1, y - r - text.get_height() + 2))
-
-    def _draw_hud(self, surface, sim, w, policy_name=None):
-        font = self._get_font()
-        if font is None:
-            return
         has_node = sim.present[w] & (sim.assigned[w] >= 0)
         error = f"{100.0 * float(np.mean(sim.distance_error[w][has_node])):.1f} cm" if has_node.any() else "-"
         c = self.collisions
-        lines = [
-            f"t = {float(sim.time[w]):.2f} s",
-            f"mean formation error = {error}",
-            f"contact events: robot {c['robot']}  obstacle {c['obstacle']}  wall {c['wall']}",
-        ]
+        lines = [f"t = {float(sim.time[w]):.2f} s", f"mean formation error = {error}",
+                 f"contact events: robot {c['robot']}  obstacle {c['obstacle']}  wall {c['wall']}"]
         if policy_name is not None:
             lines.append(f"policy: {policy_name}")
         for row, line in enumerate(lines):
@@ -455,9 +368,7 @@ class PygameRenderer:
             surface.blit(font.render(line, True, TEXT_COLOUR, BACKGROUND_COLOUR), (6, 6 + 16 * row))
 
     def _draw_robots(self, surface, sim, w):
-        pg = self._pg
-        wd = sim.world
-        touching = wd.touching[w]
+        pg, wd = self._pg, sim.world
         for i in np.flatnonzero(sim.present[w]):
             x, y, th = wd.pose[w, i]
             centre = self.world_to_pixel((x, y))
@@ -467,5 +378,5 @@ class PygameRenderer:
             c, s = math.cos(th), -math.sin(th)
             pg.draw.line(surface, (255, 255, 255), (centre[0] + 0.5 * r * c, centre[1] + 0.5 * r * s),
                          (centre[0] + r * c, centre[1] + r * s), 2)
-            if touching[i]:
+            if wd.touching[w][i]:
                 pg.draw.circle(surface, CONTACT_COLOUR, centre, r, 2)

@@ -1,14 +1,6 @@
-"""Episode videos: `RecordEpisode` wraps a parallel env like Gymnasium's RecordVideo, and
-`record_episode` runs a policy on a scenario and writes one file.
-
-Formats by file suffix: ".mp4" (H.264 through imageio-ffmpeg, frames streamed to ffmpeg, any
-length) or ".gif" (Pillow; frames are kept in memory, palette-quantized at 1 byte per pixel,
-0.48 MB per 800 x 600 frame, so use `every` > 1 for long episodes). Files are written to a
-temporary file in the target directory and moved into place with os.replace: a reader sees
-either no file or the whole video, never half of one.
-
-The writers' libraries are imported when a video is opened, not at import: imageio and
-imageio-ffmpeg (which ships an ffmpeg binary) for mp4, Pillow for gif.
+"""Episode videos, ".mp4" (H.264 via imageio-ffmpeg, streamed) or ".gif" (Pillow, frames in memory:
+0.48 MB per 800 x 600 frame, so `every` > 1 for long episodes), written beside the path and moved
+into place (a reader never sees half a video). Writer libraries are imported on a video's opening.
 """
 
 from __future__ import annotations
@@ -30,32 +22,22 @@ GIF_COLOURS = 256
 
 
 def _temp_beside(path):
-    """A fresh temporary Path next to `path` with the same suffix (writers pick the format from
-    it). Not created here, so the writer creates it with the usual permissions (mkstemp would
-    leave the final file readable by its owner only)."""
+    """A fresh temporary Path beside `path`, same suffix. Not created: mkstemp's would stay owner-only."""
     return path.with_name(f".{path.stem}.{os.getpid()}-{uuid.uuid4().hex[:8]}.tmp{path.suffix}")
 
 
-class _Mp4Writer:
-    """Streams (H, W, 3) uint8 frames to ffmpeg (libx264, yuv420p)."""
-
-    def __init__(self, tmp, fps):
-        try:
-            importlib.import_module("imageio_ffmpeg")
-        except ImportError as exc:
-            raise ImportError("writing .mp4 needs imageio-ffmpeg: pip install imageio imageio-ffmpeg "
-                              "(or record a .gif)") from exc
-        imageio = importlib.import_module("imageio.v2")
-        # yuv420p needs even sides; macro_block_size=2 pads odd ones by one pixel instead of
-        # imageio's default of rescaling to multiples of 16 (which changes the frame size).
-        self._writer = imageio.get_writer(str(tmp), format="FFMPEG", mode="I", fps=fps, codec="libx264",
-                                          pixelformat="yuv420p", macro_block_size=2, quality=7)
-
-    def append(self, frame):
-        self._writer.append_data(frame)
-
-    def close(self):
-        self._writer.close()
+def _mp4_writer(tmp, fps):
+    """An imageio writer streaming (H, W, 3) uint8 frames to ffmpeg (libx264, yuv420p)."""
+    try:
+        importlib.import_module("imageio_ffmpeg")
+    except ImportError as exc:
+        raise ImportError("writing .mp4 needs imageio-ffmpeg: pip install imageio imageio-ffmpeg "
+                          "(or record a .gif)") from exc
+    imageio = importlib.import_module("imageio.v2")
+    # yuv420p needs even sides; macro_block_size=2 pads odd ones by one pixel instead of
+    # imageio's default of rescaling to multiples of 16 (which changes the frame size).
+    return imageio.get_writer(str(tmp), format="FFMPEG", mode="I", fps=fps, codec="libx264",
+                              pixelformat="yuv420p", macro_block_size=2, quality=7)
 
 
 class _GifWriter:
@@ -67,7 +49,7 @@ class _GifWriter:
         self._duration_ms = 1000.0 / fps
         self._frames = []
 
-    def append(self, frame):
+    def append_data(self, frame):
         img = self._image.fromarray(frame)
         self._frames.append(img.quantize(colors=GIF_COLOURS, method=self._image.Quantize.MEDIANCUT))
 
@@ -79,16 +61,12 @@ class _GifWriter:
         # renderer's clock in the HUD changes every step, so episode frames never merge.
         first.save(self._tmp, format="GIF", save_all=True, append_images=rest, duration=self._duration_ms,
                    loop=0, disposal=1)
-        self._frames = []
 
 
 class VideoFile:
-    """One video being written to `path` (suffix in FORMATS) at `fps` frames per second.
-
-    `append(frame)` adds an (H, W, 3) uint8 frame (all frames of one file share a size);
-    `close()` finishes the file and moves it into place (returns the Path, None if no frame
-    was added: no file is created then); `abort()` drops it.
-    """
+    """One video being written to `path` (suffix in FORMATS) at `fps` frames per second:
+    `append` (H, W, 3) uint8 frames of one size, then `close()` (returns the Path, or None and no
+    file without frames) or `abort()`."""
 
     def __init__(self, path, fps=20):
         self.path = Path(path)
@@ -99,8 +77,7 @@ class VideoFile:
         self.fps = fps
         self.frames = 0
         self.size = None  # (width, height) px of the frames
-        self._tmp = None
-        self._writer = None
+        self._tmp = self._writer = None
 
     def append(self, frame):
         frame = np.ascontiguousarray(frame, dtype=np.uint8)
@@ -108,10 +85,17 @@ class VideoFile:
             raise ValueError(f"frames must be (H, W, 3) uint8 arrays, got shape {frame.shape}")
         size = (frame.shape[1], frame.shape[0])
         if self._writer is None:
-            self._open(size)
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._tmp = _temp_beside(self.path)
+            try:
+                self._writer = (_mp4_writer if self.path.suffix.lower() == ".mp4" else _GifWriter)(self._tmp, self.fps)
+            except BaseException:
+                self.abort()
+                raise
+            self.size = size
         elif size != self.size:
             raise ValueError(f"frame size {size} differs from the video's {self.size}")
-        self._writer.append(frame)
+        self._writer.append_data(frame)
         self.frames += 1
 
     def close(self):
@@ -132,39 +116,13 @@ class VideoFile:
             self._tmp.unlink(missing_ok=True)
         self._writer = self._tmp = None
 
-    def _open(self, size):
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._tmp = _temp_beside(self.path)
-        try:
-            cls = _Mp4Writer if self.path.suffix.lower() == ".mp4" else _GifWriter
-            self._writer = cls(self._tmp, self.fps)
-        except BaseException:
-            self.abort()
-            raise
-        self.size = size
-
 
 class RecordEpisode(BaseParallelWrapper):
-    """Records the episodes of a parallel env made with render_mode="rgb_array" (Gymnasium
-    RecordVideo for PettingZoo).
-
-    A frame (`env.render()`, (H, W, 3) uint8) is captured after `reset`, after every `every`-th
-    step and after the step that ends the episode; so an episode of n steps gives
-    1 + n // every frames, plus one when n is not a multiple of `every`. The file is written
-    when the episode ends (no agent left), on the next `reset`, or on `close`.
-
-    path: video file (".mp4" or ".gif"). Episode k (0, 1, ...) goes to path.format(episode=k)
-    when `path` contains "{episode}"; otherwise episode 0 to `path` and episode k >= 1 to
-    "<stem>-<k><suffix>" beside it. fps: playback frames per second; a frame spans
-    every * dt simulated seconds, so fps = 1 / (every * dt) plays in real time (20 with
-    every = 1 at dt = 0.05 s).
-
-    policy_name: shown in the frames' HUD ("policy: NAME") when not None; it is handed to the
-    env's renderer (`env.unwrapped._renderer`, a PygameRenderer made on the first render).
-
-    `paths` lists the files written so far; `frames` and `sizes` ((width, height) px) describe
-    each.
-    """
+    """Records the episodes of a parallel env made with render_mode="rgb_array": a frame after
+    `reset`, every `every`-th step and the last (1 + ceil(n / every) for n steps), written at the
+    episode's end, the next `reset` or `close` to `episode_path(k)`. fps: playback frames/s
+    (1 / (every * dt) is real time); policy_name: HUD line "policy: NAME" when not None.
+    `paths`, `frames` and `sizes` ((width, height) px) describe the files written."""
 
     def __init__(self, env, path, fps=20, every=1, policy_name=None):
         super().__init__(env)
@@ -173,23 +131,20 @@ class RecordEpisode(BaseParallelWrapper):
                              f"got {getattr(env, 'render_mode', None)!r}")
         if int(every) != every or every < 1:
             raise ValueError(f"every must be an integer >= 1, got {every!r}")
-        suffix = Path(str(path).replace("{episode}", "0")).suffix.lower()
-        if suffix not in FORMATS:
+        if Path(str(path).replace("{episode}", "0")).suffix.lower() not in FORMATS:
             raise ValueError(f"video path must end in one of {FORMATS}, got {str(path)!r}")
         self.path_template = str(path)
         self.fps = fps
         self.every = int(every)
         self.policy_name = policy_name
-        self.paths = []
-        self.frames = []
-        self.sizes = []
+        self.paths, self.frames, self.sizes = [], [], []
         self.episode = -1
         self._video = None
-        self._steps = 0
-        self._captured_at = -1  # step index of the latest captured frame
+        self._steps = 0  # in the current episode
 
     def episode_path(self, k):
-        """Where episode k's video goes (see the class docstring)."""
+        """Episode k's file: path.format(episode=k) if `path` has "{episode}", else `path` for
+        k = 0 and "<stem>-<k><suffix>" beside it after."""
         if "{episode}" in self.path_template:
             return Path(self.path_template.format(episode=k))
         p = Path(self.path_template)
@@ -222,31 +177,19 @@ class RecordEpisode(BaseParallelWrapper):
             self.env.close()
 
     def _capture(self):
-        if self._captured_at != self._steps:
-            frame = self.env.render()
-            if self._name_renderer():
-                # Re-rendering the same step draws the same state and leaves trails and
-                # contact counts alone: only the HUD gains the policy's name.
-                frame = self.env.render()
-            self._video.append(frame)
-            self._captured_at = self._steps
-
-    def _name_renderer(self):
-        """Give the env's renderer (made lazily by its first render) `policy_name`; returns
-        whether it did not have it yet."""
-        if self.policy_name is None:
-            return False
+        frame = self.env.render()
+        # The env's renderer is made by its first render: name the policy then, and render the
+        # same step again (only the HUD changes; trails and contact counts stay as they are).
         renderer = getattr(self.env.unwrapped, "_renderer", None)
-        if renderer is None or not hasattr(renderer, "policy_name") or renderer.policy_name == self.policy_name:
-            return False
-        renderer.policy_name = self.policy_name
-        return True
+        if self.policy_name is not None and getattr(renderer, "policy_name", self.policy_name) != self.policy_name:
+            renderer.policy_name = self.policy_name
+            frame = self.env.render()
+        self._video.append(frame)
 
     def _finish(self):
         if self._video is None:
             return
         video, self._video = self._video, None
-        self._captured_at = -1
         written = video.close()
         if written is not None:
             self.paths.append(written)
@@ -255,20 +198,11 @@ class RecordEpisode(BaseParallelWrapper):
 
 
 def record_episode(scenario, policy, seed, path, max_cycles=None, fps=20, every=1):
-    """Run one episode of `policy` on `scenario` with `seed` and write its video to `path`.
-
-    scenario: bundled name, TOML path or Scenario; policy: registered name or factory(env) ->
-    Policy (see `viewer.make_rollout`); path:
-    ".mp4" or ".gif"; max_cycles: episode length in steps (scenario default when None); fps:
-    playback frames per second; every: keep one frame every `every` steps (plus the first and
-    the last, see `RecordEpisode`).
-
-    The frames' HUD names the policy (`viewer.policy_label`: the registered name, or the class
-    name of the policy a factory built).
-
+    """Run one episode of `policy` (see `viewer.make_rollout`, named in the HUD) on `scenario`
+    with `seed` and write its video to `path` (".mp4" or ".gif"); max_cycles: steps (None: the
+    scenario's); fps: playback frames/s; every: frame stride in steps (see `RecordEpisode`).
     Returns {"path", "frames", "steps", "t_end" (s simulated), "fps", "width", "height" (px),
-    "format" ("mp4" | "gif"), "scenario", "policy", "seed", "final_error" ({agent: m})}.
-    """
+    "format" ("mp4" | "gif"), "scenario", "policy", "seed", "final_error" ({agent: m})}."""
     import formation_env
 
     env = RecordEpisode(formation_env.parallel_env(scenario, render_mode="rgb_array", max_cycles=max_cycles),
@@ -283,10 +217,7 @@ def record_episode(scenario, policy, seed, path, max_cycles=None, fps=20, every=
     finally:
         env.close()
     width, height = env.sizes[-1]
-    return {
-        "path": str(env.paths[-1]), "frames": env.frames[-1], "steps": rollout.steps,
-        "t_end": rollout.steps * env.unwrapped.dt, "fps": fps, "width": width, "height": height,
-        "format": Path(path).suffix.lower().lstrip("."), "scenario": env.unwrapped.scenario.name,
-        "policy": env.policy_name, "seed": seed,
-        "final_error": final_error,
-    }
+    return {"path": str(env.paths[-1]), "frames": env.frames[-1], "steps": rollout.steps,
+            "t_end": rollout.steps * env.unwrapped.dt, "fps": fps, "width": width, "height": height,
+            "format": Path(path).suffix.lower().lstrip("."), "scenario": env.unwrapped.scenario.name,
+            "policy": env.policy_name, "seed": seed, "final_error": final_error}
