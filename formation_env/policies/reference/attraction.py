@@ -1,9 +1,8 @@
 """Attraction to a dynamical target (paper Sec. III-A, eqs. 3-16), for one robot.
 
 Compiled scalar functions (numba, `formation_env.sim.jit`), callable from Python as they are.
-Angles in rad, lengths in m, speeds in m/s; vectors are (x, y) tuples. Frames do not matter as
-long as every angle and vector is given in the same one; the controller uses the robot frame
-(robot at the origin, heading 0), where the robot's own heading is 0.
+Angles in rad, lengths in m, speeds in m/s; vectors are (x, y) tuples, every one in the same frame
+(the controller uses the robot frame, where the robot's own heading is 0).
 Tags: [P] the paper's equation or rule, [X] ours.
 """
 
@@ -17,12 +16,9 @@ from .vectors import length
 
 @jit
 def line_of_sight(error):
-    """Distance d_S (m), eq. (4) [P], and line-of-sight angle gamma (rad), eq. (7) [P].
-
-    error = p_T - p_robot (m). atan2 replaces the paper's arctan(e_y / e_x), which loses the
-    quadrant [X]."""
-    ex, ey = error
-    return length(error), math.atan2(ey, ex)
+    """Distance d_S (m), eq. (4) [P], and line-of-sight angle gamma (rad), eq. (7) [P], of error =
+    p_T - p_robot (m). atan2 replaces the paper's arctan(e_y / e_x), which loses the quadrant [X]."""
+    return length(error), math.atan2(error[1], error[0])
 
 
 @jit
@@ -36,12 +32,11 @@ def speed_ratio(v_target, v_robot):
 def setpoint_angle(gamma, theta_t, b):
     """Set-point heading theta_S (rad), eq. (12) [P]: gamma + arcsin(b sin(theta_T - gamma)).
 
-    It keeps the line of sight fixed (gamma_dot = 0, eq. 11); the arcsin branch keeps the
-    heading within +-90 deg of the line of sight (the closing branch). Where
-    |b sin(theta_T - gamma)| > 1 the node outruns the robot and eq. (12) has no solution: there
-    the set-point falls back to pure pursuit, theta_S = gamma [X], which makes d_S_dot (eq. 6)
-    as negative as the speeds allow. Returns (theta_s rad, unreachable bool).
-    """
+    It keeps the line of sight fixed (gamma_dot = 0, eq. 11); the arcsin branch keeps the heading
+    within +-90 deg of the line of sight (the closing branch). Where |b sin(theta_T - gamma)| > 1
+    the node outruns the robot and eq. (12) has no solution: the set-point falls back to pure
+    pursuit, theta_S = gamma [X], which makes d_S_dot (eq. 6) as negative as the speeds allow.
+    Returns (theta_s rad, unreachable bool)."""
     arg = b * math.sin(theta_t - gamma)
     # 1e-9 absorbs rounding of b = v_T / v at v = v_T; beyond that the node is genuinely faster.
     if abs(arg) > 1.0 + 1e-9:
@@ -55,10 +50,8 @@ def attraction_setpoint(error, theta_t, v_target, v_robot, eps_d):
 
     error = p_T - p_robot (m), robot frame; theta_t (rad) node heading; v_target, v_robot (m/s),
     the robot speed being the one commanded in the same period (eq. 20a) so that b <= 1 holds.
-    Within eps_d (m) of the node gamma is dominated by noise, so the set-point freezes [X] to the
-    node heading theta_T, or to the robot's own heading (0 in the robot frame) when the node is
-    at rest. unreachable (eq. 12 has no solution) is False while frozen.
-    """
+    Within eps_d (m) of the node gamma is dominated by noise: the set-point freezes [X] to the node
+    heading theta_T, or to the robot's own heading (0) when the node is at rest; not unreachable."""
     d_s, gamma = line_of_sight(error)
     theta_s, unreachable = setpoint_angle(gamma, theta_t, speed_ratio(v_target, v_robot))
     if d_s < eps_d:
@@ -68,11 +61,9 @@ def attraction_setpoint(error, theta_t, v_target, v_robot, eps_d):
 
 @jit
 def setpoint_rate(theta_s, theta_s_prev, own_rotation, dt):
-    """omega_S (rad/s) by finite difference of a set-point given in the robot frame [X].
+    """omega_S (rad/s) by finite difference over dt (s) of a set-point given in the robot frame [X].
 
-    A world-frame set-point is theta_S + theta_robot, so its change over the period of dt (s) is
-    the change seen in the robot frame plus the robot's own rotation own_rotation (rad) over
-    that period (exact, because the world integrates the unicycle exactly). The difference is
-    wrapped, so a set-point crossing +-pi gives a small rate, never a 2 pi / dt spike.
-    """
+    The world-frame set-point is theta_S + theta_robot: its change is the change seen in the robot
+    frame plus the robot's own rotation own_rotation (rad) over the period (exact, as the world
+    integrates the unicycle exactly). Wrapped: crossing +-pi gives a small rate, no 2 pi / dt spike."""
     return wrap(theta_s + own_rotation - theta_s_prev) / dt

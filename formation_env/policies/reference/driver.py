@@ -1,15 +1,13 @@
 """One control period of the reference controller for every robot: the batched driver `act`.
 
-`act` is one compiled loop over worlds and robot slots. For each robot it reads the robot's own
-observation (`observe`, `observe_bodies`; robot frame: robot at the origin, heading 0, so
-theta~ = theta_S), moves its memory into the new frame (`recall`), selects attraction or
-avoidance (`selection.select`, the paper's hierarchical selection block), computes the set-point
-of eq. (12) or (19) with its rate omega_S and the law of eqs. (20)-(23) (`command`), then writes
-the next memory (`remember`), the diagnostics (`record`) and the action (`unit_action`).
-
-Memory from the previous period (latched body centre, node position, set-point angle) is moved
-into the new frame by the robot's own motion over dt, which the observation gives exactly (last
-commanded v and omega, integrated by the world along the same exact arc, `sim.jit.arc`).
+`act` is one compiled loop over worlds and robot slots. For each robot it reads its own observation
+(`observe`, `observe_bodies`; robot frame: robot at the origin, heading 0, so theta~ = theta_S),
+moves its memory into the new frame (`recall`), selects attraction or avoidance (`selection.select`,
+the paper's hierarchical selection block), computes the set-point of eq. (12) or (19), its rate
+omega_S and the law of eqs. (20)-(23) (`command`), then writes the memory (`remember`), diagnostics
+(`record`) and action (`unit_action`). The memory (latched body centre, node position, set-point
+angle) moves into the new frame by the robot's own motion over dt, which the observation gives
+exactly (last commanded v and omega, integrated along the world's exact arc, `sim.jit.arc`).
 Shapes: B worlds, N robot slots, D observation columns, C switch times. Lengths in m, speeds in
 m/s, angles in rad, times in s. Tags: [P] the paper's equation or rule, [X] ours.
 """
@@ -36,9 +34,8 @@ _COLUMNS = ([name for name, _, _ in HEAD] + [f"b_{name}" for name, _, _ in NEIGH
 
 class Columns(NamedTuple("Columns", [(name, int) for name in _COLUMNS])):
     """Where each quantity sits in one robot's observation vector (`sim.observations`): the head
-    columns by their HEAD names; b_* the offsets inside a neighbour block by their NEIGHBOUR
-    names; obstacles, robots the first columns of the k_o obstacle and k_r robot blocks of
-    `block` columns each."""
+    columns by their HEAD names; b_* the offsets inside a neighbour block by their NEIGHBOUR names;
+    obstacles, robots the first columns of the k_o obstacle and k_r robot blocks of `block` columns."""
 
     __slots__ = ()
 
@@ -60,45 +57,37 @@ class Limits(NamedTuple):
 
 
 class Memory(NamedTuple):
-    """What the controller keeps between periods, per (world, slot), in that period's robot frame:
-    present (B,N) bool; progress (B,) the world's last progress column (a drop = restart);
-    avoiding (B,N) bool; body_xy (B,N,2) m, body_vel (B,N,2) m/s, body_is_robot (B,N) bool,
-    r_i (B,N) m, s (B,N) int, repulsive (B,N) bool of the avoided body; switch_times (B,N,C) s
-    the last C controller switches, newest first (-inf: none); hold_until (B,N) s end of a
-    chatter hold; time (B,N) s the robot's clock; theta_s (B,N) rad the set-point; node_index
-    (B,N), node_xy (B,N,2) m, node_vel (B,N,2) m/s the node as observed; shadowed, frozen (B,N)
-    bool."""
+    """What the controller keeps between periods, per (world, slot), in that period's robot frame."""
 
-    present: np.ndarray
-    progress: np.ndarray
-    avoiding: np.ndarray
-    body_xy: np.ndarray
-    body_vel: np.ndarray
-    body_is_robot: np.ndarray
-    r_i: np.ndarray
-    s: np.ndarray
-    repulsive: np.ndarray
-    switch_times: np.ndarray
-    hold_until: np.ndarray
-    time: np.ndarray
-    theta_s: np.ndarray
-    node_index: np.ndarray
-    node_xy: np.ndarray
-    node_vel: np.ndarray
-    shadowed: np.ndarray
-    frozen: np.ndarray
+    present: np.ndarray  # (B,N) bool
+    progress: np.ndarray  # (B,) the world's last progress column (a drop = restart)
+    avoiding: np.ndarray  # (B,N) bool; then of the avoided body:
+    body_xy: np.ndarray  # (B,N,2) m
+    body_vel: np.ndarray  # (B,N,2) m/s
+    body_is_robot: np.ndarray  # (B,N) bool
+    r_i: np.ndarray  # (B,N) m
+    s: np.ndarray  # (B,N) int
+    repulsive: np.ndarray  # (B,N) bool
+    switch_times: np.ndarray  # (B,N,C) s the last C controller switches, newest first (-inf: none)
+    hold_until: np.ndarray  # (B,N) s end of a chatter hold
+    time: np.ndarray  # (B,N) s the robot's clock
+    theta_s: np.ndarray  # (B,N) rad the set-point
+    node_index: np.ndarray  # (B,N); then the node as observed:
+    node_xy: np.ndarray  # (B,N,2) m
+    node_vel: np.ndarray  # (B,N,2) m/s
+    shadowed: np.ndarray  # (B,N) bool
+    frozen: np.ndarray  # (B,N) bool
 
     @classmethod
     def fresh(cls, b, n, history):
-        """The memory of b worlds of n slots that have seen nothing yet, C = history switch times."""
-        tails = {"body_xy": (2,), "body_vel": (2,), "node_xy": (2,), "node_vel": (2,), "switch_times": (history,)}
+        """The memory of b worlds of n slots that have seen nothing yet, C = history switch times:
+        every slot absent and as `forget` leaves it; progress inf, so any progress is a restart."""
+        shape = {"progress": (b,), "body_xy": (b, n, 2), "body_vel": (b, n, 2), "node_xy": (b, n, 2),
+                 "node_vel": (b, n, 2), "switch_times": (b, n, history)}
         flags = ("present", "avoiding", "body_is_robot", "repulsive", "shadowed", "frozen")
         dtype = {**dict.fromkeys(flags, np.bool_), "s": np.int64}
-        memory = cls(*(np.zeros((b, n) + tails.get(f, ()), dtype.get(f, np.float64)) if f != "progress"
-                       else np.full(b, np.inf)  # any progress counts as a restart: present robots start fresh
-                       for f in cls._fields))
-        forget_all(memory)
-        return memory
+        fill = {"progress": np.inf, "switch_times": -np.inf, "hold_until": -np.inf, "node_index": -1.0}
+        return cls(*(np.full(shape.get(f, (b, n)), fill.get(f, 0), dtype.get(f, np.float64)) for f in cls._fields))
 
 
 # ReferencePolicy.diagnostics_batch: key and dtype, in order (meanings in its docstring).
@@ -120,31 +109,27 @@ class Diagnostics(NamedTuple("Diagnostics", [(key, np.ndarray) for key in DIAGNO
 
 
 class Robot(NamedTuple):
-    """One robot's own observation, float64: v (m/s), omega (rad/s) last commanded; radius (m);
-    present (bool, radius > 0); has_node (bool); node_index; node (m), node_vel (m/s) robot frame;
-    theta_t (rad) node heading; v_t (m/s) node speed."""
+    """One robot's own observation, float64, robot frame."""
 
-    v: float
-    omega: float
-    radius: float
-    present: bool
+    v: float  # m/s, last commanded
+    omega: float  # rad/s, last commanded
+    radius: float  # m
+    present: bool  # radius > 0
     has_node: bool
     node_index: float
-    node: tuple
-    node_vel: tuple
-    theta_t: float
-    v_t: float
+    node: tuple  # m
+    node_vel: tuple  # m/s
+    theta_t: float  # rad, node heading
+    v_t: float  # m/s, node speed
 
 
 class Motion(NamedTuple):
-    """The robot's motion over the last period, as seen from its previous frame: x, y (m) its new
-    position, rotation (rad) its turn, cos and sin of the turn."""
+    """The robot's motion over the last period, seen from its previous frame: x, y (m) its new
+    position, rotation (rad) its turn."""
 
     x: float
     y: float
     rotation: float
-    cos: float
-    sin: float
 
 
 class Past(NamedTuple):
@@ -167,18 +152,16 @@ class Past(NamedTuple):
 
 
 class Command(NamedTuple):
-    """What the law commands one robot: has_node (bool); theta_s (rad) set-point, robot frame;
-    theta_tilde (rad) heading error; omega_s (rad/s) set-point rate; v (m/s), omega (rad/s) after
-    saturation (0 without a node); frozen, unreachable (bool) of the attraction set-point."""
+    """What the law commands one robot."""
 
     has_node: bool
-    theta_s: float
-    theta_tilde: float
-    omega_s: float
-    v: float
-    omega: float
-    frozen: bool
-    unreachable: bool
+    theta_s: float  # rad, set-point, robot frame
+    theta_tilde: float  # rad, heading error
+    omega_s: float  # rad/s, set-point rate
+    v: float  # m/s, after saturation (0 without a node)
+    omega: float  # rad/s, after saturation (0 without a node)
+    frozen: bool  # of the attraction set-point
+    unreachable: bool  # of the attraction set-point
 
 
 @jit
@@ -192,12 +175,12 @@ def _read(obs, w, i, k):
 def observe(obs, w, i, col):
     """The `Robot` of robot (w, i) in observations obs (B, N, D) float32 or float64, columns col."""
     radius = _read(obs, w, i, col.radius)
+    node = (_read(obs, w, i, col.node_x), _read(obs, w, i, col.node_y))
     node_vel = (_read(obs, w, i, col.node_vx), _read(obs, w, i, col.node_vy))
+    theta_t = math.atan2(_read(obs, w, i, col.node_sin), _read(obs, w, i, col.node_cos))
     return Robot(v=_read(obs, w, i, col.speed), omega=_read(obs, w, i, col.turn_rate), radius=radius,
                  present=radius > 0.0, has_node=_read(obs, w, i, col.has_node) > 0.5 and radius > 0.0,
-                 node_index=_read(obs, w, i, col.node_index), node=(_read(obs, w, i, col.node_x),
-                                                                     _read(obs, w, i, col.node_y)),
-                 node_vel=node_vel, theta_t=math.atan2(_read(obs, w, i, col.node_sin), _read(obs, w, i, col.node_cos)),
+                 node_index=_read(obs, w, i, col.node_index), node=node, node_vel=node_vel, theta_t=theta_t,
                  v_t=length(node_vel))
 
 
@@ -219,14 +202,15 @@ def observe_bodies(obs, w, i, col, bodies):
 def ego_motion(v, omega, dt):
     """The robot's `Motion` over dt (s) at (v m/s, omega rad/s): the exact arc the world integrates."""
     x, y, rotation = arc(0.0, 0.0, 0.0, v, omega, dt)
-    return Motion(x, y, rotation, math.cos(rotation), math.sin(rotation))
+    return Motion(x, y, rotation)
 
 
 @jit
 def into_new_frame(point, motion):
     """A point (m) given in the previous robot frame, expressed in the current one."""
+    cos, sin = math.cos(motion.rotation), math.sin(motion.rotation)
     dx, dy = point[0] - motion.x, point[1] - motion.y
-    return motion.cos * dx + motion.sin * dy, -motion.sin * dx + motion.cos * dy
+    return cos * dx + sin * dy, -sin * dx + cos * dy
 
 
 @jit
@@ -241,33 +225,23 @@ def forget(memory, w, i):
 
 
 @jit
-def forget_all(memory):
-    """`forget` every slot of memory."""
-    for w in range(memory.present.shape[0]):
-        for i in range(memory.present.shape[1]):
-            forget(memory, w, i)
-
-
-@jit
 def recall(memory, w, i, motion, dt):
     """The `Past` of slot (w, i): the latched body and the node moved on by their velocities over
     dt (s), then into the current frame by the robot's own motion."""
     b, bv, n, nv = memory.body_xy, memory.body_vel, memory.node_xy, memory.node_vel
     body_xy = into_new_frame((b[w, i, 0] + bv[w, i, 0] * dt, b[w, i, 1] + bv[w, i, 1] * dt), motion)
     node_xy = into_new_frame((n[w, i, 0] + nv[w, i, 0] * dt, n[w, i, 1] + nv[w, i, 1] * dt), motion)
-    return Past(avoiding=memory.avoiding[w, i], body_xy=body_xy,
-                body_is_robot=memory.body_is_robot[w, i], r_i=memory.r_i[w, i], s=memory.s[w, i],
-                repulsive=memory.repulsive[w, i], hold_until=memory.hold_until[w, i], time=memory.time[w, i],
-                theta_s=memory.theta_s[w, i], node_index=memory.node_index[w, i],
-                node_xy=node_xy, shadowed=memory.shadowed[w, i],
+    return Past(avoiding=memory.avoiding[w, i], body_xy=body_xy, body_is_robot=memory.body_is_robot[w, i],
+                r_i=memory.r_i[w, i], s=memory.s[w, i], repulsive=memory.repulsive[w, i],
+                hold_until=memory.hold_until[w, i], time=memory.time[w, i], theta_s=memory.theta_s[w, i],
+                node_index=memory.node_index[w, i], node_xy=node_xy, shadowed=memory.shadowed[w, i],
                 frozen=memory.frozen[w, i])
 
 
 @jit
 def remember(memory, w, i, robot, sel, cmd, past, g):
-    """Write slot (w, i) of memory for the next period from this period's `Robot`, `Selection`,
-    `Command` and `Past`: a switch goes into the chatter guard's history (`record_switch`), the
-    clock advances by dt."""
+    """Write slot (w, i) of memory for the next period: a switch goes into the chatter guard's
+    history (`record_switch`), the clock advances by dt."""
     hold_until = past.hold_until
     if sel.switched:
         hold_until = record_switch(memory.switch_times[w, i], past.time, g.window, g.hold, hold_until)
@@ -315,22 +289,10 @@ def avoidance(sel, v_t, barrier, g):
 
 
 @jit
-def restarts(fresh, sel, past, node_switch, frozen):
-    """Whether omega_S restarts from 0 [X]: the set-point is not the continuation of last period's
-    (a robot just appeared; controller, body, direction, phase, node or shadow state changed; in
-    attraction the freeze state changed)."""
-    return (fresh or sel.switched or sel.s != past.s or sel.repulsive != past.repulsive or node_switch
-            or sel.shadowed != past.shadowed or (not sel.avoiding and frozen != past.frozen))
-
-
-@jit
 def command(robot, sel, past, motion, fresh, barrier, g):
     """The set-point of the selected controller and the law of eqs. (20)-(23) for one robot: a
-    `Command`.
-
-    robot `Robot`; sel `Selection`; past `Past`; motion `Motion`; fresh (bool) the robot has just
-    appeared or its world restarted; barrier (m/s) the speed barrier's limit; g `Gains`.
-    """
+    `Command`. robot `Robot`, sel `Selection`, past `Past`, motion `Motion`; fresh (bool) the robot
+    has just appeared or its world restarted; barrier (m/s) the speed barrier's limit; g `Gains`."""
     node_gap = length((robot.node[0] - past.node_xy[0], robot.node[1] - past.node_xy[1]))
     node_switch = robot.node_index != past.node_index or node_gap > g.node_jump
     v_t = 0.0 if sel.shadowed else robot.v_t  # the shadow point is at rest
@@ -339,7 +301,10 @@ def command(robot, sel, past, motion, fresh, barrier, g):
     if sel.avoiding:
         theta_s, v, omega_s = avoidance(sel, v_t, barrier, g)
     omega_s = min(max(omega_s, -g.omega_max), g.omega_max)
-    if restarts(fresh, sel, past, node_switch, frozen):
+    # omega_S restarts from 0 [X] where the set-point is not the continuation of last period's: the robot
+    # just appeared; controller, body, direction, phase, node or shadow changed; in attraction, the freeze.
+    if (fresh or sel.switched or sel.s != past.s or sel.repulsive != past.repulsive or node_switch
+            or sel.shadowed != past.shadowed or (not sel.avoiding and frozen != past.frozen)):
         omega_s = 0.0
     tilde = heading_error(theta_s, 0.0)
     v, omega = saturate(v, turn_rate(omega_s, tilde, g.k1), g.omega_max, g.v_wheel_max, g.wheel_base)
@@ -381,11 +346,9 @@ def act(obs, memory, g, col, limits, actions, diag):
     memory `Memory` (read and written); g `Gains`; col `Columns`; limits `Limits`; writes actions
     (B, N, 2) float32 unit actions and diag `Diagnostics`. A world whose progress column went back
     has restarted (vector envs reset worlds on their own): its robots start afresh, as do robots
-    that have just appeared. Only this loop and the small functions it inlines (`forget`,
-    `recall`, `remember`, `record`) touch the memory and diagnostics arrays; `select` and
-    `command` work on one robot's values (arrays handed to a function that is not inlined cost
-    reference counting per call).
-    """
+    that have just appeared. Only this loop and the small functions it inlines (`forget`, `recall`,
+    `remember`, `record`) touch the memory and diagnostics arrays; `select` and `command` work on
+    one robot's values (arrays handed to a function that is not inlined cost reference counting)."""
     bodies = np.empty(col.k_o + col.k_r, BODY)
     for w in range(obs.shape[0]):
         progress = -np.inf

@@ -1,10 +1,8 @@
-"""The control law shared by attraction and avoidance (paper Sec. IV, eqs. 20-23), its
-saturation and our speed limits, for one robot.
-
-Compiled scalar functions (numba, `formation_env.sim.jit`), callable from Python as they are.
-Lengths in m, speeds in m/s, angles in rad, turn rates in rad/s, times in s. Only the set-point
-(P_S, theta_S, omega_S) changes between the attraction and avoidance controllers; eqs. 20-23 are
-common to both [P]. Tags: [P] the paper's equation or rule, [X] ours.
+"""The control law shared by attraction and avoidance (paper Sec. IV, eqs. 20-23), its saturation
+and our speed limits, for one robot: compiled scalar functions (numba, `formation_env.sim.jit`),
+callable from Python as they are. Only the set-point (P_S, theta_S, omega_S) differs between the
+two controllers; eqs. 20-23 are common to both [P]. Lengths in m, speeds in m/s, angles in rad,
+turn rates in rad/s, times in s. Tags: [P] the paper's equation or rule, [X] ours.
 """
 
 from __future__ import annotations
@@ -17,12 +15,10 @@ from .vectors import length
 
 @jit
 def linear_speed(d_s, v_target, v_max, sigma):
-    """Linear speed v (m/s), eq. (20a) [P]: v_max - (v_max - v_T) exp(-d_S^2 / sigma^2).
-
-    d_S (m) is the distance to the set-point position P_S, sigma (m); far away v -> v_max, at P_S
-    v = v_T, so the robot is never slower than its node (b <= 1 in eq. 12). The OCR of the
-    exponent is unreadable; d_S^2 / sigma^2 is our dimensionally clean reading [X].
-    """
+    """Linear speed v (m/s), eq. (20a) [P]: v_max - (v_max - v_T) exp(-d_S^2 / sigma^2), d_S (m)
+    the distance to the set-point position P_S, sigma (m): v -> v_max far away, v = v_T at P_S, so
+    the robot is never slower than its node (b <= 1 in eq. 12). The OCR of the exponent is
+    unreadable; d_S^2 / sigma^2 is our dimensionally clean reading [X]."""
     return v_max - (v_max - v_target) * math.exp(-(d_s * d_s) / (sigma * sigma))
 
 
@@ -58,11 +54,9 @@ def turn_before_go(v, theta_tilde):
 def approach_limit(xy, vel, gap, is_robot, alpha):
     """The largest speed (m/s) along the heading (+x, robot frame) at which the approach rate to
     one body stays within alpha gap (+ the body's own speed away from the robot) [X]; inf for a
-    body behind or beside the robot, which imposes nothing (a robot can always turn away).
-
-    xy (m) the body's centre and vel (m/s) its velocity, robot frame; gap (m) the surface gap
-    this robot may close; alpha (1/s). A robot reacts in turn, so it is credited no speed away.
-    """
+    body behind or beside the robot, which imposes nothing (a robot can always turn away). xy (m)
+    the body's centre and vel (m/s) its velocity, robot frame; gap (m) the surface gap this robot
+    may close; alpha (1/s). A robot reacts in turn, so it is credited no speed away."""
     x, y = xy
     dist = length(xy)
     bearing = x / dist if dist > 0.0 else x  # cos of the body's bearing from the heading
@@ -76,12 +70,10 @@ def approach_limit(xy, vel, gap, is_robot, alpha):
 def barrier_speed(bodies, r_robot, alpha, margin):
     """Speed barrier [X]: the largest v (m/s, >= 0) whose approach rate v cos(beta) toward every
     observed body stays within alpha gap, so that a surface gap can only shrink like exp(-alpha t)
-    and never closes. inf when alpha (1/s) is 0 (off) or nothing is ahead.
-
-    bodies (K,) `selection.BODY` as observed (not clustered), robot frame; r_robot (m) own radius;
-    margin (m) the gap kept free. Robots share a gap (each closes at most half of it). Idle far
-    from bodies: with alpha = 4 /s it bites only within v / alpha ~ 4 cm.
-    """
+    and never closes; inf when alpha (1/s) is 0 (off) or nothing is ahead. bodies (K,)
+    `selection.BODY` as observed (not clustered), robot frame; r_robot (m) own radius; margin (m)
+    the gap kept free. Robots share a gap (each closes at most half of it). Idle far from bodies:
+    with alpha = 4 /s it bites only within v / alpha ~ 4 cm."""
     if not alpha > 0.0:
         return math.inf
     lowest = math.inf

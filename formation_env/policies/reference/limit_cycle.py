@@ -1,11 +1,10 @@
 """Obstacle avoidance by limit cycles (paper Sec. III-B, eqs. 17-19 and Algorithm 2), for one robot.
 
 Compiled scalar functions (numba, `formation_env.sim.jit`), callable from Python as they are.
-Lengths in m, angles in rad, speeds in m/s; vectors are (x, y) tuples. Positions are relative
-to the obstacle centre, rel = p_robot - O, in any frame that is a proper rotation of the world
-frame: the field is rotation equivariant, so its angle shifts by the frame rotation and its
-turn rate is unchanged. Direction s = +1.0 clockwise (CW), -1.0 counter-clockwise (CCW).
-Tags: [P] the paper's equation or rule, [X] ours.
+Lengths in m, angles in rad, speeds in m/s; vectors are (x, y) tuples. Positions are relative to
+the obstacle centre, rel = p_robot - O, in any proper rotation of the world frame (the field is
+rotation equivariant: its angle shifts by the rotation, its turn rate is unchanged). Direction
+s = +1.0 clockwise (CW), -1.0 counter-clockwise (CCW). Tags: [P] the paper's equation or rule, [X] ours.
 """
 
 from __future__ import annotations
@@ -22,13 +21,12 @@ OFF, APPROACH, FULL, NONE = 0, 1, 2, 3
 
 
 class Cycle(NamedTuple):
-    """One limit cycle: s (+1.0 CW, -1.0 CCW), r_c (m) its radius, mu (1) the radial gain,
-    normalized (bool) lengths in units of R_c (else in metres, the paper-verbatim form)."""
+    """One limit cycle."""
 
-    s: float
-    r_c: float
-    mu: float
-    normalized: bool
+    s: float  # +1.0 CW, -1.0 CCW
+    r_c: float  # m, its radius
+    mu: float  # 1, the radial gain
+    normalized: bool  # lengths in units of R_c (else in metres, the paper-verbatim form)
 
 
 @jit
@@ -39,12 +37,10 @@ def influence_radius(r_obstacle, r_robot, delta):
 
 @jit
 def obstacle_frame(rel, target_rel):
-    """Robot coordinates (x_o, y_o) (m) in the obstacle frame of Algorithm 2 [P].
-
-    rel = p_robot - O; target_rel = p_T - O. X_O points from the obstacle centre toward the
-    target (our reading [X]: the paper only says the axis passes through both), Y_O is X_O
-    turned by +90 deg. A target on the centre leaves X_O undefined; +x is used [X].
-    """
+    """Robot coordinates (x_o, y_o) (m) in the obstacle frame of Algorithm 2 [P]; rel = p_robot - O,
+    target_rel = p_T - O. X_O points from the obstacle centre toward the target (our reading [X]:
+    the paper only says the axis passes through both), Y_O is X_O turned by +90 deg. A target on
+    the centre leaves X_O undefined; +x is used [X]."""
     tx, ty = target_rel
     norm = length(target_rel)
     ex, ey = (tx / norm, ty / norm) if norm > 0.0 else (1.0, 0.0)
@@ -55,20 +51,16 @@ def obstacle_frame(rel, target_rel):
 @jit
 def avoidance_direction(y_o):
     """Direction s of Algorithm 2 [P]: CW (+1) if y_o > 0, CCW (-1) otherwise; y_o = 0 picks CW [X].
-
-    With X_O toward the target this is the short way round: a robot above the obstacle-target
-    line passes over the top."""
+    With X_O toward the target this is the short way round: a robot above the X_O axis passes over the top."""
     return 1 if y_o >= 0.0 else -1
 
 
 @jit
 def cycle_radius(r_influence, x_o, xi):
-    """Limit-cycle radius R_c (m) and phase of Algorithm 2 [P]: (r_c, repulsive bool).
-
-    x_o < 0 (robot on the far side of the obstacle from the target): attractive phase,
-    R_c = R_I - xi; otherwise repulsive phase, R_c = R_I + xi, so that the robot leaves the circle
-    of influence smoothly instead of riding on R_I (which would make the controllers chatter).
-    """
+    """Limit-cycle radius R_c (m) and phase of Algorithm 2 [P]: (r_c, repulsive bool). x_o < 0
+    (robot on the far side of the obstacle from the target): attractive phase, R_c = R_I - xi;
+    otherwise repulsive phase, R_c = R_I + xi, so that the robot leaves the circle of influence
+    smoothly instead of riding on R_I (which would make the controllers chatter)."""
     repulsive = x_o >= 0.0
     return (r_influence + xi if repulsive else r_influence - xi), repulsive
 
@@ -84,15 +76,12 @@ def _field_units(rel, cycle):
 
 @jit
 def cycle_field(rel, cycle):
-    """Limit-cycle vector field f = (f_x, f_y), eqs. (17) CW / (18) CCW [P].
-
+    """Limit-cycle vector field f = (f_x, f_y), eqs. (17) CW / (18) CCW [P]:
     f = (s y + mu x g, -s x + mu y g), g = c^2 - x^2 - y^2, with lengths in units of R_c and c = 1
     (normalized, scale-free [X]) or in metres and c = R_c (paper-verbatim, mu = 1 gives eqs.
-    17/18 exactly). In metres the radial/tangential ratio g carries m^2, so the same equations
-    behave differently in m and cm; the normalized form has the circle r = R_c as a stable
-    orbit with a unit-free approach rate. f is unitless (normalized) or in m (verbatim); only its
-    direction is used as the set-point, eq. (19).
-    """
+    17/18 exactly). In metres g carries m^2, so the same equations behave differently in m and
+    cm; the normalized form has r = R_c as a stable orbit with a unit-free approach rate. f is
+    unitless (normalized) or in m (verbatim); only its direction is the set-point, eq. (19)."""
     x, y, c, _ = _field_units(rel, cycle)
     g = c * c - x * x - y * y
     return cycle.s * y + cycle.mu * x * g, -cycle.s * x + cycle.mu * y * g
@@ -124,12 +113,10 @@ def cycle_setpoint(rel, cycle, v_robot, v_obstacle):
     """Avoidance set-point heading theta_S (rad), eq. (19) with atan2 [P], and the speed |u| (m/s).
 
     v_robot (m/s) the speed of eq. (20a); v_obstacle (m/s) the velocity added to the field's
-    (`compensation`, zero for static obstacles). The desired velocity is u = v_robot f/|f| +
-    v_obstacle, so that the motion *relative to the obstacle* follows the limit cycle [X] (without
-    it two robots avoiding each other orbit one another and drift off together). For a static
-    obstacle u is parallel to f and theta_S is exactly eq. (19). u = 0 has no direction: the bare
-    field's is used then; at the obstacle centre, where f vanishes too, theta_S = 0.
-    """
+    (`compensation`). The desired velocity u = v_robot f/|f| + v_obstacle makes the motion
+    *relative to the obstacle* follow the limit cycle [X] (without it two robots avoiding each
+    other orbit one another and drift off together); for a static obstacle theta_S is exactly
+    eq. (19). u = 0 has no direction: the bare field's is used (theta_S = 0 where f vanishes too)."""
     (hx, hy), _ = _unit_field(cycle_field(rel, cycle))
     ux, uy = v_robot * hx + v_obstacle[0], v_robot * hy + v_obstacle[1]
     speed2 = ux * ux + uy * uy
@@ -140,13 +127,10 @@ def cycle_setpoint(rel, cycle, v_robot, v_obstacle):
 
 @jit
 def cycle_setpoint_rate(rel, rel_velocity, cycle, v_robot, v_obstacle):
-    """omega_S (rad/s): the analytic rate of `cycle_setpoint` along rel_velocity [X].
-
-    rel_velocity (m/s) = robot velocity - obstacle velocity. The rate is d atan2(u) / dt =
-    (u x u_dot) / |u|^2 with u_dot = v_robot d(f/|f|)/dt, f_dot = J rel_velocity (J from
-    `cycle_jacobian`), speeds held constant over the period (paper_spec section 8; it reduces to
-    (f x f_dot) / |f|^2 for static obstacles). 0 where the field vanishes.
-    """
+    """omega_S (rad/s): the analytic rate of `cycle_setpoint` along rel_velocity (m/s) = robot
+    velocity - obstacle velocity [X]: d atan2(u) / dt = (u x u_dot) / |u|^2 with u_dot = v_robot
+    d(f/|f|)/dt, f_dot = J rel_velocity (`cycle_jacobian`), speeds held constant over the period
+    (paper_spec section 8; (f x f_dot) / |f|^2 for static obstacles). 0 where the field vanishes."""
     (hx, hy), norm = _unit_field(cycle_field(rel, cycle))
     if norm < 1e-12:
         return 0.0
@@ -165,14 +149,12 @@ def cycle_setpoint_rate(rel, rel_velocity, cycle, v_robot, v_obstacle):
 
 @jit
 def compensation(rel, body_vel, is_robot, mode):
-    """Velocity (m/s) added to the field's desired velocity for the avoided body [X].
-
-    rel = p_robot - O (m), body_vel (m/s); mode OFF, APPROACH, FULL or NONE. An obstacle that does not
-    react gets full compensation. A robot reacts to us in turn, and copying its whole velocity
-    makes two robots copy each other until both saturate side by side and fly off together; so
-    with "approach" only its approach component along the line of centres is compensated, which
-    pushes us away and is never an approach seen from the other robot; "none" adds nothing for
-    robots. OFF adds nothing at all (velocity compensation switched off)."""
+    """Velocity (m/s) added to the field's desired velocity for the avoided body [X]; rel = p_robot - O
+    (m), body_vel (m/s); mode OFF (adds nothing), APPROACH, FULL or NONE. An obstacle that does not
+    react gets full compensation. A robot reacts to us in turn, and copying its whole velocity makes
+    two robots copy each other until both saturate side by side and fly off together; so APPROACH
+    compensates only its approach component along the line of centres, which pushes us away and is
+    never an approach seen from the other robot; NONE adds nothing for robots."""
     if mode == OFF or (is_robot and mode == NONE):
         return 0.0, 0.0
     if mode == FULL or not is_robot:

@@ -3,46 +3,43 @@
 Source tags: [P] symbol or rule from the paper, [X] value or rule of ours (the paper gives no
 numbers except v_T = 4.2 cm/s). Defaults follow paper_spec.md section 9.
 
-| field                   | symbol      | default  | unit  | source | meaning                                         |
-|-------------------------|-------------|----------|-------|--------|-------------------------------------------------|
-| v_max                   | v_max       | 0.15     | m/s   | P / X  | top linear speed, eq. (20a)                     |
-| sigma                   | sigma       | 0.15     | m     | P / X  | speed blending distance, eq. (20a)              |
-| k1                      | k1          | 2.0      | 1/s   | P / X  | heading gain, eq. (20b)                         |
-| delta                   | Delta       | 0.04     | m     | P / X  | safety margin, R_I = R_O + R_R + Delta          |
-| xi                      | xi          | 0.01     | m     | P / X  | limit-cycle offset, R_c = R_I -/+ xi (Alg. 2)   |
-| mu                      | mu          | 1.0      | 1     | X      | radial gain of the normalized limit cycle       |
-| eps_d                   | eps_d       | 0.005    | m     | X      | line-of-sight freeze radius                     |
-| omega_max               | omega_max   | 4.0      | rad/s | X      | turn-rate saturation                            |
-| v_wheel_max             | -           | 0.40     | m/s   | X      | wheel speed limit (Khepera III)                 |
-| wheel_base              | L           | 0.0916   | m     | X      | wheel track (Khepera III)                       |
-| dt                      | dt          | 0.05     | s     | X      | control period (finite differences)             |
-| normalized_cycle        | -           | True     | -     | X      | eqs. (17)/(18) in units of R_c (False: metres)  |
-| speed_to_obstacle       | -           | True     | -     | P      | in avoidance d_S is measured to the obstacle    |
-|                         |             |          |       |        | centre (P_S = O), else to the target            |
-| avoid_robots            | -           | True     | -     | P / X  | other robots are obstacles of radius R_Rj       |
-| robot_range             | -           | 0.10     | m     | X      | robots count only within R_I + robot_range      |
-| velocity_compensation   | -           | True     | -     | X      | add the obstacle's velocity to the field        |
-| robot_compensation      | -           | approach | -     | X      | for robots: compensate only their approach      |
-|                         |             |          |       |        | velocity ("full": all of it, "none")            |
-| shadow_target           | -           | True     | -     | X      | node inside an influence circle -> its rim      |
-| latch_direction         | -           | True     | -     | X      | keep s for the whole avoidance episode          |
-| keep_direction_range    | -           | 2.0      | R_I   | X      | A -> B switch keeps s when |O_A O_B| < 2 R_I,A  |
-| cluster_obstacles       | -           | True     | -     | X      | merge obstacles whose influence circles overlap |
-| cluster_passes          | -           | 2        | 1     | X      | merge passes (clusters of clusters)             |
-| chatter_switches        | -           | 4        | 1     | X      | more switches than this within ...              |
-| chatter_window          | -           | 5.0      | s     | X      | ... this window trigger a hold of ...           |
-| chatter_hold            | -           | 2.0      | s     | X      | ... this long on the current obstacle           |
-| turn_before_go          | -           | True     | -     | X      | v *= max(0, cos theta~) in avoidance            |
-| speed_barrier           | alpha       | 4.0      | 1/s   | X      | approach rate to any body <= alpha * gap        |
-|                         |             |          |       |        | (robots: half each); 0 = off                    |
-| barrier_margin          | -           | 0.005    | m     | X      | gap the speed barrier keeps free                |
-| match_tolerance         | -           | 0.03     | m     | X      | identity match of a latched body between steps  |
-| node_jump               | -           | 0.01     | m     | X      | node moved more than predicted -> node switch   |
-| paper_strict            | -           | False    | -     | X      | turn every [X] safety addition off (ablations)  |
+| field                 | symbol    | default  | unit  | source | meaning                                              |
+|-----------------------|-----------|----------|-------|--------|------------------------------------------------------|
+| v_max                 | v_max     | 0.15     | m/s   | P / X  | top linear speed, eq. (20a)                          |
+| sigma                 | sigma     | 0.15     | m     | P / X  | speed blending distance, eq. (20a)                   |
+| k1                    | k1        | 2.0      | 1/s   | P / X  | heading gain, eq. (20b)                              |
+| delta                 | Delta     | 0.04     | m     | P / X  | safety margin, R_I = R_O + R_R + Delta               |
+| xi                    | xi        | 0.01     | m     | P / X  | limit-cycle offset, R_c = R_I -/+ xi (Alg. 2)        |
+| mu                    | mu        | 1.0      | 1     | X      | radial gain of the normalized limit cycle            |
+| eps_d                 | eps_d     | 0.005    | m     | X      | line-of-sight freeze radius                          |
+| omega_max             | omega_max | 4.0      | rad/s | X      | turn-rate saturation                                 |
+| v_wheel_max           | -         | 0.40     | m/s   | X      | wheel speed limit (Khepera III)                      |
+| wheel_base            | L         | 0.0916   | m     | X      | wheel track (Khepera III)                            |
+| dt                    | dt        | 0.05     | s     | X      | control period (finite differences)                  |
+| normalized_cycle      | -         | True     | -     | X      | eqs. (17)/(18) in units of R_c (False: metres)       |
+| speed_to_obstacle     | -         | True     | -     | P      | avoidance: d_S to the obstacle P_S = O, else target  |
+| avoid_robots          | -         | True     | -     | P / X  | other robots are obstacles of radius R_Rj            |
+| robot_range           | -         | 0.10     | m     | X      | robots count only within R_I + robot_range           |
+| velocity_compensation | -         | True     | -     | X      | add the obstacle's velocity to the field             |
+| robot_compensation    | -         | approach | -     | X      | robots: their approach only ("full": all, "none")    |
+| shadow_target         | -         | True     | -     | X      | node inside an influence circle -> its rim           |
+| latch_direction       | -         | True     | -     | X      | keep s for the whole avoidance episode               |
+| keep_direction_range  | -         | 2.0      | R_I   | X      | A -> B switch keeps s when |O_A O_B| < 2 R_I,A       |
+| cluster_obstacles     | -         | True     | -     | X      | merge obstacles whose influence circles overlap      |
+| cluster_passes        | -         | 2        | 1     | X      | merge passes (clusters of clusters)                  |
+| chatter_switches      | -         | 4        | 1     | X      | more switches than this within ...                   |
+| chatter_window        | -         | 5.0      | s     | X      | ... this window trigger a hold of ...                |
+| chatter_hold          | -         | 2.0      | s     | X      | ... this long on the current obstacle                |
+| turn_before_go        | -         | True     | -     | X      | v *= max(0, cos theta~) in avoidance                 |
+| speed_barrier         | alpha     | 4.0      | 1/s   | X      | approach rate <= alpha * gap (robots: half); 0 = off |
+| barrier_margin        | -         | 0.005    | m     | X      | gap the speed barrier keeps free                     |
+| match_tolerance       | -         | 0.03     | m     | X      | identity match of a latched body between steps       |
+| node_jump             | -         | 0.01     | m     | X      | node moved more than predicted -> node switch        |
+| paper_strict          | -         | False    | -     | X      | turn every [X] safety addition off (ablations)       |
 
-`paper_strict` switches off shadow target, direction latching, clustering, chatter guard,
-turn-before-go, the speed barrier and velocity compensation; read the effective switches
-through the `use_*` properties and `barrier`. Robots still avoid each other in strict mode (the paper requires it, Sec. I).
+`paper_strict` switches off shadow target, direction latching, clustering, chatter guard, turn-before-go,
+the speed barrier and velocity compensation; read the effective switches through the `use_*` properties
+and `barrier`. Robots still avoid each other in strict mode (the paper requires it, Sec. I).
 """
 
 from __future__ import annotations
@@ -91,13 +88,12 @@ class ReferenceParams:
 
     def __post_init__(self):
         positive = ("v_max", "sigma", "k1", "omega_max", "v_wheel_max", "wheel_base", "dt", "eps_d")
-        for name in positive:
-            if not getattr(self, name) > 0:
-                raise ValueError(f"ReferenceParams.{name} must be > 0, got {getattr(self, name)!r}")
-        for name in ("delta", "xi", "mu", "robot_range", "match_tolerance", "node_jump", "chatter_window", "chatter_hold",
-                     "speed_barrier", "barrier_margin"):
-            if not getattr(self, name) >= 0:
-                raise ValueError(f"ReferenceParams.{name} must be >= 0, got {getattr(self, name)!r}")
+        non_negative = ("delta", "xi", "mu", "robot_range", "match_tolerance", "node_jump", "chatter_window",
+                        "chatter_hold", "speed_barrier", "barrier_margin")
+        for name in positive + non_negative:
+            value = getattr(self, name)
+            if not (value > 0 if name in positive else value >= 0):
+                raise ValueError(f"ReferenceParams.{name} must be {'>' if name in positive else '>='} 0, got {value!r}")
         if self.robot_compensation not in ("approach", "full", "none"):
             raise ValueError(f"ReferenceParams.robot_compensation must be 'approach', 'full' or 'none', "
                              f"got {self.robot_compensation!r}")
@@ -135,40 +131,21 @@ class ReferenceParams:
         return self.velocity_compensation and not self.paper_strict
 
 
-class Gains(NamedTuple):
+# Gains' fields, in the order `from_params` gives them, and their types.
+_GAINS = [("dt", float), ("v_max", float), ("sigma", float), ("k1", float), ("delta", float), ("xi", float),
+          ("mu", float), ("eps_d", float), ("omega_max", float), ("v_wheel_max", float), ("wheel_base", float),
+          ("normalized", bool), ("speed_to_obstacle", bool), ("avoid_robots", bool), ("robot_range", float),
+          ("compensation", int), ("shadow", bool), ("latch", bool), ("keep_range", float), ("clusters", bool),
+          ("passes", int), ("chatter_guard", bool), ("window", float), ("hold", float), ("turn_before_go", bool),
+          ("barrier", float), ("barrier_margin", float), ("match_tolerance", float), ("node_jump", float)]
+
+
+class Gains(NamedTuple("Gains", _GAINS)):
     """ReferenceParams as the plain numbers the compiled controller reads (`from_params`), with
     the effective switches resolved (paper_strict applied). Units as in the module table;
     compensation is limit_cycle.OFF, APPROACH, FULL or NONE."""
 
-    dt: float
-    v_max: float
-    sigma: float
-    k1: float
-    delta: float
-    xi: float
-    mu: float
-    eps_d: float
-    omega_max: float
-    v_wheel_max: float
-    wheel_base: float
-    normalized: bool
-    speed_to_obstacle: bool
-    avoid_robots: bool
-    robot_range: float
-    compensation: int
-    shadow: bool
-    latch: bool
-    keep_range: float
-    clusters: bool
-    passes: int
-    chatter_guard: bool
-    window: float
-    hold: float
-    turn_before_go: bool
-    barrier: float
-    barrier_margin: float
-    match_tolerance: float
-    node_jump: float
+    __slots__ = ()
 
     @classmethod
     def from_params(cls, p):

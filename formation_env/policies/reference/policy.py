@@ -1,10 +1,5 @@
-"""The paper's controller as a policy: acts on each robot's own observation only.
-
-Benzerrouk, Adouane, Lequievre, Martinet, IROS 2010: attraction to a dynamical target (eq. 12),
-limit-cycle obstacle avoidance (eqs. 17-19, Algorithm 2), hierarchical set-point selection and
-one Lyapunov-stable control law (eqs. 20-23). The maths is one compiled source (modules
-attraction, limit_cycle, selection, law), run for every robot by one compiled call per period
-(`driver.act`); this module holds the policy's Python side: parameters, memory, diagnostics.
+"""The paper's controller as a policy, acting on each robot's own observation only: its Python side
+(parameters, memory, diagnostics) around one compiled call per period for every robot (`driver.act`).
 """
 
 from __future__ import annotations
@@ -29,15 +24,14 @@ class ReferencePolicy(BatchPolicy):
     its fields; v_max and omega_max default to the scenario's and cannot exceed them (the action
     scaling saturates there); dt is always the scenario's.
 
-    `memory` is a `driver.Memory` of arrays over (B worlds, N slots), None until the first call
-    and after `reset`, updated in place by every call. After each call, `diagnostics_batch` holds arrays (B, N): mode (-1 idle =
-    no node or absent, 0 attraction, 1 avoidance), obstacle (index into the observation's
-    neighbour blocks: 0..K_o-1 obstacle slots, K_o..K_o+K_r-1 robot slots, the lowest member for
-    a merged cluster; -1 in attraction), obstacle_is_robot, obstacle_xy (B,N,2) m robot frame,
-    direction (+1 CW, -1 CCW, 0), phase (0 none, 1 attractive, 2 repulsive), setpoint (rad, robot
-    frame, i.e. theta~), lyapunov (rad^2), omega_s (rad/s), v (m/s), omega (rad/s), shadowed,
-    held, unreachable. `diagnostics[agent]` gives the same for world 0 as plain Python values.
-    """
+    `memory` is a `driver.Memory` of arrays over (B worlds, N slots), None until the first call and
+    after `reset`, updated in place by every call. After each call, `diagnostics_batch` holds arrays
+    (B, N): mode (-1 idle = no node or absent, 0 attraction, 1 avoidance), obstacle (index into the
+    observation's neighbour blocks: 0..K_o-1 obstacle slots, K_o..K_o+K_r-1 robot slots, the lowest
+    member for a merged cluster; -1 in attraction), obstacle_is_robot, obstacle_xy (B,N,2) m robot
+    frame, direction (+1 CW, -1 CCW, 0), phase (0 none, 1 attractive, 2 repulsive), setpoint (rad,
+    robot frame, i.e. theta~), lyapunov (rad^2), omega_s (rad/s), v (m/s), omega (rad/s), shadowed,
+    held, unreachable. `diagnostics[agent]` gives the same for world 0 as plain Python values."""
 
     def __init__(self, env, params=None, **overrides):
         super().__init__(env)
@@ -84,9 +78,8 @@ class ReferencePolicy(BatchPolicy):
 
     @property
     def diagnostics(self):
-        """{agent: {"mode", "obstacle", "obstacle_kind", "direction", "phase", "setpoint",
-        "lyapunov"}} for world 0 of the last call (the dict API); see the class docstring for
-        the meanings."""
+        """{agent: {"mode", "obstacle", "obstacle_kind", "direction", "phase", "setpoint", "lyapunov"}}
+        for world 0 of the last call (the dict API); meanings in the class docstring."""
         d = self.diagnostics_batch
         if not d:
             return {}

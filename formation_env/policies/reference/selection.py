@@ -1,14 +1,12 @@
 """Hierarchical set-point selection (paper Fig. 2 "Hierarchical Set-Point Selection" block), for one robot.
 
-Decides between attraction to the node and avoidance of one body, and for avoidance the
-direction s and phase of Algorithm 2. The paper only says that hindering obstacles trigger
-avoidance of "the closest obstacle" [P]; every other rule here is ours [X] (paper_spec sections
-7 and 10, docs/reference_controller.md).
-
-Compiled functions (numba, `formation_env.sim.jit`), callable from Python as they are. Robot
-frame: the robot sits at the origin, heading +x. Lengths in m, speeds in m/s, times in s;
-vectors are (x, y) tuples; the K candidate bodies are the observed obstacles, then the
-observed robots, held in one array (K,) of `BODY` records.
+Decides between attraction to the node and avoidance of one body, and for avoidance the direction s
+and phase of Algorithm 2. The paper only says that hindering obstacles trigger avoidance of "the
+closest obstacle" [P]; every other rule here is ours [X] (paper_spec sections 7 and 10,
+docs/reference_controller.md). Compiled functions (numba, `formation_env.sim.jit`), callable from
+Python as they are. Robot frame (robot at the origin, heading +x); lengths in m, speeds in m/s,
+times in s; vectors are (x, y) tuples; the K candidate bodies (observed obstacles, then observed
+robots) are one array (K,) of `BODY` records.
 """
 
 from __future__ import annotations
@@ -25,36 +23,30 @@ from .vectors import length
 
 # One candidate body of one robot, robot frame: x, y (m) centre, radius (m), vx, vy (m/s) velocity,
 # mask (the slot holds a body), robot (the body is a robot); then what selection derives: r_i (m)
-# influence radius, considered (may be avoided), group (lowest slot of the body's cluster). The
-# K bodies of a robot (observed obstacles, then observed robots) are one array (K,) of BODY, read
-# as bodies[j].x: one array, so handing them from function to function costs one reference count,
-# not ten; np.record elements keep the attribute access in plain Python (NUMBA_DISABLE_JIT=1).
+# influence radius, considered (may be avoided), group (lowest slot of the body's cluster). One
+# array (K,) of BODY, read as bodies[j].x, costs one reference count per call, not ten; np.record
+# elements keep the attribute access in plain Python (NUMBA_DISABLE_JIT=1).
 BODY = np.dtype((np.record, [("x", np.float64), ("y", np.float64), ("radius", np.float64), ("vx", np.float64),
                              ("vy", np.float64), ("r_i", np.float64), ("group", np.int64), ("mask", np.bool_),
                              ("robot", np.bool_), ("considered", np.bool_)]), align=True)
 
 
 class Selection(NamedTuple):
-    """One period's choice for one robot: avoiding (bool); body (int) slot of the avoided body,
-    -1 in attraction; s (int) +1 CW, -1 CCW, 0 in attraction; repulsive (bool) phase of
-    Algorithm 2; r_c, r_i (m) cycle and influence radii (0 in attraction); body_xy (m),
-    body_vel (m/s), body_is_robot of the avoided body ((0, 0), False in attraction); target
-    (m) the node after the shadow rule, shadowed (bool, the shadow point is at rest); held (bool)
-    chatter hold active; switched (bool) controller or body changed (`record_switch`)."""
+    """One period's choice for one robot; in attraction the avoided body's fields are -1, 0 or False."""
 
     avoiding: bool
-    body: int
-    s: int
-    repulsive: bool
-    r_c: float
-    r_i: float
-    body_xy: tuple
-    body_vel: tuple
+    body: int  # slot of the avoided body
+    s: int  # +1 CW, -1 CCW
+    repulsive: bool  # phase of Algorithm 2
+    r_c: float  # m, cycle radius
+    r_i: float  # m, influence radius
+    body_xy: tuple  # m, of the avoided body
+    body_vel: tuple  # m/s, of the avoided body
     body_is_robot: bool
-    target: tuple
-    shadowed: bool
-    held: bool
-    switched: bool
+    target: tuple  # m, the node after the shadow rule
+    shadowed: bool  # the target is the shadow point (at rest)
+    held: bool  # chatter hold active
+    switched: bool  # controller or body changed (`record_switch`)
 
 
 @jit
@@ -71,14 +63,6 @@ def segment_hits_disk(q, centre, radius):
 
 
 @jit
-def _overlap(bodies, a, b, r_robot, delta):
-    """Whether the circles of influence of static obstacles a and b (slots) overlap."""
-    dx, dy = bodies[b].x - bodies[a].x, bodies[b].y - bodies[a].y
-    reach = influence_radius(bodies[a].radius, r_robot, delta) + influence_radius(bodies[b].radius, r_robot, delta)
-    return math.sqrt(dx * dx + dy * dy) < reach
-
-
-@jit
 def group_obstacles(bodies, r_robot, delta):
     """Label every slot with the lowest slot of its group (bodies.group): static obstacles whose
     circles of influence overlap, transitively; robots and empty slots are alone. Returns
@@ -89,10 +73,12 @@ def group_obstacles(bodies, r_robot, delta):
     linked = False
     for a in range(k):
         for b in range(a + 1, k):
-            static = bodies[a].mask and bodies[b].mask and not (bodies[a].robot or bodies[b].robot)
-            if static and _overlap(bodies, a, b, r_robot, delta):
+            p, q = bodies[a], bodies[b]
+            static = p.mask and q.mask and not (p.robot or q.robot)
+            reach = influence_radius(p.radius, r_robot, delta) + influence_radius(q.radius, r_robot, delta)
+            if static and length((q.x - p.x, q.y - p.y)) < reach:  # their circles of influence overlap
                 linked = True
-                lo, hi = min(bodies[a].group, bodies[b].group), max(bodies[a].group, bodies[b].group)
+                lo, hi = min(p.group, q.group), max(p.group, q.group)
                 for j in range(k):  # a group's label stays its lowest member
                     if bodies[j].group == hi:
                         bodies[j].group = lo
@@ -101,11 +87,10 @@ def group_obstacles(bodies, r_robot, delta):
 
 @jit
 def enclosing_circle(bodies, leader):
-    """Centre (m), radius (m) and mean velocity (m/s) of the circle that encloses the group of
-    slot `leader` [X]: centred at the middle of the group's widest pair (the extreme points of
-    the two circles along their centre line), radius the smallest one enclosing every member
-    from that centre. Exact for two obstacles; for more it is conservative, up to about 1.5 times
-    the minimal radius (three equal obstacles at the corners of an equilateral triangle)."""
+    """Centre (m), radius (m) and mean velocity (m/s) of the circle that encloses the group of slot
+    `leader` [X]: centred at the middle of the group's widest pair (the extreme points of the two
+    circles along their centre line), radius the smallest one enclosing every member from there.
+    Exact for two obstacles; for more it is conservative, up to ~1.5 times the minimal radius."""
     best, pa, pb = -math.inf, leader, leader
     for a in range(len(bodies)):
         for b in range(len(bodies)):
@@ -129,16 +114,13 @@ def enclosing_circle(bodies, leader):
 
 @jit
 def cluster_obstacles(bodies, r_robot, delta, passes):
-    """Merge static obstacles whose circles of influence overlap into one enclosing circle [X],
-    in place.
-
-    Between two such obstacles the robot cannot pass with its full margin, and avoiding them
-    one at a time switches between two limit cycles (oscillations, dead ends: the "conflicting
-    situations" of Adouane 2009, whose rules were not available). Each group becomes a virtual
-    obstacle (`enclosing_circle`) in the slot of its lowest member; the other members are masked
-    out. `passes` repeat the merge, since a virtual obstacle can overlap a further one. Robots
-    are never merged. r_robot (m) own radius; delta (m) the safety margin.
-    """
+    """Merge static obstacles whose circles of influence overlap into one enclosing circle [X], in
+    place; r_robot (m) own radius, delta (m) the safety margin. Between two such obstacles the robot
+    cannot pass with its full margin, and avoiding them one at a time switches between two limit
+    cycles (oscillations, dead ends: the "conflicting situations" of Adouane 2009, whose rules were
+    not available). Each group becomes a virtual obstacle (`enclosing_circle`) in the slot of its
+    lowest member, the others are masked out; `passes` repeat the merge, since a virtual obstacle
+    can overlap a further one. Robots are never merged."""
     for _ in range(passes):
         if not group_obstacles(bodies, r_robot, delta):
             return
@@ -168,12 +150,9 @@ def candidates(bodies, r_robot, delta, robot_range, avoid_robots):
 @jit
 def shadow_target(target, bodies, xi):
     """Move a node that lies inside a considered static circle of influence to that circle's rim
-    [X]: (target m, shadowed bool).
-
-    Otherwise the segment robot -> node can never clear the disk and the robot orbits forever.
-    The shadow point O + (R_I + xi) (p_T - O)/|p_T - O| is at rest (the robot waits there until
-    the real node leaves the circle). With several containing circles the deepest one wins.
-    """
+    [X]: (target m, shadowed bool). Otherwise the segment robot -> node can never clear the disk and
+    the robot orbits forever. The shadow point O + (R_I + xi) (p_T - O)/|p_T - O| is at rest (the
+    robot waits there until the real node leaves the circle); the deepest containing circle wins."""
     deepest, k = 0.0, -1
     for j in range(len(bodies)):
         if bodies[j].considered and not bodies[j].robot:
@@ -221,16 +200,6 @@ def match_body(predicted, is_robot, bodies, tolerance):
 
 
 @jit
-def latched_direction(y_o, keep, s_before, latch):
-    """Direction s (int) of Algorithm 2 from y_o [P], or [X] the one of the episode before,
-    s_before, when latching is on (latch), keep holds (same body, or the next one close to the
-    last) and there was a direction."""
-    if latch and keep and s_before != 0:
-        return s_before
-    return avoidance_direction(y_o)
-
-
-@jit
 def record_switch(times, now, window, hold, hold_until):
     """Chatter guard [X]: push the switch at time now (s) into the history times (C,) s, newest
     first, in place; when the C-th newest switch lies within window (s) (more than C - 1 within
@@ -243,21 +212,17 @@ def record_switch(times, now, window, hold, hold_until):
 
 @jit
 def select(target, has_node, r_robot, bodies, past, g):
-    """One period of set-point selection for one robot: a `Selection`.
+    """One period of set-point selection for one robot: a `Selection`. target (m) the node, has_node
+    (bool); r_robot (m) own radius; bodies (K,) `BODY` as observed (the clustering rewrites them);
+    past (`driver.Past`) the previous period's choice in the current frame; g `Gains`.
 
-    target (m) the node, has_node (bool); r_robot (m) own radius; bodies (K,) `BODY` as observed
-    (the clustering rewrites them); past (`driver.Past`) the previous period's choice in the
-    current frame; g `Gains`. A switch goes into the history through `record_switch`.
-
-    Rules, in order: (1) [X] clusters of overlapping static obstacles become one; (2) robots
-    count as obstacles only within R_I + robot_range; (3) [X] a node inside a static circle of
-    influence is shadowed onto its rim; (4)-(5) the closest hindering body is avoided [P], none
-    -> attraction [P]; (6) [X] chatter guard: after more than `chatter_switches` switches within
-    `chatter_window` s the current body is kept for `chatter_hold` s while it is still observed;
-    (7) direction s of Algorithm 2, [X] latched for the whole episode with one body and kept
-    when the next body lies within keep_direction_range R_I of the previous one; (8) phase and
-    R_c of Algorithm 2.
-    """
+    Rules, in order: (1) [X] clusters of overlapping static obstacles become one; (2) robots count as
+    obstacles only within R_I + robot_range; (3) [X] a node inside a static circle of influence is
+    shadowed onto its rim; (4)-(5) the closest hindering body is avoided [P], none -> attraction [P];
+    (6) [X] chatter guard: after more than `chatter_switches` switches within `chatter_window` s the
+    current body is kept for `chatter_hold` s while it is still observed; (7) direction s of
+    Algorithm 2, [X] latched for the whole episode with one body and kept when the next body lies
+    within keep_direction_range R_I of the previous one; (8) phase and R_c of Algorithm 2."""
     if g.clusters:
         cluster_obstacles(bodies, r_robot, g.delta, g.passes)
     candidates(bodies, r_robot, g.delta, g.robot_range, g.avoid_robots)
@@ -277,7 +242,8 @@ def select(target, has_node, r_robot, bodies, past, g):
     same = avoiding and k == matched
     moved = length((body_xy[0] - past.body_xy[0], body_xy[1] - past.body_xy[1]))
     nearby = avoiding and past.avoiding and moved < g.keep_range * past.r_i
-    s = latched_direction(y_o, same or nearby, past.s, g.latch) if avoiding else 0
+    latched = g.latch and (same or nearby) and past.s != 0  # [X] keep the direction of the episode before
+    s = (past.s if latched else avoidance_direction(y_o)) if avoiding else 0  # [P] Algorithm 2
     r_c, repulsive = cycle_radius(r_i, x_o, g.xi)
     switched = avoiding != past.avoiding or (avoiding and not same)
     return Selection(avoiding=avoiding, body=k, s=s, repulsive=repulsive and avoiding, r_c=r_c if avoiding else 0.0,
