@@ -9,6 +9,11 @@ from pathlib import Path
 
 import numpy as np
 
+import formation_env
+from . import render  # its names load on first use
+from .evaluation import evaluate, format_table, load_suite, suite_names
+from .training.arguments import add_train_arguments
+
 
 def _save_png(frame, path):
     """Write an (H, W, 3) uint8 frame to `path` atomically (a reader never sees half a file)."""
@@ -24,8 +29,7 @@ def _save_png(frame, path):
 
 def run_episode(scenario, policy_name, seed, render_mode=None, max_cycles=None, frame_path=None, quiet=False):
     """Run one episode; returns a summary dict (final errors m, contact events, steps)."""
-    import formation_env
-    from formation_env.policies import make_policy
+    from .policies import make_policy
 
     env = formation_env.parallel_env(scenario, render_mode=render_mode or ("rgb_array" if frame_path else None),
                                      max_cycles=max_cycles)
@@ -33,8 +37,7 @@ def run_episode(scenario, policy_name, seed, render_mode=None, max_cycles=None, 
     obs, infos = env.reset(seed=seed)
     policy.reset(seed=seed)
     contacts = {"robot": 0, "obstacle": 0, "wall": 0}
-    joined, left, last = [], [], dict(infos)
-    steps = 0
+    joined, left, last, steps = [], [], dict(infos), 0
     while env.agents:
         before = set(env.agents)
         obs, _, term, _, infos = env.step(policy.act(obs))
@@ -42,29 +45,25 @@ def run_episode(scenario, policy_name, seed, render_mode=None, max_cycles=None, 
         if frame_path and steps % 10 == 0:
             env.render()  # feeds the renderer's trails
         last.update(infos)
-        for a, info in infos.items():
-            for k in contacts:
-                contacts[k] += info["collisions"][k]
+        for info in infos.values():
+            for k, events in info["collisions"].items():
+                contacts[k] += events
         joined += [(a, infos[a]["t"]) for a in env.agents if a not in before]
         left += [(a, infos[a]["t"]) for a, done in term.items() if done]
     frame = env.render() if frame_path else None
     env.close()
-    summary = {
-        "scenario": env.scenario.name, "policy": policy_name, "seed": seed, "steps": steps,
-        "t_end": steps * env.dt, "final_error": {a: last[a]["distance_error"] for a in sorted(last)},
-        # robot-robot events are seen by both robots of the pair
-        "contacts": {"robot": contacts["robot"] // 2, "obstacle": contacts["obstacle"], "wall": contacts["wall"]},
-        "joined": joined, "left": left,
-    }
+    contacts["robot"] //= 2  # robot-robot events are seen by both robots of the pair
+    summary = {"scenario": env.scenario.name, "policy": policy_name, "seed": seed, "steps": steps,
+               "t_end": steps * env.dt, "final_error": {a: last[a]["distance_error"] for a in sorted(last)},
+               "contacts": contacts, "joined": joined, "left": left}
     if frame_path is not None:
         _save_png(frame, frame_path)
         summary["frame"] = str(frame_path)
     if not quiet:
         print(f"{summary['scenario']}: policy {policy_name}, seed {seed}, {steps} steps ({summary['t_end']:.1f} s)")
-        for a, t in joined:
-            print(f"  {a} joined at t = {t:.2f} s")
-        for a, t in left:
-            print(f"  {a} left at t = {t:.2f} s")
+        for verb, events in (("joined", joined), ("left", left)):
+            for a, t in events:
+                print(f"  {a} {verb} at t = {t:.2f} s")
         for a, e in summary["final_error"].items():
             print(f"  {a}: final distance to its node {100 * e:.2f} cm")
         c = summary["contacts"]
@@ -86,7 +85,6 @@ def _parse_param(text):
 
 
 def _parser():
-    """The argparse parser of every sub-command."""
     parser = argparse.ArgumentParser(prog="formation-env", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     run = sub.add_parser("run", help="run one episode and print what happened")
@@ -114,8 +112,6 @@ def _parser():
     ev.add_argument("--backend", choices=["local", "ray"], default="local")
     ev.add_argument("--plots", action="store_true", help="write PNG plots under OUT/plots (matplotlib)")
     ev.add_argument("--no-progress", action="store_true")
-    from formation_env.training.arguments import add_train_arguments
-
     add_train_arguments(sub.add_parser("train", help="train an SB3 policy from a config file (needs the rl extra)"))
     return parser
 
@@ -129,8 +125,6 @@ def _train(args, parser):
 
 
 def _suites(args, parser):
-    from formation_env.evaluation import load_suite, suite_names
-
     for name in suite_names():
         desc, entries = load_suite(name)
         print(f"{name}: {desc}")
@@ -141,8 +135,6 @@ def _suites(args, parser):
 
 
 def _evaluate(args, parser):
-    from formation_env.evaluation import evaluate, format_table
-
     if args.plots and args.out is None:
         parser.error("--plots needs --out")
     _, summary = evaluate(args.policy, args.suite, args.episodes, args.seed, args.out, args.workers,
@@ -154,8 +146,6 @@ def _evaluate(args, parser):
 
 
 def _scenarios(args, parser):
-    import formation_env
-
     for name in formation_env.scenario_names():
         print(f"{name:16s} {formation_env.get_scenario(name).description}")
     return 0
@@ -163,14 +153,10 @@ def _scenarios(args, parser):
 
 def _run(args, parser):
     if args.render == "human":
-        from formation_env.render import run_viewer
-
-        summary = run_viewer(args.scenario, args.policy, args.seed, args.max_cycles)
+        summary = render.run_viewer(args.scenario, args.policy, args.seed, args.max_cycles)
         print(f"viewer closed after {summary['steps']} steps (seeds {summary['seeds']})")
     elif args.record:
-        from formation_env.render import record_episode
-
-        info = record_episode(args.scenario, args.policy, args.seed, args.record, args.max_cycles)
+        info = render.record_episode(args.scenario, args.policy, args.seed, args.record, args.max_cycles)
         print(f"recorded {info['frames']} frames ({info['width']}x{info['height']}) to {info['path']}")
     else:
         run_episode(args.scenario, args.policy, args.seed, args.render, args.max_cycles, args.frame)
@@ -183,10 +169,8 @@ def _reproduce(args, parser):
     rows = check(args.seeds, **dict(_parse_param(p) for p in args.param))
     print(format_check(rows))
     if args.out:
-        from formation_env.render import paper_figures
-
         write_check(rows, args.out)
-        for path in paper_figures(args.out, seed=0):
+        for path in render.paper_figures(args.out, seed=0):
             print(f"  wrote {path}")
     return 0 if all(r["pass"] for r in rows) else 1
 

@@ -27,11 +27,8 @@ def test_no_function_has_more_than_12_parameters():
     assert not [f"{p}:{f.lineno} {f.name} ({parameters(f)})" for p, f in functions() if parameters(f) > 12]
 
 
-LINE_BUDGET = 7700  # a ratchet: issue 20 asks for 7000 (9253 before it); lower it as code goes
-
-
-def test_the_package_stays_within_its_line_budget():
-    assert sum(len(p.read_text().splitlines()) for p in FILES) <= LINE_BUDGET
+def test_the_package_stays_within_7000_lines():
+    assert sum(len(p.read_text().splitlines()) for p in FILES) <= 7000
 
 
 def _imports():

@@ -6,6 +6,7 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
+from .. import render as renderers  # names load on first use: no pygame until a frame is drawn
 from ..sim.observations import state_size, state_vector
 from ..scenarios import get_scenario
 from ..sim.simulation import Simulation
@@ -14,48 +15,22 @@ ENV_NAME = "formation_v0"
 
 
 class FormationParallelEnv(ParallelEnv):
-    """N unicycle robots reach and keep a formation that moves as a dynamical virtual structure.
+    """N unicycle robots reach and keep a formation that moves as a dynamical virtual structure: a
+    main target follows its trajectory and node i sits at (D_i, Phi_i) from it; each robot is
+    assigned a node (the paper's Algorithm 1 by default) and avoids circular obstacles and the
+    other robots on its way. Robots may join or leave mid-episode and the formation may change
+    shape. SI units (m, s, rad), angles in (-pi, pi]; agents, episodes and seeding are described
+    in docs/getting_started.md.
 
-    A main target follows its trajectory; node i of the structure sits at (D_i, Phi_i) from it.
-    Each robot is assigned a node (the paper's Algorithm 1 by default) and must reach it while
-    avoiding circular obstacles and the other robots. Robots may join or leave mid-episode and the
-    formation may change shape. Units are SI (m, s, rad); angles lie in (-pi, pi].
+    Actions: `Box(-1, 1, (2,), float32)` per agent, a[0] -> v in [0, v_max] ([-v_max, v_max] with
+    `allow_reverse`), a[1] -> omega in [-omega_max, omega_max]; a bad one raises ValueError.
+    Observations: `Box(-inf, inf, (obs_dim,), float32)` per agent in the robot's own frame, fields
+    in `env.observation_layout.fields()` and docs/observations.md. Rewards: docs/rewards.md.
+    Infos (per agent): "t" (s), "node" (int, -1 none), "distance_error" (m), "collisions" =
+    {"robot", "obstacle", "wall"} contact events that started this step, "pose" (x, y, theta).
 
-    ## Agents
-    `possible_agents` = robot_0 .. robot_{N-1}, every robot the scenario can ever have; `agents`
-    holds those present now. A joining robot appears in `agents` on the step its join time is
-    reached (if its spawn point is free); a robot that leaves is `terminations[a] = True` on that
-    step and never comes back.
-
-    ## Action space
-    `Box(-1, 1, (2,), float32)` per agent: a[0] -> linear speed v in [0, v_max] (or
-    [-v_max, v_max] with `allow_reverse`), a[1] -> turn rate omega in [-omega_max, omega_max].
-    Actions outside [-1, 1], of the wrong shape, non-numeric, NaN or inf raise ValueError.
-
-    ## Observation space
-    `Box(-inf, inf, (obs_dim,), float32)` per agent, in the robot's own frame; the field table is
-    `env.observation_layout.fields()` and docs/observations.md. Own speed, turn rate, radius and
-    episode progress; assigned node (index, position, relative heading, velocity); the
-    `observed_obstacles` nearest obstacles and `observed_robots` nearest robots (mask, position,
-    radius, velocity), padded with zeros.
-
-    ## Rewards
-    Per robot: minus the distance to its node, minus penalties for contact events, ongoing
-    contacts and turning, plus an optional precision bonus near the node (weights in
-    `scenario.reward`, see docs/rewards.md).
-
-    ## Episode end
-    Truncation of every agent after `max_cycles` steps (default duration / dt); termination of a
-    robot when it leaves.
-
-    ## Infos (per agent)
-    "t" (s), "node" (int, -1 none), "distance_error" (m), "collisions" = {"robot", "obstacle",
-    "wall"} contact events that started this step, "pose" (x, y, theta).
-
-    ## Arguments
-    `scenario`: a bundled name (`formation_env.scenario_names()`), a TOML path or a Scenario;
-    `render_mode`: None, "human" or "rgb_array"; `max_cycles`; any top-level scenario field as a
-    keyword override (unknown ones raise, listing the valid ones).
+    Arguments: `scenario`, a bundled name, a TOML path or a Scenario; `render_mode`: None, "human"
+    or "rgb_array"; `max_cycles`; any top-level scenario field as a keyword override.
     """
 
     metadata = {"name": ENV_NAME, "render_modes": ["human", "rgb_array"], "render_fps": 20, "is_parallelizable": True}
@@ -69,14 +44,12 @@ class FormationParallelEnv(ParallelEnv):
         self.render_mode = render_mode
         self.sim = Simulation(self.scenario, num_worlds=1)
         self.observation_layout = self.sim.layout
-        n = self.scenario.dims()[0]
-        self.possible_agents = [f"robot_{i}" for i in range(n)]
+        self.possible_agents = [f"robot_{i}" for i in range(self.scenario.dims()[0])]
         self._slot = {a: i for i, a in enumerate(self.possible_agents)}
         self._obs_space = spaces.Box(-np.inf, np.inf, (self.observation_layout.size,), np.float32)
         self._act_spaces = {a: spaces.Box(-1.0, 1.0, (2,), np.float32) for a in self.possible_agents}
         self.state_space = spaces.Box(-np.inf, np.inf, (state_size(self.scenario.dims()),), np.float32)
-        self.agents = []
-        self._agent_set = set()
+        self.agents, self._agent_set = [], set()
         self._rng = np.random.default_rng()
         self._renderer = None
 
@@ -98,19 +71,18 @@ class FormationParallelEnv(ParallelEnv):
 
     def observation_space(self, agent):
         """Box of one robot's observation (the same object every call)."""
-        self._check_agent(agent, self.possible_agents)
+        self._check_agent(agent)
         return self._obs_space
 
     def action_space(self, agent):
         """Box(-1, 1, (2,)) of one robot's action (the same object every call)."""
-        self._check_agent(agent, self.possible_agents)
+        self._check_agent(agent)
         return self._act_spaces[agent]
 
-    def _check_agent(self, agent, allowed):
-        if agent not in allowed:
-            raise KeyError(f"unknown agent {agent!r}; expected one of {list(allowed)}")
+    def _check_agent(self, agent):
+        if agent not in self.possible_agents:
+            raise KeyError(f"unknown agent {agent!r}; expected one of {self.possible_agents}")
 
-    # --- episode -------------------------------------------------------------------------
     def reset(self, seed=None, options=None):
         """Start an episode; returns (observations, infos) of the robots present at t = 0."""
         if seed is not None:
@@ -135,15 +107,13 @@ class FormationParallelEnv(ParallelEnv):
         # One tolist() per array, then plain Python lookups: cheaper than numpy scalar indexing.
         gone = sim.terminated[0].tolist()
         slot = self._slot
-        left = {a for a in was if gone[slot[a]]}
         trunc = bool(sim.truncated[0])
         self._sync_agents()
-        reported = was if len(self.agents) <= len(was) and set(self.agents) <= set(was) else \
-            was + [a for a in self.agents if a not in was]
+        reported = was + [a for a in self.agents if a not in was]  # leavers report once more
         obs = self._observations(reported, new_obs)
         rew = sim.reward[0].tolist()
         rewards = {a: rew[slot[a]] for a in reported}
-        terminations = {a: a in left for a in reported}
+        terminations = {a: a in was and gone[slot[a]] for a in reported}
         truncations = dict.fromkeys(reported, trunc)
         infos = self._infos(reported)
         if trunc:
@@ -153,11 +123,7 @@ class FormationParallelEnv(ParallelEnv):
         return obs, rewards, terminations, truncations, infos
 
     def _action_array(self, actions):
-        """Validate the action dict (nothing changes on error) into a (1, N, 2) array.
-
-        Fast path: every action a float/int ndarray of shape (2,), all checked at once; any
-        other input, or any failed check, goes through the per-agent checks for their errors.
-        """
+        """Validate the action dict (nothing changes on error) into a (1, N, 2) array."""
         if not isinstance(actions, dict):
             raise TypeError(f"actions must be a dict {{agent: action}}, got {type(actions).__name__}")
         if actions.keys() == self._agent_set:
@@ -167,7 +133,7 @@ class FormationParallelEnv(ParallelEnv):
                 top = np.abs(arr).max()  # NaN and inf fail both tests below
                 if top <= 1.0 + 1e-6:
                     arr = arr if top <= 1.0 else np.clip(arr, -1.0, 1.0)
-                    if len(acts) == len(self.possible_agents) and list(actions) == self.possible_agents:
+                    if list(actions) == self.possible_agents:
                         return arr[None]  # every slot, in slot order: the array is the batch
                     out = np.zeros((1, len(self.possible_agents), 2))
                     out[0, [self._slot[a] for a in actions]] = arr
@@ -193,8 +159,7 @@ class FormationParallelEnv(ParallelEnv):
         return out
 
     def _sync_agents(self):
-        present = self.sim.present[0].tolist()
-        self.agents = [a for a, p in zip(self.possible_agents, present) if p]
+        self.agents = [a for a, p in zip(self.possible_agents, self.sim.present[0].tolist()) if p]
         self._agent_set = set(self.agents)
 
     def _observations(self, agents, obs=None):
@@ -218,15 +183,12 @@ class FormationParallelEnv(ParallelEnv):
         """Global state vector (world frame) for centralized critics; see `state_vector`."""
         return state_vector(self.sim)[0]
 
-    # --- rendering -----------------------------------------------------------------------
     def render(self):
         """rgb_array: uint8 (H, W, 3) frame; human: draw to a window and return None."""
         if self.render_mode is None:
             return None
         if self._renderer is None:
-            from ..render import PygameRenderer
-
-            self._renderer = PygameRenderer(self.render_mode, fps=self.metadata["render_fps"])
+            self._renderer = renderers.PygameRenderer(self.render_mode, fps=self.metadata["render_fps"])
         return self._renderer.render(self.sim)
 
     def close(self):

@@ -12,22 +12,19 @@ from ..policies.residual import BASE_FIELDS, DEFAULT_BASE, DEFAULT_SCALE, apply_
 
 
 class ResidualVectorEnv:
-    """A `FormationVectorEnv` whose actions (B, N, 2) in [-1, 1] are corrections to `base`.
-
-    Observations are (B, N, obs_dim + 2): the env's, then the base action for them. `scale` is
-    the reach of a correction in unit-action terms (2 lets a correction reverse any base action).
-    The base policy runs batched on the same observations, so its per-slot memory follows every
-    world, auto-resets included. Everything else (sim, num_worlds, num_slots, dt, ...) is the
-    wrapped env's.
-    """
+    """A `FormationVectorEnv` whose actions (B, N, 2) in [-1, 1] are corrections to `base`, with
+    observations (B, N, obs_dim + 2): the env's, then the base action for them. `scale` is the
+    reach of a correction in unit actions (2 can reverse any base action). The base policy runs
+    batched on the same observations, so its per-slot memory follows every world, auto-resets
+    included. Everything else (sim, num_worlds, num_slots, dt, ...) is the wrapped env's."""
 
     def __init__(self, venv, base=DEFAULT_BASE, scale=DEFAULT_SCALE):
         if not scale > 0:
             raise ValueError(f"residual scale must be > 0, got {scale!r}")
         self.venv, self.scale = venv, float(scale)
         self.base = make_policy(base, venv)
-        inner = venv.single_observation_space.shape[0]
-        self.single_observation_space = spaces.Box(-np.inf, np.inf, (inner + len(BASE_FIELDS),), np.float32)
+        size = venv.single_observation_space.shape[0] + len(BASE_FIELDS)
+        self.single_observation_space = spaces.Box(-np.inf, np.inf, (size,), np.float32)
         self.single_action_space = venv.single_action_space
         self._base_actions = None
 

@@ -1,12 +1,9 @@
 """stable-baselines3 `VecEnv` over the vector env: every robot slot of every world is one
 sub-environment (parameter sharing), B * N of them. Needs the `rl` extra.
-
-Absent slots (a robot not yet joined, or departed) cannot be dropped from SB3's fixed-size
-batch; they are served as one-step episodes with an all-zero observation and reward 0, and
-`infos[i]["active"]` says which transitions were real. For PPO and A2C, `MaskAbsentSlots`
-then keeps them out of the policy update: their advantages are set to 0 (no policy gradient)
-and the others normalized over the present transitions only. The value net still sees them and
-learns V = 0 on the all-zero observation, which a present robot never produces (radius > 0).
+Absent slots (a robot not yet joined, or departed) cannot leave SB3's fixed-size batch: they are
+served as one-step episodes with an all-zero observation and reward 0, `infos[i]["active"]`
+saying which transitions were real. The value net learns V = 0 on the all-zero observation,
+which a present robot never produces (radius > 0).
 """
 
 from __future__ import annotations
@@ -31,8 +28,7 @@ class FormationSB3VecEnv(VecEnv):
 
     def reset(self):
         """Reset every world (seeded by `seed()` if called); returns obs (B*N, obs_dim)."""
-        seed = self._seeds[0]
-        obs, info = self.venv.reset(seed=seed)
+        obs, info = self.venv.reset(seed=self._seeds[0])
         self._reset_seeds()
         self.reset_infos = [{"active": bool(a)} for a in info["active"].reshape(-1)]
         return obs.reshape(self.num_envs, -1)
@@ -41,25 +37,16 @@ class FormationSB3VecEnv(VecEnv):
         self._actions = np.asarray(actions, np.float32).reshape(self.num_worlds, self.num_slots, 2)
 
     def step_wait(self):
-        was_active = self.venv.sim.present.copy()
+        real = self.venv.sim.present.copy()  # a transition is real when the robot was there to act
         obs, rew, term, trunc, info = self.venv.step(np.clip(self._actions, -1.0, 1.0))
         world_done = info["done"][:, None]
-        real = was_active  # a transition is real when the robot was there to act
-        dones = world_done | term | ~real
-        final = info.get("final_observation", obs)
-        terminal = np.where(world_done[..., None], final, obs)
-        infos = []
-        flat_done, flat_real = dones.reshape(-1), real.reshape(-1)
-        flat_trunc = (trunc & ~term).reshape(-1)
-        flat_terminal = terminal.reshape(self.num_envs, -1)
-        for i in range(self.num_envs):
-            d = {"active": bool(flat_real[i])}
-            if flat_done[i]:
-                d["terminal_observation"] = flat_terminal[i]
-                d["TimeLimit.truncated"] = bool(flat_trunc[i])
-            infos.append(d)
-        rewards = np.where(real, rew, 0.0).reshape(-1).astype(np.float32)
-        return obs.reshape(self.num_envs, -1), rewards, flat_done, infos
+        dones = (world_done | term | ~real).reshape(-1)
+        terminal = np.where(world_done[..., None], info.get("final_observation", obs), obs).reshape(self.num_envs, -1)
+        flat_real, flat_trunc = real.reshape(-1), (trunc & ~term).reshape(-1)
+        infos = [{"active": bool(a)} for a in flat_real]
+        for i in np.flatnonzero(dones):
+            infos[i].update({"terminal_observation": terminal[i], "TimeLimit.truncated": bool(flat_trunc[i])})
+        return obs.reshape(self.num_envs, -1), np.where(real, rew, 0.0).reshape(-1).astype(np.float32), dones, infos
 
     def close(self):
         """Nothing to release."""
@@ -84,14 +71,11 @@ class FormationSB3VecEnv(VecEnv):
 
 
 class MaskAbsentSlots(BaseCallback):
-    """On-policy callback (PPO, A2C): transitions of absent slots do not train the policy.
-
-    After each rollout the advantages of transitions with infos["active"] False are set to 0,
-    so their policy-gradient terms vanish, and the rest are normalized over the present
-    transitions (mean 0, std 1); the model's own per-minibatch normalization is switched off for
-    that update, since it would move the zeros. A rollout without absent slots is left exactly
-    as SB3 makes it.
-    """
+    """On-policy callback (PPO, A2C): transitions of absent slots (infos["active"] False) do not
+    train the policy. After each rollout their advantages are set to 0 (no policy gradient) and
+    the rest normalized over the present transitions (mean 0, std 1), the model's per-minibatch
+    normalization being off for that update since it would move the zeros. A rollout without
+    absent slots is left exactly as SB3 makes it."""
 
     def _on_training_start(self):
         self._normalize = getattr(self.model, "normalize_advantage", False)

@@ -1,14 +1,12 @@
 """Evaluation harness: every (policy, suite entry, seed) episode scored with the same metrics.
-
-Results go to DIR/episodes.csv (one row per episode) and DIR/summary.json (means and 95 %
-confidence intervals per policy and scenario), both written atomically. Finished episodes are
-appended to DIR/episodes.jsonl as they complete, so an interrupted run resumes where it stopped;
-each record carries the `engine_fingerprint` of the code that ran it, and records of other code
-are run again rather than reused (a retrained checkpoint at the same path is not detected).
+DIR/episodes.csv (one row per episode) and DIR/summary.json (means, 95 % CIs) are written
+atomically; DIR/episodes.jsonl gets each episode as it finishes, with the `engine_fingerprint` of
+the code that ran it, so an interrupted run resumes and records of other code are run again.
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import hashlib
 import io
@@ -17,13 +15,15 @@ import math
 import os
 import sys
 import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from .plots import CURVE_PERIOD
+from .plots import CURVE_PERIOD, write_plots
 from .metrics import EpisodeRecorder, episode_metrics, formation_error
+from ..envs.parallel import FormationParallelEnv
 from ..scenarios.loader import tomllib
 
 SUITES = Path(__file__).parents[1] / "scenarios" / "suites"
@@ -64,10 +64,9 @@ def load_suite(name):
 
 def run_episode(policy_name, entry, seed):
     """Run one episode of `entry` with policy `policy_name`; returns its metrics row."""
-    import formation_env
-    from formation_env.policies import make_policy
+    from ..policies import make_policy  # loads the policies' kernels: only when a job runs
 
-    env = formation_env.parallel_env(entry.scenario, **entry.overrides)
+    env = FormationParallelEnv(entry.scenario, **entry.overrides)
     policy = make_policy(policy_name, env)
     obs, _ = env.reset(seed=seed)
     policy.reset(seed=seed)
@@ -78,8 +77,7 @@ def run_episode(policy_name, entry, seed):
         rec.record(_avoiding(policy, env))
     env.close()
     trace = rec.trace()
-    row = {"policy": policy_name, "scenario": entry.label, "seed": seed}
-    row.update(episode_metrics(trace))
+    row = {"policy": policy_name, "scenario": entry.label, "seed": seed, **episode_metrics(trace)}
     # e(t) every CURVE_PERIOD s for the plots (kept in episodes.jsonl, not in the CSV)
     every = max(1, int(round(CURVE_PERIOD / env.dt)))
     row["error_curve"] = [float(v) for v in formation_error(trace)[::every]]
@@ -109,11 +107,8 @@ def engine_fingerprint():
 
 def evaluate(policies, suite="paper", episodes=20, seed=0, out=None, workers=1, backend="local",
              progress=True, plots=False):
-    """Score every policy on every entry of `suite` for seeds seed .. seed + episodes - 1.
-
-    Returns (rows, summary). With `out`, writes episodes.csv, summary.json (and plots/ with
-    `plots`), resuming from out/episodes.jsonl when it exists.
-    """
+    """Score every policy on every entry of `suite` for seeds seed .. seed + episodes - 1; returns
+    (rows, summary). With `out`, writes there (plots/ too with `plots`), resuming a run."""
     _, entries = load_suite(suite)
     jobs = [(p, e, seed + k) for p in policies for e in entries for k in range(episodes)]
     out = Path(out) if out is not None else None
@@ -127,19 +122,17 @@ def evaluate(policies, suite="paper", episodes=20, seed=0, out=None, workers=1, 
                   f"(not engine {engine}) are run again", file=sys.stderr)
     todo = [j for j in jobs if (j[0], j[1].label, j[2]) not in done]
     bar = _Progress(len(jobs), len(jobs) - len(todo), enabled=progress)
-    sink = open(out / "episodes.jsonl", "a") if out is not None else None
-    if sink is not None and sink.tell() > 0 and not (out / "episodes.jsonl").read_bytes().endswith(b"\n"):
-        sink.write("\n")  # end a line cut by an interruption, so the next row starts clean
     try:
-        for row in _execute(todo, workers, backend):
-            done[(row["policy"], row["scenario"], row["seed"])] = row
-            if sink is not None:
-                sink.write(json.dumps({**_jsonable(row), "engine": engine}) + "\n")
-                sink.flush()
-            bar.advance()
+        with open(out / "episodes.jsonl", "a") if out is not None else contextlib.nullcontext() as sink:
+            if sink is not None and sink.tell() > 0 and not (out / "episodes.jsonl").read_bytes().endswith(b"\n"):
+                sink.write("\n")  # end a line cut by an interruption, so the next row starts clean
+            for row in _execute(todo, workers, backend):
+                done[(row["policy"], row["scenario"], row["seed"])] = row
+                if sink is not None:
+                    sink.write(json.dumps({**_jsonable(row), "engine": engine}) + "\n")
+                    sink.flush()
+                bar.advance()
     finally:
-        if sink is not None:
-            sink.close()
         bar.close()
     rows = [done[(p, e.label, s)] for p, e, s in jobs]
     summary = summarize(rows)
@@ -147,27 +140,21 @@ def evaluate(policies, suite="paper", episodes=20, seed=0, out=None, workers=1, 
         _atomic_write(out / "episodes.csv", rows_to_csv(rows))
         _atomic_write(out / "summary.json", json.dumps(_jsonable(summary), indent=2, sort_keys=True) + "\n")
         if plots:
-            from .plots import write_plots
-
             write_plots(rows, summary, out / "plots")
     return rows, summary
 
 
 def _execute(jobs, workers, backend):
-    """Yield result rows of `jobs` (any order) with the chosen backend."""
+    """Yield result rows of `jobs` in any order."""
     if backend == "ray":
         yield from _execute_ray(jobs, workers)
     elif backend != "local":
         raise ValueError(f"backend must be 'local' or 'ray', got {backend!r}")
     elif workers <= 1 or len(jobs) <= 1:
-        for job in jobs:
-            yield _run_job(job)
+        yield from map(_run_job, jobs)
     else:
-        from concurrent.futures import ProcessPoolExecutor, as_completed
-
         with ProcessPoolExecutor(max_workers=workers) as pool:
-            futures = [pool.submit(_run_job, j) for j in jobs]
-            for f in as_completed(futures):
+            for f in as_completed([pool.submit(_run_job, j) for j in jobs]):
                 yield f.result()
 
 
@@ -204,12 +191,10 @@ def summarize(rows):
 
 def mean_ci(values):
     """Mean and half-width of the 95 % Student-t confidence interval of the finite values."""
-    x = np.array([float(v) for v in values if v is not None and not (isinstance(v, float) and math.isnan(v))])
+    x = np.array([float(v) for v in values if v is not None], float)
     x = x[np.isfinite(x)]
-    if len(x) == 0:
-        return {"mean": None, "ci95": None, "n": 0}
-    if len(x) == 1:
-        return {"mean": float(x[0]), "ci95": None, "n": 1}
+    if len(x) < 2:
+        return {"mean": float(x[0]) if len(x) else None, "ci95": None, "n": len(x)}
     from scipy.stats import t
 
     half = float(t.ppf(0.975, len(x) - 1) * x.std(ddof=1) / math.sqrt(len(x)))
@@ -222,23 +207,18 @@ TABLE = [("score", "score", 1.0, "{:.1f}"), ("success", "success", 100.0, "{:.0f
          ("min_clearance", "clear cm", 100.0, "{:.1f}")]
 
 
+def _cell(v, metric, scale, fmt):
+    if v["mean"] is None:
+        return "-"
+    ci = "" if v["ci95"] is None or metric == "success" else " ±" + fmt.format(v["ci95"] * scale).rstrip("%")
+    return fmt.format(v["mean"] * scale) + ci
+
+
 def format_table(summary):
     """The comparison table (mean +- 95 % CI per metric) as text."""
     head = ["policy", "scenario"] + [h for _, h, _, _ in TABLE]
-    lines = []
-    for p, by in summary.items():
-        for s, metrics in by.items():
-            cells = [p, s]
-            for m, _, scale, fmt in TABLE:
-                v = metrics[m]
-                if v["mean"] is None:
-                    cells.append("-")
-                    continue
-                txt = fmt.format(v["mean"] * scale)
-                if v["ci95"] is not None and m != "success":
-                    txt += " ±" + fmt.format(v["ci95"] * scale).rstrip("%")
-                cells.append(txt)
-            lines.append(cells)
+    lines = [[p, s] + [_cell(metrics[m], m, scale, fmt) for m, _, scale, fmt in TABLE]
+             for p, by in summary.items() for s, metrics in by.items()]
     widths = [max(len(str(r[i])) for r in [head] + lines) for i in range(len(head))]
     fmt_row = lambda r: "  ".join(str(c).ljust(w) for c, w in zip(r, widths))  # noqa: E731
     return "\n".join([fmt_row(head), fmt_row(["-" * w for w in widths])] + [fmt_row(r) for r in lines])
@@ -247,11 +227,10 @@ def format_table(summary):
 def rows_to_csv(rows):
     """CSV text of the rows (SI units; empty cell for a missing value)."""
     buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=CSV_COLUMNS, extrasaction="ignore", lineterminator="\n")
+    w = csv.DictWriter(buf, fieldnames=CSV_COLUMNS, lineterminator="\n")
     w.writeheader()
-    for r in rows:
-        w.writerow({k: "" if r.get(k) is None or (isinstance(r.get(k), float) and math.isnan(r[k])) else r[k]
-                    for k in CSV_COLUMNS})
+    w.writerows({k: "" if r.get(k) is None or (isinstance(r.get(k), float) and math.isnan(r[k])) else r[k]
+                 for k in CSV_COLUMNS} for r in rows)
     return buf.getvalue()
 
 
@@ -270,20 +249,19 @@ def _jsonable(obj):
 
 
 def _load_partial(path, engine):
-    """Finished episodes {(policy, scenario, seed): row} recorded in `path` by `engine`, and how
-    many records of other engines were skipped."""
+    """Finished episodes {(policy, scenario, seed): row} that `engine` recorded in `path`, and the count of others."""
     rows, stale = {}, 0
-    if path.exists():
-        for line in path.read_text().splitlines():
-            try:
-                r = json.loads(line)
-            except json.JSONDecodeError:
-                continue  # a line cut by an interruption
-            if r.pop("engine", None) != engine:
-                stale += 1
-                continue
-            r = {k: (np.nan if v is None and k not in ("converge_time", "reconfiguration_time") else v) for k, v in r.items()}
-            rows[(r["policy"], r["scenario"], r["seed"])] = r
+    for line in path.read_text().splitlines() if path.exists() else []:
+        try:
+            r = json.loads(line)
+        except json.JSONDecodeError:
+            continue  # a line cut by an interruption
+        if r.pop("engine", None) != engine:
+            stale += 1
+            continue
+        r = {k: np.nan if v is None and k not in ("converge_time", "reconfiguration_time") else v
+             for k, v in r.items()}
+        rows[(r["policy"], r["scenario"], r["seed"])] = r
     return rows, stale
 
 
@@ -306,14 +284,13 @@ class _Progress:
         self._draw()
 
     def _draw(self):
-        if not self.enabled:
-            return
-        frac = self.done / self.total
-        rate = (self.done - self.start_done) / max(time.time() - self.start, 1e-9)
-        eta = (self.total - self.done) / rate if rate > 0 else float("nan")
-        bar = "#" * int(30 * frac) + "." * (30 - int(30 * frac))
-        sys.stderr.write(f"\r[{bar}] {self.done}/{self.total} episodes  ETA {eta:5.0f} s")
-        sys.stderr.flush()
+        if self.enabled:
+            rate = (self.done - self.start_done) / max(time.time() - self.start, 1e-9)
+            eta = (self.total - self.done) / rate if rate > 0 else float("nan")
+            filled = int(30 * self.done / self.total)
+            bar = "#" * filled + "." * (30 - filled)
+            sys.stderr.write(f"\r[{bar}] {self.done}/{self.total} episodes  ETA {eta:5.0f} s")
+            sys.stderr.flush()
 
     def close(self):
         if self.enabled:

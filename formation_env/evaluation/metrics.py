@@ -1,8 +1,5 @@
-"""Episode metrics and the score: one yardstick for every policy (docs/scoring.md).
-
-`EpisodeRecorder` reads the arrays of a parallel env's world after reset and after every step;
-`episode_metrics` turns the recorded `EpisodeTrace` into one row of numbers, in SI units.
-"""
+"""Episode metrics and the score, one yardstick for every policy (docs/scoring.md): an
+`EpisodeRecorder` traces a parallel env's world, `episode_metrics` scores the `EpisodeTrace`."""
 
 from __future__ import annotations
 
@@ -21,14 +18,11 @@ SCORE_FINAL_SCALE = 0.02  # m: final error at which the final term is 1/e
 
 @dataclass
 class EpisodeTrace:
-    """Per-step arrays of one episode (T samples, N robot slots, K node slots).
-
-    t (T,) s; present (T, N) bool; error (T, N) m to the assigned node (nan if absent or no
-    node); pose (T, N, 3); omega (T, N) rad/s; node_pos (T, K, 2); node_mask (T, K);
-    contacts (T, N, 3) events started (robot, obstacle, wall); gap_robot, gap_obstacle (T, N) m;
-    avoiding (T, N) bool or None when the policy reports no mode; events: times (s) of joins,
-    leaves and reshapes.
-    """
+    """Per-step arrays of one episode (T samples, N robot slots, K node slots): t (T,) s; present
+    (T, N) bool; error (T, N) m to the assigned node (nan if absent or no node); pose (T, N, 3);
+    omega (T, N) rad/s; node_pos (T, K, 2); node_mask (T, K); contacts (T, N, 3) events started
+    (robot, obstacle, wall); gap_robot, gap_obstacle (T, N) m; avoiding (T, N) bool or None when
+    the policy reports no mode; events: times (s) of joins, leaves and reshapes."""
 
     t: np.ndarray
     present: np.ndarray
@@ -45,14 +39,10 @@ class EpisodeTrace:
 
 
 class EpisodeRecorder:
-    """Collects an `EpisodeTrace` from a `FormationParallelEnv` (call `record` after reset and
-    after each step; pass the policy's batched diagnostics to log its avoidance mode)."""
+    """Collects an `EpisodeTrace` from a `FormationParallelEnv`: call `record` after reset and each step."""
 
     def __init__(self, env):
-        self.env = env
-        self._rows = []
-        self._events = []
-        self._last = None
+        self.env, self._rows, self._events, self._last = env, [], [], None
 
     def record(self, avoiding=None):
         """Sample the world now; `avoiding` (N,) bool marks robots in obstacle avoidance."""
@@ -65,11 +55,10 @@ class EpisodeRecorder:
         if self._last is not None and signature != self._last:
             self._events.append(float(sim.time[0]))
         self._last = signature
-        first = not self._rows
         self._rows.append((
             float(sim.time[0]), present, err, wd.pose[0].copy(), wd.velocity[0, :, 1].copy(),
             sim.node_pos[0].copy(), sim.node_mask[0].copy(),
-            np.zeros((present.size, 3), np.int64) if first else sim.contacts[0].copy(),
+            sim.contacts[0].copy() if self._rows else np.zeros((present.size, 3), np.int64),
             gap_r[0].copy(), gap_o[0].copy(),
             None if avoiding is None else np.asarray(avoiding, bool) & present,
         ))
@@ -84,10 +73,9 @@ class EpisodeRecorder:
 
 def formation_error(trace):
     """e(t) (T,) m: mean distance of present robots to their assigned nodes (nan if none)."""
-    with np.errstate(invalid="ignore"):
-        valid = ~np.isnan(trace.error)
-        total = np.where(valid, trace.error, 0.0).sum(-1)
-        return np.where(valid.any(-1), total / np.maximum(valid.sum(-1), 1), np.nan)
+    valid = ~np.isnan(trace.error)
+    total = np.where(valid, trace.error, 0.0).sum(-1)
+    return np.where(valid.any(-1), total / np.maximum(valid.sum(-1), 1), np.nan)
 
 
 def shape_error(trace):
@@ -102,14 +90,10 @@ def shape_error(trace):
 
 def converge_time(t, e, epsilon=CONVERGE_EPSILON, hold=CONVERGE_HOLD, start=0.0):
     """First time >= start (s) from which e stays below epsilon (m) for `hold` s; None if never.
-
-    The hold must fit inside the episode: a formation reached in the last `hold` seconds has not
-    been shown to stay reached.
-    """
+    The hold must fit inside the episode: a formation reached in its last `hold` s has not been
+    shown to stay reached."""
     below = (e < epsilon) & (t >= start - 1e-9)
-    # time of the latest sample at or above epsilon, for each sample
-    above_idx = np.where(below, -1, np.arange(len(t)))
-    last_above = np.maximum.accumulate(above_idx)
+    last_above = np.maximum.accumulate(np.where(below, -1, np.arange(len(t))))  # latest sample not below
     for i in np.flatnonzero(below):
         end = np.searchsorted(t, t[i] + hold - 1e-9)
         if end >= len(t):
@@ -131,29 +115,24 @@ def episode_metrics(trace, epsilon=CONVERGE_EPSILON, hold=CONVERGE_HOLD):
     c = trace.contacts.sum(axis=(0, 1))
     n_rr, n_ro, n_rw = int(c[0]) // 2, int(c[1]), int(c[2])
     step = np.diff(trace.pose[..., :2], axis=0)
-    moved = np.where(trace.present[1:] & trace.present[:-1], np.hypot(step[..., 0], step[..., 1]), 0.0)
     present_robots = max(int(trace.present.any(0).sum()), 1)
-    dt = np.diff(t)
     live = trace.present[1:] & trace.present[:-1]
-    domega = np.abs(np.diff(trace.omega, axis=0)) / dt[:, None]
+    domega = np.abs(np.diff(trace.omega, axis=0)) / np.diff(t)[:, None]
     row = {
-        "formation_error_mean": _nanmean(e),
-        "formation_error_final": _nanmean(e[final]),
-        "formation_error_max_after_converge": _nanmax(e[after]) if tc is not None else np.nan,
-        "shape_error_mean": _nanmean(se),
-        "shape_error_final": _nanmean(se[final]),
+        "formation_error_mean": _nan(np.nanmean, e),
+        "formation_error_final": _nan(np.nanmean, e[final]),
+        "formation_error_max_after_converge": _nan(np.nanmax, e[after]) if tc is not None else np.nan,
+        "shape_error_mean": _nan(np.nanmean, se), "shape_error_final": _nan(np.nanmean, se[final]),
         "converge_time": tc,
         "reconfiguration_time": None if not reconf else (np.nan if None in reconf else float(np.mean(reconf))),
         "reconfigurations": len(trace.events),
-        "collisions_robot": n_rr,
-        "collisions_obstacle": n_ro,
-        "collisions_wall": n_rw,
+        "collisions_robot": n_rr, "collisions_obstacle": n_ro, "collisions_wall": n_rw,
         "collision_free": n_rr + n_ro + n_rw == 0,
         # touching bodies may sit within rounding of each other: report 0, not -1e-12
         "min_clearance": max(0.0, float(min(np.min(trace.gap_robot), np.min(trace.gap_obstacle)))),
         "min_clearance_robot": max(0.0, float(np.min(trace.gap_robot))),
         "min_clearance_obstacle": max(0.0, float(np.min(trace.gap_obstacle))),
-        "path_length": float(moved.sum() / present_robots),
+        "path_length": float(np.where(live, np.hypot(step[..., 0], step[..., 1]), 0.0).sum() / present_robots),
         "mean_abs_omega": float(np.abs(trace.omega[trace.present]).mean()),
         "smoothness": float(domega[live].mean()) if live.any() else 0.0,
         "avoidance_fraction": (float(trace.avoiding[trace.present].mean()) if trace.avoiding is not None else np.nan),
@@ -165,10 +144,8 @@ def episode_metrics(trace, epsilon=CONVERGE_EPSILON, hold=CONVERGE_HOLD):
 
 
 def score(row):
-    """Scalar in [0, 100], higher is better; collisions and errors dominate:
-
-    100 / (1 + collision events) * (exp(-mean error / 0.1 m) + exp(-final error / 0.02 m)) / 2
-    """
+    """Scalar in [0, 100], higher is better: 100 / (1 + collision events) *
+    (exp(-mean error / 0.1 m) + exp(-final error / 0.02 m)) / 2."""
     safe = 1.0 / (1 + row["collisions_robot"] + row["collisions_obstacle"] + row["collisions_wall"])
     track = np.exp(-_finite(row["formation_error_mean"]) / SCORE_TRACK_SCALE)
     final = np.exp(-_finite(row["formation_error_final"]) / SCORE_FINAL_SCALE)
@@ -179,11 +156,7 @@ def _finite(x):
     return np.inf if x is None or not np.isfinite(x) else x
 
 
-def _nanmean(x):
+def _nan(reduce, x):
+    """reduce(x) (np.nanmean, np.nanmax) as a float; nan, without a warning, when x is all nan."""
     x = np.asarray(x, float)
-    return float(np.nanmean(x)) if np.any(~np.isnan(x)) else np.nan
-
-
-def _nanmax(x):
-    x = np.asarray(x, float)
-    return float(np.nanmax(x)) if np.any(~np.isnan(x)) else np.nan
+    return float(reduce(x)) if np.any(~np.isnan(x)) else np.nan

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib
 import os
 from pathlib import Path
 
@@ -15,19 +16,25 @@ BAR_METRICS = [("score", "score (0-100)", 1.0), ("formation_error_final", "final
                ("success", "success rate (%)", 100.0)]
 
 
-def _save(fig, path):
+def pyplot():
+    """matplotlib.pyplot on the Agg backend (files only, never a window)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    return importlib.import_module("matplotlib.pyplot")
+
+
+def save_png(fig, path):
+    """Write `fig` to the PNG file `path` atomically (through PATH.tmp.png), then close it."""
     tmp = path.with_name(path.stem + ".tmp.png")
     fig.savefig(tmp, dpi=110, bbox_inches="tight")
     os.replace(tmp, path)
+    pyplot().close(fig)
 
 
 def write_plots(rows, summary, out):
     """Bar charts (mean +- 95 % CI) per metric and mean e(t) per policy and scenario, in `out`."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     policies = list(summary)
@@ -43,8 +50,7 @@ def write_plots(rows, summary, out):
         ax.set_xticks(x + width * (len(policies) - 1) / 2, scenarios, rotation=30, ha="right")
         ax.set_ylabel(label)
         ax.legend(fontsize=8)
-        _save(fig, out / f"{metric}.png")
-        plt.close(fig)
+        save_png(fig, out / f"{metric}.png")
     for s in scenarios:
         fig, ax = plt.subplots(figsize=(6, 3.5))
         for p in policies:
@@ -54,10 +60,6 @@ def write_plots(rows, summary, out):
             n = min(len(c) for c in curves)
             mean = np.nanmean(np.array([c[:n] for c in curves], float), axis=0)
             ax.plot(np.arange(n) * CURVE_PERIOD, 100 * mean, label=p)
-        ax.set_xlabel("t (s)")
-        ax.set_ylabel("formation error e(t) (cm)")
-        ax.set_yscale("log")
-        ax.set_title(s)
+        ax.set(xlabel="t (s)", ylabel="formation error e(t) (cm)", yscale="log", title=s)
         ax.legend(fontsize=8)
-        _save(fig, out / f"error_{s}.png")
-        plt.close(fig)
+        save_png(fig, out / f"error_{s}.png")

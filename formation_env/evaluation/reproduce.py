@@ -1,14 +1,11 @@
-"""The paper's two experiments reproduced: batched rollouts of the reference policy and the pass
-criteria of paper_spec.md section 11 (`formation-env reproduce`).
-
-The policy sees only observations; the criteria read the simulator's arrays (poses, gaps), the
-privileged view a judge has and the policy does not.
+"""The paper's two experiments reproduced (`formation-env reproduce`): batched rollouts of the
+reference policy and the pass criteria of paper_spec.md section 11. The policy sees only
+observations; the criteria read the simulator's arrays, the privileged view of a judge.
 """
 
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import numpy as np
@@ -16,18 +13,17 @@ import numpy as np
 import formation_env
 from formation_env.policies import ReferencePolicy
 
+from .harness import _atomic_write
+
 TOL = 0.02  # m: "reached" (paper_spec section 11)
 
 
 def rollout(scenario, seeds, **params):
-    """Run `len(seeds)` worlds of `scenario` under the reference policy, batched.
-
-    World w uses seed seeds[0] + w (the vector env's rule), so it replays
-    parallel_env(...).reset(seed=seeds[0] + w). Returns a dict of arrays over T steps:
-    t (T,), error (T, B, N) m (nan when absent or without a node), gap_robot, gap_obstacle
-    (T, B, N) m, contacts (T, B, N, 3) events, mode, obstacle_world (T, B, N) index of the
-    avoided scenario obstacle (-1: none, -2: a robot), theta_tilde (T, B, N) rad.
-    """
+    """Run `len(seeds)` worlds of `scenario` under the reference policy, batched; world w replays
+    parallel_env(...).reset(seed=seeds[0] + w). Returns arrays over T steps: t (T,), error
+    (T, B, N) m (nan when absent or without a node), gap_robot, gap_obstacle (T, B, N) m, contacts
+    (T, B, N, 3) events, mode, obstacle_world (T, B, N) index of the avoided scenario obstacle
+    (-1: none, -2: a robot), theta_tilde (T, B, N) rad."""
     venv = formation_env.vector_env(scenario, num_worlds=len(seeds), seed=int(seeds[0]))
     policy = ReferencePolicy(venv, **params)
     obs, info = venv.reset()
@@ -62,8 +58,7 @@ def rollout(scenario, seeds, **params):
 
 def episodes(avoiding):
     """Number of avoidance episodes (rising edges of `avoiding` (T, ...)) per trailing index."""
-    a = avoiding.astype(np.int8)
-    return (np.diff(a, axis=0, prepend=0) == 1).sum(0)
+    return (np.diff(avoiding.astype(np.int8), axis=0, prepend=0) == 1).sum(0)
 
 
 def diamond_criteria(r):
@@ -80,8 +75,7 @@ def diamond_criteria(r):
         "triangle_error_after_40s": np.nanmax(e[join:, :, :3], axis=(0, 2)),
         "error_90s": np.nanmax(e[-1], -1),
         "theta_tilde_p95_80_90s": np.nanpercentile(np.abs(r["theta_tilde"][late]), 95, axis=(0, 2)),
-        "robot_contacts": r["contacts"][..., 0].sum(axis=(0, 2)),
-        "min_gap_robot": r["gap_robot"].min(axis=(0, 2)),
+        "robot_contacts": r["contacts"][..., 0].sum(axis=(0, 2)), "min_gap_robot": r["gap_robot"].min(axis=(0, 2)),
     }
 
 
@@ -91,17 +85,12 @@ def obstacles_criteria(r):
     t, e, ow = r["t"], r["error"], r["obstacle_world"]
     at = lambda s: int(round(s / (t[1] - t[0]))) - 1  # noqa: E731
     return {
-        "r1_avoids_o1": (ow[:, :, 0] == 0).any(0),
-        "r3_avoids_o2": (ow[:, :, 2] == 1).any(0),
-        "r2_obstacle_avoidance_steps": (ow[:, :, 1] >= 0).sum(0),
-        "r2_robot_yield_steps": (ow[:, :, 1] == -2).sum(0),
-        "r1_episodes": episodes(r["mode"][:, :, 0] == 1),
-        "r3_episodes": episodes(r["mode"][:, :, 2] == 1),
-        "min_gap_obstacle": r["gap_obstacle"].min(axis=(0, 2)),
-        "min_gap_robot": r["gap_robot"].min(axis=(0, 2)),
+        "r1_avoids_o1": (ow[:, :, 0] == 0).any(0), "r3_avoids_o2": (ow[:, :, 2] == 1).any(0),
+        "r2_obstacle_avoidance_steps": (ow[:, :, 1] >= 0).sum(0), "r2_robot_yield_steps": (ow[:, :, 1] == -2).sum(0),
+        "r1_episodes": episodes(r["mode"][:, :, 0] == 1), "r3_episodes": episodes(r["mode"][:, :, 2] == 1),
+        "min_gap_obstacle": r["gap_obstacle"].min(axis=(0, 2)), "min_gap_robot": r["gap_robot"].min(axis=(0, 2)),
         "contacts": r["contacts"].sum(axis=(0, 2, 3)),
-        "error_30s": np.nanmax(e[at(30.0)], -1),
-        "error_60s": np.nanmax(e[-1], -1),
+        "error_30s": np.nanmax(e[at(30.0)], -1), "error_60s": np.nanmax(e[-1], -1),
     }
 
 
@@ -153,8 +142,5 @@ def format_check(rows):
 
 def write_check(rows, out):
     """out/criteria.json (the table), written atomically."""
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    tmp = out / "criteria.json.tmp"
-    tmp.write_text(json.dumps(rows, indent=2) + "\n")
-    os.replace(tmp, out / "criteria.json")
+    Path(out).mkdir(parents=True, exist_ok=True)
+    _atomic_write(Path(out) / "criteria.json", json.dumps(rows, indent=2) + "\n")

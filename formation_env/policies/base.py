@@ -1,5 +1,4 @@
 """The Policy protocol and a base class that serves the dict API through the batched one.
-
 A policy maps observations to unit actions in [-1, 1]^2 (the env scales them: v = (a0 + 1)/2
 v_max, or a0 v_max with reverse allowed; omega = a1 omega_max). Agent `robot_i` is slot i of
 the batched arrays, following `env.possible_agents`.
@@ -18,18 +17,14 @@ class Policy(Protocol):
     observations (B, N, obs_dim) to unit actions (B, N, 2), absent slots having zero rows."""
 
     def reset(self, seed: int | None = None) -> None: ...
-
     def act(self, observations: dict) -> dict: ...
-
     def act_batch(self, obs: np.ndarray) -> np.ndarray: ...
 
 
 class BatchPolicy:
-    """Base for policies written batched: `act` packs the dict into a (1, N, obs_dim) array with
-    zero rows for agents not present, calls `act_batch` and unpacks the present agents.
-
-    env: the PettingZoo env (possible_agents, observation_space(agent), action_space(agent)) or
-    the vector env (num_slots, single_observation_space, single_action_space)."""
+    """Base for policies written batched over `env`, the PettingZoo env or the vector env: `act`
+    packs the dict into a (1, N, obs_dim) array (zero rows for agents not present), calls
+    `act_batch` and unpacks the present agents."""
 
     def __init__(self, env):
         self._env = env
@@ -50,10 +45,8 @@ class BatchPolicy:
         raise NotImplementedError
 
     def act(self, observations):
-        """{agent: obs (obs_dim,)} -> {agent: action (2,) float32} for the agents given that are
-        still live. A PettingZoo step also reports the last observation of a robot that has just
-        left (terminated); it is no longer in `env.agents` and the env rejects an action for it,
-        so such agents are dropped here."""
+        """{agent: obs (obs_dim,)} -> {agent: action (2,) float32} for the agents still live: a
+        robot that has just left is reported once more but the env rejects an action for it."""
         live = getattr(self._env, "agents", None)
         agents = [a for a in observations if live is None or a in live]
         batch = np.zeros((1, len(self.possible_agents), self.obs_dim))
@@ -67,5 +60,4 @@ def unit_action(v, omega, v_max, omega_max, allow_reverse=False):
     """Physical (v m/s, omega rad/s) (B, N) to unit actions (B, N, 2) float32, the inverse of the
     env's scaling, clipped to [-1, 1] because the env rejects anything outside."""
     a0 = v / v_max if allow_reverse else 2.0 * v / v_max - 1.0
-    a = np.stack([a0, omega / omega_max], -1)
-    return np.clip(a, -1.0, 1.0).astype(np.float32)
+    return np.clip(np.stack([a0, omega / omega_max], -1), -1.0, 1.0).astype(np.float32)

@@ -9,9 +9,8 @@ from .reference import ReferencePolicy
 
 
 class RandomPolicy(BatchPolicy):
-    """Uniform actions over the action space's box, from a generator seeded by `reset(seed)`
-    (the same seed gives the same action sequence). Absent slots get samples too; the env
-    ignores them."""
+    """Uniform actions over the action box from a generator seeded by `reset(seed)` (same seed,
+    same actions); absent slots get samples too, which the env ignores."""
 
     def __init__(self, env, seed=None):
         super().__init__(env)

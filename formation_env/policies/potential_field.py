@@ -44,8 +44,6 @@ class PotentialFieldPolicy(BatchPolicy):
         uy = p.k_att * obs[..., lay.index("node_y")] + obs[..., lay.index("node_vy")]
         radius = obs[..., lay.index("radius")]
         for sl, count in ((lay.obstacle_slice, lay.obstacles), (lay.robot_slice, lay.robots)):
-            if count == 0:
-                continue
             blk = obs[..., sl].reshape(*obs.shape[:2], count, len(NEIGHBOUR))
             mask, bx, by, br = blk[..., 0] > 0, blk[..., 1], blk[..., 2], blk[..., 3]
             dist = np.hypot(bx, by)

@@ -1,8 +1,5 @@
-"""Policies by name: `make_policy("reference", env)`; add your own with `register_policy`.
-
-Built in: "reference" (the paper's controller), "random", "potential_field", and
-"sb3:<path/to/model.zip>" for a trained stable-baselines3 checkpoint (needs the `rl` extra).
-"""
+"""Policies by name (listed in formation_env.policies): `make_policy("reference", env)`; add your
+own with `register_policy`; "sb3:<path/to/model.zip>" loads a stable-baselines3 checkpoint."""
 
 from __future__ import annotations
 
@@ -34,11 +31,9 @@ def make_policy(name, env, **kwargs):
         from .sb3 import SB3Policy  # imports stable_baselines3 and torch: only when asked for
 
         return SB3Policy(env, name[len(SB3_PREFIX):], make_base=make_policy, **kwargs)
-    try:
-        factory = _REGISTRY[name]
-    except KeyError:
-        raise ValueError(f"unknown policy {name!r}; registered: {policy_names()} or {SB3_PREFIX}<checkpoint path>") from None
-    return factory(env, **kwargs)
+    if name not in _REGISTRY:
+        raise ValueError(f"unknown policy {name!r}; registered: {policy_names()} or {SB3_PREFIX}<checkpoint path>")
+    return _REGISTRY[name](env, **kwargs)
 
 
 register_policy("reference", ReferencePolicy)

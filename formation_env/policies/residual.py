@@ -1,11 +1,8 @@
-"""Residual actions: a learned correction added to a base policy's action.
-
-Residual policy learning (Silver et al. 2018, arXiv:1812.06298; Johannink et al., ICRA 2019)
-starts a learner from a working controller instead of from noise. Here the applied unit action
-is clip(base(obs) + scale * a, -1, 1), with `base` any registered policy (the shipped residual
-PPO corrects `potential_field`; over `go_to_target`, the paper's attraction law without
-avoidance, what is learned is the avoidance). The learner sees the observation with the base
-action appended (2 more fields).
+"""Residual actions (Silver et al. 2018, arXiv:1812.06298; Johannink et al., ICRA 2019): a learner
+starts from a working controller instead of from noise. The applied unit action is
+clip(base(obs) + scale * a, -1, 1), `base` any registered policy (the shipped residual PPO
+corrects `potential_field`; over `go_to_target` what is learned is the avoidance). The learner
+sees the observation with the base action appended (2 more fields).
 """
 
 from __future__ import annotations
@@ -13,10 +10,8 @@ from __future__ import annotations
 import numpy as np
 
 DEFAULT_BASE, DEFAULT_SCALE = "go_to_target", 2.0
-BASE_FIELDS = (
-    ("base_a0", "1", "the base policy's unit linear-speed action"),
-    ("base_a1", "1", "the base policy's unit turn-rate action"),
-)
+BASE_FIELDS = (("base_a0", "1", "the base policy's unit linear-speed action"),
+               ("base_a1", "1", "the base policy's unit turn-rate action"))
 
 
 def with_base(obs, base_actions):

@@ -1,9 +1,7 @@
 """A trained stable-baselines3 model as a Policy: `make_policy("sb3:path/to/model.zip", env)`.
-
-The checkpoint directory may hold `vecnormalize.pkl` (observation statistics saved by
-training); observations are normalized with them exactly as during training. A model trained
-with residual actions (`config.json` has a `residual` table) acts through the same base policy
-and scale (formation_env.policies.residual). Needs the `rl` extra.
+Observations are normalized with the checkpoint's `vecnormalize.pkl` as during training; a model
+trained with residual actions (`config.json` has a `residual` table) acts through the same base
+policy and scale (formation_env.policies.residual). Needs the `rl` extra.
 """
 
 from __future__ import annotations
@@ -13,6 +11,7 @@ import pickle
 from pathlib import Path
 
 import numpy as np
+import stable_baselines3
 
 from .residual import BASE_FIELDS, DEFAULT_BASE, DEFAULT_SCALE, apply_residual, with_base
 from .base import BatchPolicy
@@ -26,30 +25,26 @@ class SB3Policy(BatchPolicy):
 
     def __init__(self, env, path, deterministic=True, make_base=None):
         super().__init__(env)
-        import stable_baselines3
-
         path = Path(path)
         if not path.exists():
             raise FileNotFoundError(f"no SB3 checkpoint at {path}")
-        config = _config(path)
-        algo = _algorithm(config, path)
-        self.model = getattr(stable_baselines3, algo).load(str(path), device="cpu")
+        sidecar = path.parent / "config.json"  # written by training
+        config = json.loads(sidecar.read_text()) if sidecar.exists() else {}
+        self.model = getattr(stable_baselines3, _algorithm(config, path)).load(str(path), device="cpu")
         residual = config.get("config", {}).get("residual")
         self.base, self.scale = None, 0.0
         if residual:
             self.base = make_base(residual.get("base", DEFAULT_BASE), env)
             self.scale = float(residual.get("scale", DEFAULT_SCALE))
         extra = len(BASE_FIELDS) if self.base is not None else 0
-        expected = self.model.observation_space.shape
-        if expected != (self.obs_dim + extra,):
-            raise ValueError(f"checkpoint {path} expects observations of shape {expected}, the env gives "
-                             f"({self.obs_dim + extra},): "
+        expected, given = self.model.observation_space.shape, (self.obs_dim + extra,)
+        if expected != given:
+            raise ValueError(f"checkpoint {path} expects observations of shape {expected}, the env gives {given}: "
                              "the scenario's observed_obstacles / observed_robots must match training")
         self.obs_rms, self.clip_obs, self.epsilon = None, 10.0, 1e-8
         stats = path.parent / "vecnormalize.pkl"
         if stats.exists():
-            with open(stats, "rb") as f:
-                vn = pickle.load(f)
+            vn = pickle.loads(stats.read_bytes())
             if getattr(vn, "norm_obs", False):
                 self.obs_rms, self.clip_obs, self.epsilon = vn.obs_rms, vn.clip_obs, vn.epsilon
         self.deterministic = deterministic
@@ -74,12 +69,6 @@ class SB3Policy(BatchPolicy):
             actions = apply_residual(base, actions, self.scale)
         present = obs[..., 2] > 0  # the radius field is zero only for absent slots
         return np.where(present[..., None], actions, 0.0).astype(np.float32)
-
-
-def _config(path):
-    """The training sidecar `config.json` beside the model ({} when there is none)."""
-    config = path.parent / "config.json"
-    return json.loads(config.read_text()) if config.exists() else {}
 
 
 def _algorithm(config, path):

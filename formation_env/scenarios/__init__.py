@@ -6,18 +6,8 @@ from pathlib import Path
 
 from .loader import from_dict, load_scenario, scenario_from_dict
 from .procedural import RandomScenario
-from .spec import (
-    FormationSpec,
-    ObstacleSpec,
-    Reshape,
-    RewardWeights,
-    RobotSpec,
-    Scenario,
-    ScenarioBase,
-    ScenarioError,
-    StructureSpec,
-    TrajectorySpec,
-)
+from .spec import (FormationSpec, ObstacleSpec, Reshape, RewardWeights, RobotSpec, Scenario, ScenarioBase,
+                   ScenarioError, StructureSpec, TrajectorySpec)
 
 DATA = Path(__file__).parent / "data"
 _REGISTRY: dict = {}
@@ -34,8 +24,7 @@ def scenario_names():
 
 
 def get_scenario(scenario="paper_diamond", **overrides):
-    """A scenario from a registered name, a TOML path or a scenario object, with `overrides`
-    replacing its top-level fields (unknown keys raise, listing the valid ones)."""
+    """A scenario (registered name, TOML path or object) with `overrides` replacing top-level fields."""
     if isinstance(scenario, ScenarioBase):
         base = scenario
     elif isinstance(scenario, (str, Path)) and str(scenario).endswith(".toml"):

@@ -42,22 +42,11 @@ class Layout:
     def empty(cls, n, m, k, f, w):
         """A blank layout with the given sizes (robots absent, obstacles masked out)."""
         return cls(
-            robot_pose=np.zeros((n, 3)),
-            robot_radius=np.full(n, 0.065),
-            join_time=np.full(n, np.inf),
-            leave_time=np.full(n, np.inf),
-            priority=np.arange(1, n + 1),
-            obstacle_pos=np.zeros((m, 2)),
-            obstacle_vel=np.zeros((m, 2)),
-            obstacle_radius=np.ones(m),
+            robot_pose=np.zeros((n, 3)), robot_radius=np.full(n, 0.065), join_time=np.full(n, np.inf),
+            leave_time=np.full(n, np.inf), priority=np.arange(1, n + 1),
+            obstacle_pos=np.zeros((m, 2)), obstacle_vel=np.zeros((m, 2)), obstacle_radius=np.ones(m),
             obstacle_mask=np.zeros(m, bool),
-            target=np.zeros(5),
-            waypoints=np.zeros((w, 2)),
-            is_waypoints=False,
-            max_turn_rate=0.1,
-            formation_time=np.full(f, np.inf),
-            formation_distance=np.zeros((f, k)),
-            formation_angle=np.zeros((f, k)),
-            formation_mask=np.zeros((f, k), bool),
-            arena=np.array([-np.inf, np.inf, -np.inf, np.inf]),
+            target=np.zeros(5), waypoints=np.zeros((w, 2)), is_waypoints=False, max_turn_rate=0.1,
+            formation_time=np.full(f, np.inf), formation_distance=np.zeros((f, k)), formation_angle=np.zeros((f, k)),
+            formation_mask=np.zeros((f, k), bool), arena=np.array([-np.inf, np.inf, -np.inf, np.inf]),
         )

@@ -7,17 +7,9 @@ import math
 import sys
 from pathlib import Path
 
-from .spec import (
-    FormationSpec,
-    ObstacleSpec,
-    Reshape,
-    RewardWeights,
-    RobotSpec,
-    Scenario,
-    ScenarioError,
-    StructureSpec,
-    TrajectorySpec,
-)
+from .procedural import RandomScenario
+from .spec import (FormationSpec, ObstacleSpec, Reshape, RewardWeights, RobotSpec, Scenario, ScenarioError,
+                   StructureSpec, TrajectorySpec)
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -26,6 +18,7 @@ else:  # pragma: no cover - Python 3.10
 
 _NESTED = {c.__name__: c for c in (FormationSpec, ObstacleSpec, Reshape, RewardWeights, RobotSpec,
                                    StructureSpec, TrajectorySpec)}
+_PLAIN = {"int": (int, "an integer"), "bool": (bool, "true or false"), "str": (str, "a string")}  # TOML type, words
 
 
 def _convert(tp, value, path):
@@ -33,7 +26,7 @@ def _convert(tp, value, path):
     tp = tp.strip()
     if tp.endswith("| None"):
         return None if value is None else _convert(tp[: -len("| None")], value, path)
-    options = [t.strip() for t in _split(tp, "|")]
+    options = _split(tp, "|")
     if len(options) > 1:
         for option in options:
             try:
@@ -51,20 +44,13 @@ def _convert(tp, value, path):
                 return math.inf
             raise ScenarioError(f"{path} must be a number, got {value!r}")
         return float(value)
-    if tp == "int":
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ScenarioError(f"{path} must be an integer, got {value!r}")
-        return value
-    if tp == "bool":
-        if not isinstance(value, bool):
-            raise ScenarioError(f"{path} must be true or false, got {value!r}")
-        return value
-    if tp == "str":
-        if not isinstance(value, str):
-            raise ScenarioError(f"{path} must be a string, got {value!r}")
+    if tp in _PLAIN:
+        kind, words = _PLAIN[tp]
+        if not isinstance(value, kind) or (kind is int and isinstance(value, bool)):
+            raise ScenarioError(f"{path} must be {words}, got {value!r}")
         return value
     if tp.startswith("tuple["):
-        inner = [t.strip() for t in _split(tp[6:-1], ",")]
+        inner = _split(tp[6:-1], ",")
         if not isinstance(value, (list, tuple)):
             raise ScenarioError(f"{path} must be a list, got {value!r}")
         if len(inner) == 2 and inner[1] == "...":
@@ -76,17 +62,16 @@ def _convert(tp, value, path):
 
 
 def _split(s, sep):
-    """Split an annotation string at top-level `sep` (not inside brackets)."""
+    """Split an annotation string at top-level `sep` (not inside brackets), parts stripped."""
     depth, parts, cur = 0, [], ""
     for ch in s:
-        depth += ch == "["
-        depth -= ch == "]"
+        depth += (ch == "[") - (ch == "]")
         if ch == sep and depth == 0:
-            parts.append(cur)
+            parts.append(cur.strip())
             cur = ""
         else:
             cur += ch
-    return parts + [cur]
+    return parts + [cur.strip()]
 
 
 def from_dict(cls, data, path="scenario"):
@@ -109,8 +94,6 @@ def scenario_from_dict(data, path="scenario"):
     data = dict(data)
     kind = data.pop("kind", "explicit")
     if kind == "random":
-        from .procedural import RandomScenario
-
         return from_dict(RandomScenario, data, path)
     if kind != "explicit":
         raise ScenarioError(f"{path}.kind must be 'explicit' or 'random', got {kind!r}")

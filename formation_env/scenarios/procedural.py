@@ -4,38 +4,27 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
 from ..sim.structure import TRAJECTORIES, advance_target
 from .layout import Layout
-from .spec import (
-    KHEPERA_RADIUS,
-    FormationSpec,
-    ObstacleSpec,
-    RobotSpec,
-    Scenario,
-    ScenarioBase,
-    ScenarioError,
-    StructureSpec,
-    TrajectorySpec,
-    _require,
-    place_robot,
-)
+from .spec import (KHEPERA_RADIUS, FormationSpec, RobotSpec, Scenario, ScenarioBase, ScenarioError, StructureSpec,
+                   TrajectorySpec, _require, place_robot)
 
 LAYOUT_TRIES = 200
 _FIXED_SIZE = {"triangle": 3, "diamond": 4, "square": 4}
 START_X, START_Y = (-1.0, -0.1), (-0.7, 0.7)  # m: where robots start, behind the structure
+ANY_KINDS = ("line", "arc", "waypoints")  # what trajectory = "any" draws from
 
 
 @dataclass(frozen=True, kw_only=True)
 class RandomScenario(ScenarioBase):
-    """Procedural scenario: `num_robots` robots behind a structure of `shape` (as many nodes as
-    robots), `num_obstacles` obstacles of radius in `obstacle_radius` (m) scattered within
-    `corridor` (m) of the main target's path, which follows `trajectory` (a kind in
-    TRAJECTORIES, or "any" to draw one per episode) at `speed` (m/s). Obstacles keep a gap of
-    at least `min_gap` (m) between each other so robots can pass. Impossible layouts are
-    redrawn; after LAYOUT_TRIES failures the error says why."""
+    """Procedural scenario: `num_robots` robots behind a structure of `shape`, `num_obstacles`
+    obstacles within `corridor` (m) of the main target's path, at least `min_gap` (m) apart so
+    robots can pass (fields: docs/scenarios.md). Impossible layouts are redrawn; after
+    LAYOUT_TRIES failures the error says why."""
 
     name: str = "random"
     num_robots: int = 4
@@ -63,10 +52,8 @@ class RandomScenario(ScenarioBase):
         _require(0 < lo <= hi, f"{p}.obstacle_radius", "must be a range 0 < low <= high (m)", self.obstacle_radius)
         # Surface shape/speed/feasibility errors, and layouts that can never be placed (obstacles
         # around a stationary target, say), on construction rather than at the first reset.
-        for kind in (("line", "arc", "waypoints") if self.trajectory == "any" else (self.trajectory,)):
-            error = self._kind_error(kind)
-            if error is not None:
-                raise error
+        for kind in ANY_KINDS if self.trajectory == "any" else (self.trajectory,):
+            self._check_kind(kind)
         self.sample(np.random.default_rng(0))
 
     def dims(self):
@@ -77,83 +64,73 @@ class RandomScenario(ScenarioBase):
         if kind == "arc":
             return TrajectorySpec(kind="arc", speed=self.speed, turn_rate=float(rng.choice([-1, 1])) * self.turn_rate)
         if kind == "waypoints":
-            heading = 0.0
-            pts, p = [], np.zeros(2)
+            heading = np.cumsum(rng.uniform(-np.pi / 3, np.pi / 3, 4))  # 4 legs, each turning up to 60 degrees
             leg = max(self.speed * self.duration / 4, 0.3)
-            for _ in range(4):
-                heading += rng.uniform(-np.pi / 3, np.pi / 3)
-                p = p + leg * np.array([np.cos(heading), np.sin(heading)])
-                pts.append((float(p[0]), float(p[1])))
-            return TrajectorySpec(kind="waypoints", speed=self.speed, waypoints=tuple(pts), max_turn_rate=self.turn_rate)
+            pts = np.cumsum(leg * np.stack([np.cos(heading), np.sin(heading)], -1), axis=0)
+            return TrajectorySpec(kind="waypoints", speed=self.speed, waypoints=tuple(map(tuple, pts.tolist())),
+                                  max_turn_rate=self.turn_rate)
         return TrajectorySpec(kind=kind, speed=self.speed)
 
     def sample(self, rng, dims=None):
-        """Draw one `Layout` from rng: a trajectory, obstacles near its path, then the robots.
-
-        The checks are those of an explicit `Scenario` (`_explicit_with`) with these draws; this
-        path skips building and re-validating that dataclass for every episode. Whether a
-        trajectory kind passes the scenario checks does not depend on the draw, so it is found
-        once per kind (`_kind_error`); the main target's path is cached for every kind but
-        waypoints (`_cached_path`). An impossible draw is redrawn as before.
-        """
-        n, m, k, f, w = dims or self.dims()
+        """Draw one `Layout` from rng: a trajectory, obstacles near its path, then the robots. The
+        checks of the draw's explicit `Scenario` do not depend on the drawn values: they run once
+        per trajectory kind (`_check_kind`) instead of building that dataclass every episode."""
         last = None
         for _ in range(LAYOUT_TRIES):
-            kind = self.trajectory if self.trajectory != "any" else str(rng.choice(["line", "arc", "waypoints"]))
+            kind = self.trajectory if self.trajectory != "any" else str(rng.choice(list(ANY_KINDS)))
             trajectory = self._trajectory(kind, rng)
             try:
                 centres, radii = self._obstacle_arrays(trajectory, rng)
-                error = self._kind_error(kind)
-                if error is not None:
-                    raise error
+                self._check_kind(kind)
                 pose = self._place_robots(centres, radii, rng)
             except ScenarioError as err:  # a draw that cannot be placed: draw again
                 last = err
                 continue
-            return self._layout(trajectory, centres, radii, pose, (n, m, k, f, w))
+            return self._layout(trajectory, centres, radii, pose, dims or self.dims())
         raise ScenarioError(f"scenario {self.name!r}: no valid layout in {LAYOUT_TRIES} draws; last error: {last}")
 
-    # --- the fast sampling path ----------------------------------------------------------
-    def _cache(self):
-        """Per-instance memo (the dataclass is frozen, so it lives in __dict__ directly)."""
-        memo = self.__dict__.get("_memo")
-        if memo is None:
-            memo = {"kind_error": {}}
-            object.__setattr__(self, "_memo", memo)
-        return memo
+    @cached_property
+    def _kind_errors(self):
+        """{trajectory kind: the ScenarioError its explicit scenario raises, or None} (a memo)."""
+        return {}
 
-    def _kind_error(self, kind):
-        """The ScenarioError an explicit scenario with this trajectory kind raises, or None."""
-        errors = self._cache()["kind_error"]
-        if kind not in errors:
-            rng = np.random.default_rng(0)  # the check does not depend on the drawn values
+    @cached_property
+    def _paths(self):
+        """{trajectory: main-target path} (a memo; waypoint trajectories are drawn anew)."""
+        return {}
+
+    @cached_property
+    def _formation(self):
+        """The FormationSpec of every draw."""
+        return FormationSpec(shape=self.shape, spacing=self.spacing,
+                             num_nodes=None if self.shape in _FIXED_SIZE else self.num_robots)
+
+    def _check_kind(self, kind):
+        """Raise the ScenarioError an explicit scenario with this trajectory kind raises, if any."""
+        if kind not in self._kind_errors:
             try:
-                trajectory = self._trajectory(kind, rng)
-                self._explicit_with(trajectory, obstacles=())
-                errors[kind] = None
+                self._explicit_with(self._trajectory(kind, np.random.default_rng(0)))
+                self._kind_errors[kind] = None
             except ScenarioError as err:
-                errors[kind] = err
-        return errors[kind]
+                self._kind_errors[kind] = err
+        if self._kind_errors[kind] is not None:
+            raise self._kind_errors[kind]
 
-    def _explicit_with(self, trajectory, obstacles):
-        """The explicit `Scenario` of a draw, for a given trajectory and obstacles."""
-        formation = FormationSpec(shape=self.shape, spacing=self.spacing,
-                                  num_nodes=None if self.shape in _FIXED_SIZE else self.num_robots)
-        structure = StructureSpec(start=(0.0, 0.0, 0.0), trajectory=trajectory, formation=formation)
+    def _explicit_with(self, trajectory):
+        """The explicit `Scenario` of a draw with this trajectory and no obstacles."""
+        structure = StructureSpec(start=(0.0, 0.0, 0.0), trajectory=trajectory, formation=self._formation)
         robots = [RobotSpec(x=START_X, y=START_Y, radius=self.robot_radius) for _ in range(self.num_robots)]
         common = {f: getattr(self, f) for f in ScenarioBase.__dataclass_fields__ if f not in ("name", "min_separation")}
-        return Scenario(name=self.name, robots=robots, obstacles=obstacles, structure=structure,
-                        min_separation=self.min_separation, **common)
+        return Scenario(name=self.name, robots=robots, structure=structure, min_separation=self.min_separation,
+                        **common)
 
     def _cached_path(self, trajectory):
         """Main-target poses (T, 3) of `_path`; memoized unless the trajectory is random."""
-        structure = StructureSpec(start=(0.0, 0.0, 0.0), trajectory=trajectory)
         if trajectory.kind == "waypoints":
-            return _path(structure, self.duration)
-        paths = self._cache().setdefault("paths", {})
-        if trajectory not in paths:
-            paths[trajectory] = _path(structure, self.duration)
-        return paths[trajectory]
+            return _path(trajectory, self.duration)
+        if trajectory not in self._paths:
+            self._paths[trajectory] = _path(trajectory, self.duration)
+        return self._paths[trajectory]
 
     def _obstacle_arrays(self, trajectory, rng):
         """Obstacles near the main target's path, clear of the start region and of each other:
@@ -168,19 +145,16 @@ class RandomScenario(ScenarioBase):
                 off = rng.uniform(-self.corridor, self.corridor)
                 r = rng.uniform(*self.obstacle_radius)
                 c = np.array([px - off * math.sin(th), py + off * math.cos(th)])
-                if c[0] < 0.2 + r and abs(c[1]) < 0.9 + r:  # keep the start region free
-                    continue
-                d = np.hypot(c[0] - centres[:j, 0], c[1] - centres[:j, 1])
-                if (d < r + radii[:j] + self.min_gap).any():
-                    continue
-                centres[j], radii[j] = c, r
-                break
+                near = np.hypot(c[0] - centres[:j, 0], c[1] - centres[:j, 1]) < r + radii[:j] + self.min_gap
+                if not (c[0] < 0.2 + r and abs(c[1]) < 0.9 + r) and not near.any():  # start region kept free
+                    centres[j], radii[j] = c, r
+                    break
             else:
                 raise ScenarioError(f"scenario {self.name!r}: cannot place {self.num_obstacles} obstacles with min_gap {self.min_gap} m")
         return centres, radii
 
     def _place_robots(self, centres, radii, rng):
-        """Start poses (N, 3) drawn as `Scenario._place` draws them for the random robot slots."""
+        """Start poses (N, 3) drawn as `Scenario.sample` draws them for the random robot slots."""
         pose = np.zeros((self.num_robots, 3))
         r = self.robot_radius
         for i in range(self.num_robots):
@@ -190,20 +164,17 @@ class RandomScenario(ScenarioBase):
 
     def _layout(self, trajectory, centres, radii, pose, dims):
         """The `Layout` that `Scenario.sample` fills for these draws, padded to dims."""
-        n, m, k, f, w = dims
-        lay = Layout.empty(n, m, k, f, w)
+        lay = Layout.empty(*dims)
         no = len(radii)
         lay.obstacle_pos[:no] = centres
         lay.obstacle_radius[:no] = radii
         lay.obstacle_mask[:no] = True
-        nr = self.num_robots
+        nr = self.num_robots  # priorities 1..N and no departures: the empty layout's defaults
         lay.robot_pose[:nr] = pose
         lay.robot_radius[:nr] = self.robot_radius
         lay.join_time[:nr] = 0.0
-        lay.leave_time[:nr] = math.inf
-        lay.priority[:nr] = np.arange(1, nr + 1)
         trajectory.fill(lay, (0.0, 0.0, 0.0))
-        d, phi = self._nodes()
+        d, phi = self._nodes
         lay.formation_time[0] = 0.0
         lay.formation_distance[0, : len(d)] = d
         lay.formation_angle[0, : len(d)] = phi
@@ -211,20 +182,16 @@ class RandomScenario(ScenarioBase):
         lay.arena[:] = self.arena if self.arena is not None else (-np.inf, np.inf, -np.inf, np.inf)
         return lay
 
+    @cached_property
     def _nodes(self):
         """(D, Phi) of the formation (the same for every draw)."""
-        memo = self._cache()
-        if "nodes" not in memo:
-            formation = FormationSpec(shape=self.shape, spacing=self.spacing,
-                                      num_nodes=None if self.shape in _FIXED_SIZE else self.num_robots)
-            memo["nodes"] = formation.node_arrays()
-        return memo["nodes"]
+        return self._formation.node_arrays()
 
 
-def _path(structure, duration):
-    """Main-target poses (T, 3) over the episode, sampled every 0.5 s."""
-    t = structure.trajectory
-    target = np.array([[*structure.start, 0.0 if t.kind == "stationary" else t.speed,
+def _path(trajectory, duration):
+    """Main-target poses (T, 3) over the episode from (0, 0, 0), sampled every 0.5 s."""
+    t = trajectory
+    target = np.array([[0.0, 0.0, 0.0, 0.0 if t.kind == "stationary" else t.speed,
                         t.turn_rate if t.kind == "arc" else 0.0]])
     wp = np.asarray(t.waypoints or [(0.0, 0.0)], float)[None]
     idx = np.zeros(1, np.int64)

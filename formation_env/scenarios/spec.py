@@ -1,8 +1,6 @@
 """Scenario dataclasses, validated once on construction (errors name the field and its value).
-
-A `Scenario` describes a family of episodes: start regions are uniform ranges, so each
-`sample(rng)` draws one concrete `Layout`. Lengths in m, angles in rad, times in s.
-"""
+A `Scenario` is a family of episodes (start regions are uniform ranges); each `sample(rng)`
+draws one concrete `Layout`. Lengths in m, angles in rad, times in s."""
 
 from __future__ import annotations
 
@@ -43,12 +41,9 @@ def _as_range(value, path):
 
 @dataclass(frozen=True)
 class RobotSpec:
-    """One robot slot: start (or join) pose drawn uniformly from x, y, heading ranges.
-
-    x, y (m) and heading (rad) are numbers or (low, high) ranges; priority: rank for Algorithm 1
-    (1 = highest; default: slot order); joins_at / leaves_at (s): when the robot appears and
-    breaks down; radius (m).
-    """
+    """One robot slot: start (or join) pose x, y (m), heading (rad), each a number or a (low, high)
+    range drawn uniformly; priority: Algorithm 1 rank (1 = highest; default: slot order);
+    joins_at / leaves_at (s): when the robot appears and breaks down; radius (m)."""
 
     x: tuple[float, float] | float
     y: tuple[float, float] | float
@@ -130,8 +125,7 @@ class TrajectorySpec:
 
 @dataclass(frozen=True)
 class StructureSpec:
-    """The virtual structure: main target start pose (x, y, theta), trajectory, formation, and
-    the shape changes that happen on the way."""
+    """The virtual structure: main target start pose (x m, y m, theta rad), trajectory, formation, reshapes."""
 
     start: tuple[float, float, float] = (0.0, 0.0, 0.0)
     trajectory: TrajectorySpec = field(default_factory=TrajectorySpec)
@@ -226,7 +220,6 @@ class Scenario(ScenarioBase):
         self._validate_robots()
         self._validate_structure()
 
-    # --- validation ----------------------------------------------------------------------
     def _validate_robots(self):
         _require(len(self.robots) > 0, "scenario.robots", "must list at least one robot", self.robots)
         for i, o in enumerate(self.obstacles):
@@ -253,9 +246,7 @@ class Scenario(ScenarioBase):
         _require(len(set(prios)) == len(prios), "scenario.robots[*].priority", "must be distinct", prios)
 
     def _validate_structure(self):
-        s = self.structure
-        t = s.trajectory
-        p = "scenario.structure.trajectory"
+        s, t, p = self.structure, self.structure.trajectory, "scenario.structure.trajectory"
         _require(t.kind in TRAJECTORIES, f"{p}.kind", f"must be one of {TRAJECTORIES}", t.kind)
         _require(t.speed >= 0, f"{p}.speed", "must be >= 0 m/s", t.speed)
         if t.kind == "waypoints":
@@ -279,13 +270,11 @@ class Scenario(ScenarioBase):
             _require(gaps.min() >= 2 * r_max, f"{fp}", f"has nodes {gaps.min():.4f} m apart, closer than two robot radii ({2 * r_max} m)", f.nodes or f.shape)
             d_max = max(d_max, float(d.max()))
         turn = {"arc": abs(t.turn_rate), "waypoints": t.max_turn_rate}.get(t.kind, 0.0)
-        speed = 0.0 if t.kind == "stationary" else t.speed
-        node_speed = speed + turn * d_max
+        node_speed = (0.0 if t.kind == "stationary" else t.speed) + turn * d_max
         _require(node_speed <= NODE_SPEED_MARGIN * self.v_max, p,
                  f"makes a node move at {node_speed:.4f} m/s, above {NODE_SPEED_MARGIN} v_max = {NODE_SPEED_MARGIN * self.v_max:.4f} m/s (robots could never catch it)",
                  (t.kind, t.speed, turn))
 
-    # --- sizes and sampling --------------------------------------------------------------
     @property
     def num_robots(self):
         """Robot slots N (every robot the scenario can ever have)."""
@@ -300,22 +289,26 @@ class Scenario(ScenarioBase):
 
     def sample(self, rng, dims=None):
         """Draw one concrete `Layout` with `rng` (numpy Generator), padded to `dims`."""
-        n, m, k, f, w = dims or self.dims()
-        lay = Layout.empty(n, m, k, f, w)
+        lay = Layout.empty(*(dims or self.dims()))
         for j, o in enumerate(self.obstacles):
             lay.obstacle_pos[j] = (o.x, o.y)
             lay.obstacle_vel[j] = (o.vx, o.vy)
             lay.obstacle_radius[j] = o.radius
             lay.obstacle_mask[j] = True
-        placed = []
+        m, at_start = len(self.obstacles), []  # slots of the robots placed at t = 0
         for i, r in enumerate(self.robots):
-            lay.robot_pose[i] = self._place(i, r, rng, placed)
+            # clear of the obstacles where they are when it joins, and at t = 0 of the robots there
+            others = at_start if r.joins_at == 0.0 else []
+            lay.robot_pose[i] = place_robot(rng, i, r.x, r.y, r.heading, r.radius,
+                                            lay.obstacle_pos[:m] + lay.obstacle_vel[:m] * r.joins_at,
+                                            lay.obstacle_radius[:m], lay.robot_pose[others, :2],
+                                            lay.robot_radius[others], self.min_separation, self.arena)
             lay.robot_radius[i] = r.radius
             lay.join_time[i] = r.joins_at
             lay.leave_time[i] = r.leaves_at
             lay.priority[i] = i + 1 if r.priority is None else r.priority
             if r.joins_at == 0.0:
-                placed.append((lay.robot_pose[i, :2], r.radius))
+                at_start.append(i)
         s = self.structure
         s.trajectory.fill(lay, s.start)
         for j, (time, form) in enumerate(s.formations()):
@@ -327,28 +320,15 @@ class Scenario(ScenarioBase):
         lay.arena[:] = self.arena if self.arena is not None else (-np.inf, np.inf, -np.inf, np.inf)
         return lay
 
-    def _place(self, i, r, rng, placed):
-        """A start pose for robot i clear of obstacles (where they are when it joins) and of the
-        robots already placed at t = 0, at least min_separation (m) between centres."""
-        obs_xy = np.array([[o.x + o.vx * r.joins_at, o.y + o.vy * r.joins_at] for o in self.obstacles]).reshape(-1, 2)
-        obs_r = np.array([o.radius for o in self.obstacles])
-        others = placed if r.joins_at == 0.0 else []
-        placed_xy = np.array([c for c, _ in others]).reshape(-1, 2)
-        placed_r = np.array([rad for _, rad in others])
-        return place_robot(rng, i, r.x, r.y, r.heading, r.radius, obs_xy, obs_r, placed_xy, placed_r,
-                           self.min_separation, self.arena)
-
 
 def place_robot(rng, index, x, y, heading, radius, obstacle_xy, obstacle_r, placed_xy, placed_r,
                 min_separation, arena):
-    """Draw a start pose (x m, y m, theta rad) uniformly from the (low, high) ranges x, y and
-    heading, redrawing until the robot (radius m) is clear of the obstacles (centres (M, 2),
-    radii (M,)), at least max(r_i + r_j, min_separation) from the robots placed before it
-    (placed_xy (P, 2), placed_r (P,)) and inside the arena (or None). Raises ScenarioError
-    naming scenario.robots[index] after PLACEMENT_TRIES draws."""
+    """A start pose (x m, y m, theta rad) drawn from the (low, high) ranges x, y, heading until the
+    robot (radius m) is clear of the obstacles (centres (M, 2), radii (M,)), at least
+    max(r_i + r_j, min_separation) from the robots placed (placed_xy (P, 2), placed_r (P,)) and
+    inside the arena (or None); ScenarioError naming robots[index] after PLACEMENT_TRIES draws."""
     for _ in range(PLACEMENT_TRIES):
-        px, py = rng.uniform(*x), rng.uniform(*y)
-        theta = rng.uniform(*heading)
+        px, py, theta = rng.uniform(*x), rng.uniform(*y), rng.uniform(*heading)
         if (np.hypot(px - obstacle_xy[:, 0], py - obstacle_xy[:, 1]) < radius + obstacle_r).any():
             continue
         if (np.hypot(px - placed_xy[:, 0], py - placed_xy[:, 1]) < np.maximum(radius + placed_r, min_separation)).any():
@@ -357,7 +337,5 @@ def place_robot(rng, index, x, y, heading, radius, obstacle_xy, obstacle_r, plac
                                       and arena[2] + radius <= py <= arena[3] - radius):
             continue
         return (px, py, theta)
-    raise ScenarioError(
-        f"scenario.robots[{index}] cannot be placed in x={x}, y={y} clear of obstacles, walls and "
-        f"the other robots (min_separation {min_separation} m) after {PLACEMENT_TRIES} draws"
-    )
+    raise ScenarioError(f"scenario.robots[{index}] cannot be placed in x={x}, y={y} clear of obstacles, walls and "
+                        f"the other robots (min_separation {min_separation} m) after {PLACEMENT_TRIES} draws")

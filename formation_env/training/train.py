@@ -2,18 +2,17 @@
 
     formation-env train --config baselines/configs/ppo_residual_apf4.toml --out baselines/checkpoints/ppo_residual_apf4
 
-Writes OUT/model.zip, OUT/vecnormalize.pkl, OUT/config.json (the config, seed, command and
-training throughput), OUT/progress.csv and TensorBoard event files (when tensorboard is
-installed), periodic checkpoints (OUT/checkpoints/), periodic scores from the evaluation harness
-(OUT/eval.csv, config table [eval]; the best-scoring snapshot is kept as OUT/best/) and a
-training curve (OUT/training_curve.png). `--resume` continues from OUT/model.zip. Needs the
-`rl` extra.
+Writes OUT/model.zip, vecnormalize.pkl, config.json (config, seed, command, throughput),
+progress.csv (and TensorBoard events when tensorboard is installed), checkpoints/, the evaluation
+harness's periodic scores ([eval] table: eval.csv, best-scoring snapshot in best/) and
+training_curve.png. `--resume` continues from OUT/model.zip. Needs the `rl` extra.
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import importlib.util
 import io
 import json
 import os
@@ -23,11 +22,20 @@ import time
 from pathlib import Path
 
 import numpy as np
-from stable_baselines3.common.callbacks import BaseCallback
+import stable_baselines3
+import torch
+from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback
+from stable_baselines3.common.logger import configure
+from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
 from .arguments import add_train_arguments
+from ..envs.residual import ResidualVectorEnv
+from ..envs.sb3_vec import FormationSB3VecEnv, MaskAbsentSlots
+from ..envs.vector import FormationVectorEnv
 from ..evaluation.harness import _atomic_write, evaluate
+from ..evaluation.plots import pyplot, save_png
 from ..policies.sb3 import ALGORITHMS
+from ..scenarios import RewardWeights
 from ..scenarios.loader import tomllib
 
 TABLES = ("env", "algo", "train")
@@ -40,9 +48,8 @@ def load_config(path):
     """The training config: [env] vector-env kwargs, [algo] name + SB3 kwargs, [train] budget,
     optional [residual] {base, scale} and [eval] {suite, episodes, every, seed}. `path` is a
     TOML file, a JSON file (.json) or an already-parsed dict, checked the same way."""
-    if isinstance(path, dict):
-        cfg = path
-    else:
+    cfg = path
+    if not isinstance(path, dict):
         if not Path(path).is_file():
             raise FileNotFoundError(f"no training config at {path}")
         text = Path(path).read_text()
@@ -57,18 +64,9 @@ def load_config(path):
 
 
 def make_env(env_cfg, seed, curriculum_obstacles=None, residual=None):
-    """The SB3 VecEnv (VecMonitor) over `num_worlds` worlds of the scenario; with a
-    `residual` table {base, scale} the learner corrects that base policy's actions."""
-    from stable_baselines3.common.vec_env import VecMonitor
-
-    from ..envs.residual import ResidualVectorEnv
-    from ..envs.sb3_vec import FormationSB3VecEnv
-    from ..envs.vector import FormationVectorEnv
-
+    """The SB3 VecEnv (VecMonitor) of the [env] worlds; with `residual` {base, scale} actions correct that base's."""
     kwargs = dict(env_cfg)
     if "reward" in kwargs:  # a [env.reward] table of RewardWeights fields
-        from ..scenarios import RewardWeights
-
         kwargs["reward"] = RewardWeights(**kwargs["reward"])
     if curriculum_obstacles is not None:
         kwargs["num_obstacles"] = curriculum_obstacles
@@ -80,8 +78,6 @@ def make_env(env_cfg, seed, curriculum_obstacles=None, residual=None):
 
 def new_model(algo_cfg, venv, seed):
     """A fresh SB3 model of the [algo] table (name, SB3 arguments, network keys) on `venv`, CPU."""
-    import stable_baselines3
-
     algo = getattr(stable_baselines3, algo_cfg["name"].upper())
     kwargs = {k: v for k, v in algo_cfg.items() if k != "name" and k not in POLICY_KEYS}
     policy_kwargs = {"net_arch": [128, 128], **{k: v for k, v in algo_cfg.items() if k in POLICY_KEYS}}
@@ -91,12 +87,6 @@ def new_model(algo_cfg, venv, seed):
 def train(config, out, seed=None, timesteps=None, resume=False, progress=True, command=None):
     """Train as `config` (a TOML path or dict) says and write everything into `out`; returns the metadata
     written to OUT/config.json (throughput in robot transitions per second)."""
-    import stable_baselines3
-    import torch
-    from stable_baselines3.common.callbacks import CheckpointCallback
-    from stable_baselines3.common.logger import configure
-    from stable_baselines3.common.vec_env import VecNormalize
-
     cfg = load_config(config)
     run = cfg["train"]
     seed = int(run.get("seed", 0)) if seed is None else seed
@@ -105,40 +95,32 @@ def train(config, out, seed=None, timesteps=None, resume=False, progress=True, c
     out.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(int(run.get("torch_threads", 1)))
 
-    # --- environment: optional curriculum on the number of obstacles -------------------------
-    stages = run.get("curriculum_obstacles") or [None]  # e.g. [0, 2, 4]: equal shares of the budget
+    stages = run.get("curriculum_obstacles") or [None]  # obstacle counts, e.g. [0, 2, 4]: equal shares of the budget
     residual = cfg.get("residual")
     raw = make_env(cfg["env"], seed, stages[0], residual)
     if resume and (out / "vecnormalize.pkl").exists():
         venv = VecNormalize.load(str(out / "vecnormalize.pkl"), raw)
     else:
         venv = VecNormalize(raw, norm_obs=True, norm_reward=True, clip_obs=10.0, gamma=cfg["algo"].get("gamma", 0.99))
-
-    # --- model ---------------------------------------------------------------------------
     algo_name = cfg["algo"]["name"].upper()
     if resume and (out / "model.zip").exists():
         model = getattr(stable_baselines3, algo_name).load(str(out / "model.zip"), env=venv, device="cpu")
     else:
         model = new_model(cfg["algo"], venv, seed)
-    model.set_logger(configure(str(out), ["csv", "tensorboard"] if _has_tensorboard() else ["csv"]))
+    tensorboard = importlib.util.find_spec("tensorboard") is not None
+    model.set_logger(configure(str(out), ["csv", "tensorboard"] if tensorboard else ["csv"]))
 
     meta = {"algorithm": algo_name, "config": cfg, "seed": seed, "timesteps": timesteps,
             "command": command or " ".join([os.path.basename(sys.executable), *sys.argv]),
             "versions": {"stable_baselines3": stable_baselines3.__version__, "torch": torch.__version__}}
     _write_meta(out, meta)  # written first, so that checkpoints taken on the way load as policies
 
+    evaluator = _Evaluator(out, meta, **cfg["eval"]) if "eval" in cfg else None
     callbacks = [CheckpointCallback(save_freq=max(timesteps // 10 // venv.num_envs, 1),
-                                    save_path=str(out / "checkpoints"), save_vecnormalize=True)]
-    if algo_name == "PPO":  # absent robot slots stay out of the policy update (no-op when none are absent)
-        from ..envs.sb3_vec import MaskAbsentSlots
-
-        callbacks.append(MaskAbsentSlots())
-    evaluator = None
-    if "eval" in cfg:
-        evaluator = _Evaluator(out, meta, **cfg["eval"])
-        callbacks.append(evaluator)
-    if progress:
-        callbacks.append(_Progress(timesteps, model.num_timesteps, evaluator))
+                                    save_path=str(out / "checkpoints"), save_vecnormalize=True),
+                 MaskAbsentSlots() if algo_name == "PPO" else None,  # absent robot slots stay out of the update
+                 evaluator, _Progress(timesteps, model.num_timesteps, evaluator) if progress else None]
+    callbacks = [c for c in callbacks if c is not None]
     start = time.time()
     per_stage = timesteps // len(stages)
     resumed, current = model.num_timesteps > 0, 0
@@ -227,8 +209,7 @@ class _Evaluator(BaseCallback):
         _, summary = evaluate([name], suite=self.suite, episodes=self.episodes, seed=self.seed, progress=False)
         overall = summary[name]["all"]
         row = {"timesteps": timesteps, "wall_s": round(t0 - self.start, 1), "score": overall["score"]["mean"],
-               "score_ci95": overall["score"]["ci95"]}
-        row.update({k: overall[k]["mean"] for k in EVAL_COLUMNS[4:]})
+               "score_ci95": overall["score"]["ci95"], **{k: overall[k]["mean"] for k in EVAL_COLUMNS[4:]}}
         self.rows.append(row)
         buf = io.StringIO()
         writer = csv.DictWriter(buf, EVAL_COLUMNS)
@@ -257,17 +238,8 @@ def _write_meta(out, meta):
     _atomic_write(Path(out) / "config.json", json.dumps(meta, indent=2) + "\n")
 
 
-def _has_tensorboard():
-    try:
-        import tensorboard  # noqa: F401
-    except ImportError:
-        return False
-    return True
-
-
 def _curve(out):
-    """training_curve.png: mean episode return (VecMonitor) against robot transitions, and the
-    periodic evaluation score when there is one."""
+    """training_curve.png: mean episode return against robot transitions (and the evaluation score, if any)."""
     path = out / "progress.csv"
     if not path.exists():
         return
@@ -276,26 +248,14 @@ def _curve(out):
     ys = [float(r["rollout/ep_rew_mean"]) for r in rows if r.get("rollout/ep_rew_mean")]
     if not xs:
         return
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     evals = list(csv.DictReader((out / "eval.csv").open())) if (out / "eval.csv").exists() else []
-    fig, axes = plt.subplots(1, 2 if evals else 1, figsize=(11 if evals else 6, 3.5), squeeze=False)
+    fig, axes = pyplot().subplots(1, 2 if evals else 1, figsize=(11 if evals else 6, 3.5), squeeze=False)
     axes[0, 0].plot(xs, ys)
-    axes[0, 0].set_xlabel("robot transitions")
-    axes[0, 0].set_ylabel("mean episode return (training)")
+    axes[0, 0].set(xlabel="robot transitions", ylabel="mean episode return (training)")
     if evals:
-        ax = axes[0, 1]
-        ax.plot([float(r["timesteps"]) for r in evals], [float(r["score"]) for r in evals], marker="o")
-        ax.set_xlabel("robot transitions")
-        ax.set_ylabel("score (evaluation harness)")
-        ax.set_ylim(0, 100)
-    tmp = out / "training_curve.tmp.png"
-    fig.savefig(tmp, dpi=110, bbox_inches="tight")
-    os.replace(tmp, out / "training_curve.png")
-    plt.close(fig)
+        axes[0, 1].plot([float(r["timesteps"]) for r in evals], [float(r["score"]) for r in evals], marker="o")
+        axes[0, 1].set(xlabel="robot transitions", ylabel="score (evaluation harness)", ylim=(0, 100))
+    save_png(fig, out / "training_curve.png")
 
 
 def run_from_args(args):
