@@ -14,13 +14,12 @@ import numpy as np
 from .assignment import assign
 from .observations import ObservationLayout, observe
 from .rewards import reward_weights
-from .step import Contacts, Episode, Outputs, Settings, after_events, locate, physics, quiet_step
+from .step import AFTER, NODES, PHYSICS, Contacts, Episode, Outputs, Settings, run
 from .structure import advance_target, node_offsets
 from .jit import plain
 from .world import Touch, World
 
 _EPS_T = 1e-9
-_FLOATS = (np.dtype(np.float32), np.dtype(np.float64))  # action dtypes the kernels take as they are
 NEVER = 2**62  # step index of an event that never happens
 
 
@@ -94,14 +93,16 @@ class Simulation:
         self.observed = self.present | self.terminated
         out = self._outputs(False)
         episode, _, given = self._kernel_args()
-        locate(episode, out.nodes, given, 0, self.num_worlds)  # targets stay where they start
+        contacts = plain(Contacts(self.world.touch, self.world.touch, self.contacts))
+        # the nodes where the targets start (given: no target moves), then the assignment
+        run(NODES, self._controls, self.assigned, self.observed, tuple(out), contacts, episode, self.world.kernel_args(),
+            given, 0, self.num_worlds)
         sel = np.zeros(self.num_worlds, bool)
         sel[w] = True
         new = self._assignment(out.nodes, np.where(sel[:, None], -1, self.assigned))
         out.assigned[:] = np.where(sel[:, None], new, self.assigned)
-        contacts = plain(Contacts(self.world.touch, self.world.touch, self.contacts))
-        after_events(self.assigned, self.observed, tuple(out), contacts, episode, self.world.kernel_args(), given, 0,
-                     self.num_worlds)
+        run(AFTER, self._controls, self.assigned, self.observed, tuple(out), contacts, episode, self.world.kernel_args(),
+            given, 0, self.num_worlds)
         self._took(out)
         self.reward[w] = 0.0
         self._until_end = self.max_cycles - int(self.step_count.max())  # steps before a world can truncate
@@ -188,7 +189,7 @@ class Simulation:
         a = np.asarray(unit_actions)
         if a.shape != self._controls.shape:
             raise ValueError(f"actions must have shape {self._controls.shape} (worlds, robot slots, 2), got {a.shape}")
-        a = np.ascontiguousarray(a if a.dtype in _FLOATS else a.astype(np.float64))  # one kernel per dtype
+        a = np.ascontiguousarray(a, np.float64)  # float32 widens exactly; one compiled variant for every dtype
         wd, (episode, settings, given) = self.world, self._kernel_args()
         wd.move_obstacles(self.dt)
         state = wd.kernel_args()
@@ -199,11 +200,12 @@ class Simulation:
             # Nobody leaves: who is observed is who is present (the same array: until the next
             # step or reset, which replace `observed` before they write `present`).
             self.terminated, self.observed = self._nobody, self.present
-            quiet_step(a, self.assigned, self.observed, flat, (tuple(wd.touch), now, counts), episode, state, settings, 0,
-                       self.num_worlds)
+            run(PHYSICS | AFTER, a, self.assigned, self.observed, flat, (tuple(wd.touch), now, counts), episode, state,
+                settings, 0, self.num_worlds)
             wd.touch = Touch(*now)
         else:
-            physics(a, (tuple(wd.touch), now, counts), episode, state, settings, 0, self.num_worlds)
+            run(PHYSICS, a, self.assigned, self.observed, flat, (tuple(wd.touch), now, counts), episode, state, settings,
+                0, self.num_worlds)
             wd.touch = Touch(*now)  # a robot that joins below refreshes it
             if self._quiet <= 0 and (self.step_count >= self._next_event).any():
                 formation = self.formation_index
@@ -215,12 +217,13 @@ class Simulation:
                 self.terminated = self._nobody
             self.observed = self.present | self.terminated  # (B, N): present, or left this step
             if not self._priority:
-                locate(episode, out.nodes, settings, 0, self.num_worlds)
+                run(NODES, a, self.assigned, self.observed, flat, (now, now, counts), episode, state, settings, 0,
+                    self.num_worlds)
                 out.assigned[:] = self._assignment(out.nodes, self.assigned)
                 settings = given
-            # after_events reads the contacts now (refreshed if a robot joined) and the counts
-            after_events(self.assigned, self.observed, flat, (now, tuple(wd.touch), counts), episode, state, settings, 0,
-                         self.num_worlds)
+            # AFTER reads the contacts now (refreshed if a robot joined) and the counts
+            run(AFTER, a, self.assigned, self.observed, flat, (now, tuple(wd.touch), counts), episode, state, settings, 0,
+                self.num_worlds)
         self.contacts = counts
         self._set_ends()
         self._took(out)

@@ -1,7 +1,8 @@
 """One step of B worlds, compiled, in the documented order: scaled controls -> world physics ->
 (events, in Python, on the steps they are due) -> main target -> nodes -> assignment ->
-distance errors, rewards, observations. `Simulation` calls `quiet_step` on steps without
-events, `physics` and `after_events` around the events otherwise; both are the same stages.
+distance errors, rewards, observations. `Simulation` runs them through one compiled entry,
+`run`, which takes the stages to run as bits: all at once on steps without events, around the
+events otherwise.
 
 Arguments travel in named groups: the world's `WorldState`, the episode's `Episode` (the same
 objects from step to step), the `Settings` (numbers), the step's `Contacts` and `Outputs`;
@@ -167,30 +168,20 @@ def _after_events(previous, observed, out, contacts, episode, w, s, first, stop)
         observe_worlds(out.obs, w, out.nodes, out.assigned, progress, s.slots, observed, first, stop)
 
 
-# The kernels called from Python: their groups come as `jit.plain` tuples, named once here.
+PHYSICS, NODES, AFTER = 1, 2, 4  # the stages `run` runs, as bits
+
+
 @jit
-def physics(actions, contacts, episode, w, s, first, stop):
-    """`_physics` of worlds first..stop-1."""
+def run(stages, actions, previous, observed, out, contacts, episode, w, s, first, stop):
+    """The `stages` (bits of PHYSICS, NODES, AFTER) of worlds first..stop-1, in that order:
+    `_physics`, `_locate` into out's nodes, `_after_events`. Python's one entry to the step: a
+    step with no event due runs PHYSICS | AFTER; one with events PHYSICS, the events, AFTER;
+    a reset NODES then AFTER. The groups come as `jit.plain` tuples (or named)."""
     contacts, episode, w, s = _named(contacts, episode, w, s)
-    _physics(actions, contacts, episode, w, s, first, stop)
-
-
-@jit
-def locate(episode, nodes, s, first, stop):
-    """`_locate` of worlds first..stop-1."""
-    _locate(Episode(*episode), nodes_of(nodes), _settings_of(s), first, stop)
-
-
-@jit
-def after_events(previous, observed, out, contacts, episode, w, s, first, stop):
-    """`_after_events` of worlds first..stop-1."""
-    contacts, episode, w, s = _named(contacts, episode, w, s)
-    _after_events(previous, observed, _outputs_of(out), contacts, episode, w, s, first, stop)
-
-
-@jit
-def quiet_step(actions, previous, observed, out, contacts, episode, w, s, first, stop):
-    """A step of worlds first..stop-1 with no event due: `_physics` then `_after_events`."""
-    contacts, episode, w, s = _named(contacts, episode, w, s)
-    _physics(actions, contacts, episode, w, s, first, stop)
-    _after_events(previous, observed, _outputs_of(out), contacts, episode, w, s, first, stop)
+    out = _outputs_of(out)
+    if stages & PHYSICS:
+        _physics(actions, contacts, episode, w, s, first, stop)
+    if stages & NODES:
+        _locate(episode, out.nodes, s, first, stop)
+    if stages & AFTER:
+        _after_events(previous, observed, out, contacts, episode, w, s, first, stop)
