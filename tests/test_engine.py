@@ -40,8 +40,8 @@ def test_same_seed_same_episode_bit_for_bit(name, kw, steps):
 
 @pytest.mark.parametrize("name, kw, steps", CASES[:3], ids=lambda c: str(c)[:14])
 def test_steps_with_and_without_events_are_the_same_stages(monkeypatch, name, kw, steps):
-    """`quiet_step` is `physics` then `after_events`: forcing every step down the event path
-    (events checked each step) gives the same episode."""
+    """A step without events runs PHYSICS | AFTER in one call: forcing every step down the event
+    path (PHYSICS, events checked, AFTER) gives the same episode."""
     quiet = vector_rollout(name, kw, steps)
     schedule = Simulation._schedule
 
@@ -81,9 +81,9 @@ def test_observation_kernel_writes_every_entry():
 
 def test_every_stage_is_compiled():
     stages = [world.step_world, world.touch_now, structure.place_nodes, observations.observe, rewards.reward_world,
-              step.physics, step.after_events, step.quiet_step]
+              step.run]
     assert all(isinstance(fn, numba.core.registry.CPUDispatcher) for fn in stages)
-    assert simulation.quiet_step is step.quiet_step
+    assert simulation.run is step.run
 
 
 SNIPPET = """
@@ -116,7 +116,7 @@ def test_a_kernel_is_cached_under_a_stamp_of_every_kernel_source(tmp_path):
     from formation_env.policies.reference import driver
     from formation_env.sim.jit import KernelCache, sources_stamp
 
-    for fn in (world.step_world, step.quiet_step, driver.act):
+    for fn in (world.step_world, step.run, driver.act):
         assert isinstance(fn._cache._impl._locator, KernelCache)
         assert fn._cache._impl._locator.get_source_stamp() == sources_stamp()
     for folder in ("sim", "policies/reference"):

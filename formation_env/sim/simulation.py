@@ -231,7 +231,7 @@ class Simulation:
 
     def _kernel_args(self):
         """(episode, settings, given) as the kernels take them (`jit.plain`): the `Episode`, the
-        `Settings` and the same settings for `after_events` with the nodes placed and the
+        `Settings` and the same settings for the AFTER stage with the nodes placed and the
         assignment made already. Kept until a reset or formation change replaces an array of the
         episode, or a new max_cycles the settings."""
         if self._kept is None:
