@@ -12,9 +12,9 @@ from __future__ import annotations
 import numpy as np
 
 from .assignment import assign
-from .observations import ObservationLayout, observe
+from .observations import ObservationLayout
 from .rewards import reward_weights
-from .step import AFTER, NODES, PHYSICS, Contacts, Episode, Outputs, Settings, run
+from .step import AFTER, ASSIGN, NODES, OBSERVE, PHYSICS, Contacts, Episode, Outputs, Settings, run
 from .structure import advance_target, node_offsets
 from .jit import plain
 from .world import Touch, World
@@ -95,11 +95,12 @@ class Simulation:
         episode, _, given = self._kernel_args()
         contacts = plain(Contacts(self.world.touch, self.world.touch, self.contacts))
         # the nodes where the targets start (given: no target moves), then the assignment
-        run(NODES, self._controls, self.assigned, self.observed, tuple(out), contacts, episode, self.world.kernel_args(),
-            given, 0, self.num_worlds)
         sel = np.zeros(self.num_worlds, bool)
         sel[w] = True
-        new = self._assignment(out.nodes, np.where(sel[:, None], -1, self.assigned))
+        previous = np.where(sel[:, None], -1, self.assigned)  # a new episode has no assignment to keep
+        run(NODES | ASSIGN if self._priority else NODES, self._controls, previous, self.observed, tuple(out), contacts,
+            episode, self.world.kernel_args(), given, 0, self.num_worlds)
+        new = out.assigned if self._priority else self._assignment(out.nodes, previous)
         out.assigned[:] = np.where(sel[:, None], new, self.assigned)
         run(AFTER, self._controls, self.assigned, self.observed, tuple(out), contacts, episode, self.world.kernel_args(),
             given, 0, self.num_worlds)
@@ -250,7 +251,8 @@ class Simulation:
 
     def _took(self, out):
         """Keep a step's `Outputs` as the Simulation's arrays."""
-        (self.node_pos, self.node_vel, self.node_dir), self.assigned = out.nodes, out.assigned  # nodes: (3, B, K, 2)
+        self._nodes, self.assigned = out.nodes, out.assigned  # nodes: (3, B, K, 2)
+        self.node_pos, self.node_vel, self.node_dir = out.nodes
         self.distance_error, self.reward = out.error, out.rewards
 
     def _assignment(self, nodes, previous):
@@ -354,8 +356,10 @@ class Simulation:
 
     def observations(self):
         """Per-robot observations (B, N, obs_dim) float32 (zeros for absent slots)."""
-        out = np.empty((*self.present.shape, self._obs_size), np.float32)
-        progress = np.minimum(self.step_count / self.max_cycles, 1.0)
-        observe(out, self.world.kernel_args(), (self.node_pos, self.node_vel, self.node_dir), self.assigned, progress,
-                tuple(self.layout.slots()), self.observed, 0, self.num_worlds)
-        return out
+        obs = np.empty((*self.present.shape, self._obs_size), np.float32)
+        out = (self._nodes, self.assigned, self.distance_error, self.reward, obs)  # OBSERVE writes obs only
+        contacts = (tuple(self.world.touch), tuple(self.world.touch), self.contacts)
+        episode, settings, _ = self._kernel_args()
+        run(OBSERVE, self._controls, self.assigned, self.observed, out, contacts, episode, self.world.kernel_args(),
+            settings, 0, self.num_worlds)
+        return obs

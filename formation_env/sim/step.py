@@ -154,7 +154,6 @@ def _after_events(previous, observed, out, contacts, episode, w, s, first, stop)
     (B, N) robots and, if out.obs has rows, the observations, into `Outputs` out."""
     n, k = episode.present.shape[1], episode.node_mask.shape[1]
     scratch = (np.empty((n, k)), np.empty(n, np.int64), np.empty(k, np.bool_))
-    progress = np.empty(stop)
     if s.place:
         _locate(episode, out.nodes, s, first, stop)
     for b in range(first, stop):
@@ -163,25 +162,42 @@ def _after_events(previous, observed, out, contacts, episode, w, s, first, stop)
         _errors(w, out.nodes, out.assigned, out.error, b)
         reward_world(out.rewards, w, out.error, out.assigned, contacts.counts, contacts.now.any, episode.controls, s,
                      observed, b)
-        progress[b] = min(episode.step_count[b] / s.max_cycles, 1.0)
     if out.obs.shape[0]:
-        observe_worlds(out.obs, w, out.nodes, out.assigned, progress, s.slots, observed, first, stop)
+        _observe(out, episode, w, s, observed, first, stop)
 
 
-PHYSICS, NODES, AFTER = 1, 2, 4  # the stages `run` runs, as bits
+PHYSICS, NODES, ASSIGN, AFTER, OBSERVE = 1, 2, 4, 8, 16  # the stages `run` runs, as bits
+
+
+@jit
+def _observe(out, episode, w, s, observed, first, stop):
+    """The observations of worlds first..stop-1 into out.obs, from out's nodes and assignment."""
+    progress = np.empty(stop)
+    for b in range(first, stop):
+        progress[b] = min(episode.step_count[b] / s.max_cycles, 1.0)
+    observe_worlds(out.obs, w, out.nodes, out.assigned, progress, s.slots, observed, first, stop)
 
 
 @jit
 def run(stages, actions, previous, observed, out, contacts, episode, w, s, first, stop):
-    """The `stages` (bits of PHYSICS, NODES, AFTER) of worlds first..stop-1, in that order:
-    `_physics`, `_locate` into out's nodes, `_after_events`. Python's one entry to the step: a
-    step with no event due runs PHYSICS | AFTER; one with events PHYSICS, the events, AFTER;
-    a reset NODES then AFTER. The groups come as `jit.plain` tuples (or named)."""
+    """The `stages` (bits) of worlds first..stop-1, in this order: PHYSICS (`_physics`), NODES
+    (`_locate` into out's nodes), ASSIGN (Algorithm 1 into out.assigned from previous), AFTER
+    (`_after_events`), OBSERVE (out.obs only). Python's one entry to the step, so that one
+    compiled body serves all: a step with no event due runs PHYSICS | AFTER; one with events
+    PHYSICS, the events, AFTER; a reset NODES | ASSIGN, then AFTER; `observations()` OBSERVE.
+    The groups come as `jit.plain` tuples (or named)."""
     contacts, episode, w, s = _named(contacts, episode, w, s)
     out = _outputs_of(out)
     if stages & PHYSICS:
         _physics(actions, contacts, episode, w, s, first, stop)
     if stages & NODES:
         _locate(episode, out.nodes, s, first, stop)
+    if stages & ASSIGN:
+        n, k = episode.present.shape[1], episode.node_mask.shape[1]
+        scratch = (np.empty((n, k)), np.empty(n, np.int64), np.empty(k, np.bool_))
+        for b in range(first, stop):
+            _assign(w, episode, out.nodes, previous, s.hysteresis, out.assigned, scratch, b)
     if stages & AFTER:
         _after_events(previous, observed, out, contacts, episode, w, s, first, stop)
+    if stages & OBSERVE:
+        _observe(out, episode, w, s, observed, first, stop)
