@@ -21,6 +21,8 @@ import re
 import sys
 from pathlib import Path
 
+from formation_env.scenarios.loader import _split  # the loader's reading of annotations
+
 import numpy as np
 
 if sys.version_info >= (3, 11):
@@ -179,16 +181,6 @@ def _default(f):
     return "required"
 
 
-def _split(s, sep):
-    depth, parts, cur = 0, [], ""
-    for ch in s:
-        depth += (ch == "[") - (ch == "]")
-        if ch == sep and depth == 0:
-            parts.append(cur.strip())
-            cur = ""
-        else:
-            cur += ch
-    return parts + [cur.strip()]
 
 
 def toml_type(annotation):
