@@ -73,14 +73,15 @@ def test_observation_kernel_writes_every_entry():
     venv.reset()
     sim = venv.sim
     out = np.full((4, 3, sim.layout.size), np.nan, np.float32)
-    observations.observe(out, sim.world.kernel_state(), Nodes(sim.node_pos, sim.node_vel, sim.node_dir), sim.assigned,
-                         np.zeros(4), sim.layout.slots(), sim.observed, 0, 4)
+    nodes = Nodes(sim.node_pos, sim.node_vel, sim.node_dir)
+    observations.observe_worlds(out, sim.world.kernel_state(), nodes, sim.assigned, np.zeros(4), sim.layout.slots(),
+                                sim.observed, 0, 4)
     assert np.isfinite(out).all()
     np.testing.assert_array_equal(out, sim.observations())
 
 
 def test_every_stage_is_compiled():
-    stages = [world.step_world, world.touch_now, structure.place_nodes, observations.observe, rewards.reward_world,
+    stages = [world.step_world, world.touch_now, structure.place_nodes, observations.observe_worlds, rewards.reward_world,
               step.run]
     assert all(isinstance(fn, numba.core.registry.CPUDispatcher) for fn in stages)
     assert simulation.run is step.run

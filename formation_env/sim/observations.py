@@ -13,8 +13,6 @@ from typing import NamedTuple
 import numpy as np
 
 from .jit import jit
-from .structure import nodes_of
-from .world import state_of
 
 # (name, unit, description) of the fixed head of the vector.
 HEAD = (
@@ -218,9 +216,3 @@ def state_size(dims):
     """Length of `state_vector` for scenario dims (N, M, K, F, W)."""
     n, m, k = dims[:3]
     return 7 * n + 5 * k + 6 + 6 * m + 1
-
-
-@jit
-def observe(out, w, nodes, assigned, progress, slots, observed, first, stop):
-    """`observe_worlds`, called from Python: w, nodes and slots as plain tuples (or named)."""
-    observe_worlds(out, state_of(w), nodes_of(nodes), assigned, progress, Slots(*slots), observed, first, stop)

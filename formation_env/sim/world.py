@@ -452,14 +452,9 @@ class World:
         _all_overlaps(self.kernel_args(), out)
         return out
 
-    def gaps(self):
-        """Smallest surface gaps (3, B, N) m of each active robot to another robot, an obstacle
-        and a wall (+inf where there is none, and for inactive slots)."""
-        out = np.empty((3, *self.active.shape))
-        _all_gaps(self.kernel_args(), out)
-        return out
-
     def min_gaps(self):
-        """Smallest surface gaps (B, N) m: to another active robot, to an obstacle (inf if none)."""
-        g = self.gaps()
+        """Smallest surface gaps (B, N) m of each active robot to another robot and to an obstacle
+        (+inf where there is none, and for inactive slots)."""
+        g = np.empty((3, *self.active.shape))
+        _all_gaps(self.kernel_args(), g)
         return g[0], g[1]
