@@ -40,8 +40,8 @@ def test_same_seed_same_episode_bit_for_bit(name, kw, steps):
 
 @pytest.mark.parametrize("name, kw, steps", CASES[:3], ids=lambda c: str(c)[:14])
 def test_steps_with_and_without_events_are_the_same_stages(monkeypatch, name, kw, steps):
-    """A step without events runs PHYSICS | AFTER in one call: forcing every step down the event
-    path (PHYSICS, events checked, AFTER) gives the same episode."""
+    """A step without events runs every stage in one call: forcing every step down the event
+    path (PHYSICS, events checked, then the rest) gives the same episode."""
     quiet = vector_rollout(name, kw, steps)
     schedule = Simulation._schedule
 

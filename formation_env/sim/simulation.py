@@ -14,7 +14,7 @@ import numpy as np
 from .assignment import assign
 from .observations import ObservationLayout
 from .rewards import reward_weights
-from .step import AFTER, ASSIGN, NODES, OBSERVE, PHYSICS, Contacts, Episode, Outputs, Settings, run
+from .step import AFTER, ASSIGN, NODES, OBSERVE, PHYSICS, TARGETS, Contacts, Episode, Outputs, Settings, run
 from .structure import advance_target, node_offsets
 from .jit import plain
 from .world import Touch, World
@@ -60,8 +60,8 @@ class Simulation:
         self._max_cycles = value
         self._settings = Settings(float(sc.v_max), float(sc.omega_max), bool(sc.allow_reverse), self.dt,
                                   float(sc.hysteresis), int(value), bool(sc.reward.per_second), reward_weights(sc.reward),
-                                  self.layout.slots(), False, False, False)
-        self._kept = None  # `_kernel_args` sets the stage flags
+                                  self.layout.slots())
+        self._kept = None
         if self.world is not None:
             self._until_end = value - int(self.step_count.max())  # steps before a world can truncate
 
@@ -92,18 +92,18 @@ class Simulation:
         self.terminated[w] = False
         self.observed = self.present | self.terminated
         out = self._outputs(False)
-        episode, _, given = self._kernel_args()
+        episode, settings = self._kernel_args()
         contacts = plain(Contacts(self.world.touch, self.world.touch, self.contacts))
-        # the nodes where the targets start (given: no target moves), then the assignment
+        # the nodes where the targets start (no TARGETS: they do not move), then the assignment
         sel = np.zeros(self.num_worlds, bool)
         sel[w] = True
         previous = np.where(sel[:, None], -1, self.assigned)  # a new episode has no assignment to keep
         run(NODES | ASSIGN if self._priority else NODES, self._controls, previous, self.observed, tuple(out), contacts,
-            episode, self.world.kernel_args(), given, 0, self.num_worlds)
+            episode, self.world.kernel_args(), settings, 0, self.num_worlds)
         new = out.assigned if self._priority else self._assignment(out.nodes, previous)
         out.assigned[:] = np.where(sel[:, None], new, self.assigned)
         run(AFTER, self._controls, self.assigned, self.observed, tuple(out), contacts, episode, self.world.kernel_args(),
-            given, 0, self.num_worlds)
+            settings, 0, self.num_worlds)
         self._took(out)
         self.reward[w] = 0.0
         self._until_end = self.max_cycles - int(self.step_count.max())  # steps before a world can truncate
@@ -191,7 +191,8 @@ class Simulation:
         if a.shape != self._controls.shape:
             raise ValueError(f"actions must have shape {self._controls.shape} (worlds, robot slots, 2), got {a.shape}")
         a = np.ascontiguousarray(a, np.float64)  # float32 widens exactly; one compiled variant for every dtype
-        wd, (episode, settings, given) = self.world, self._kernel_args()
+        wd, (episode, settings) = self.world, self._kernel_args()
+        nodes = (0 if self._follow else TARGETS) | NODES  # the waypoint steering moved its targets above
         wd.move_obstacles(self.dt)
         state = wd.kernel_args()
         now, counts = wd.new_contacts()
@@ -201,7 +202,7 @@ class Simulation:
             # Nobody leaves: who is observed is who is present (the same array: until the next
             # step or reset, which replace `observed` before they write `present`).
             self.terminated, self.observed = self._nobody, self.present
-            run(PHYSICS | AFTER, a, self.assigned, self.observed, flat, (tuple(wd.touch), now, counts), episode, state,
+            run(PHYSICS | nodes | ASSIGN | AFTER, a, self.assigned, self.observed, flat, (tuple(wd.touch), now, counts), episode, state,
                 settings, 0, self.num_worlds)
             wd.touch = Touch(*now)
         else:
@@ -213,17 +214,18 @@ class Simulation:
                 self.terminated = self._events(self._all_worlds)
                 if not np.array_equal(formation, self.formation_index):
                     self._update_formation()
-                    episode, settings, given = self._kernel_args()
+                    episode, settings = self._kernel_args()
             else:  # nothing is due anywhere: _events would change nothing
                 self.terminated = self._nobody
             self.observed = self.present | self.terminated  # (B, N): present, or left this step
+            rest = nodes | ASSIGN | AFTER
             if not self._priority:
-                run(NODES, a, self.assigned, self.observed, flat, (now, now, counts), episode, state, settings, 0,
+                run(nodes, a, self.assigned, self.observed, flat, (now, now, counts), episode, state, settings, 0,
                     self.num_worlds)
                 out.assigned[:] = self._assignment(out.nodes, self.assigned)
-                settings = given
+                rest = AFTER
             # AFTER reads the contacts now (refreshed if a robot joined) and the counts
-            run(AFTER, a, self.assigned, self.observed, flat, (now, tuple(wd.touch), counts), episode, state, settings, 0,
+            run(rest, a, self.assigned, self.observed, flat, (now, tuple(wd.touch), counts), episode, state, settings, 0,
                 self.num_worlds)
         self.contacts = counts
         self._set_ends()
@@ -231,16 +233,13 @@ class Simulation:
         return out.obs if observe else None
 
     def _kernel_args(self):
-        """(episode, settings, given) as the kernels take them (`jit.plain`): the `Episode`, the
-        `Settings` and the same settings for the AFTER stage with the nodes placed and the
-        assignment made already. Kept until a reset or formation change replaces an array of the
-        episode, or a new max_cycles the settings."""
+        """(episode, settings): the `Episode` and `Settings` as the kernels take them (`jit.plain`),
+        kept until a reset or formation change replaces an array of the episode, or a new
+        max_cycles the settings."""
         if self._kept is None:
-            s = self._settings._replace(move_targets=not self._follow, place=True, priority=self._priority)
-            given = s._replace(move_targets=False, place=False, priority=False)
             episode = Episode(self.target, self.node_offset, self.node_mask, self.present, self.priority,
                               self.step_count, self._controls)
-            self._settings, self._kept = s, (plain(episode), plain(s), plain(given))
+            self._kept = plain(episode), plain(self._settings)
         return self._kept
 
     def _outputs(self, observe):
@@ -359,7 +358,7 @@ class Simulation:
         obs = np.empty((*self.present.shape, self._obs_size), np.float32)
         out = (self._nodes, self.assigned, self.distance_error, self.reward, obs)  # OBSERVE writes obs only
         contacts = (tuple(self.world.touch), tuple(self.world.touch), self.contacts)
-        episode, settings, _ = self._kernel_args()
+        episode, settings = self._kernel_args()
         run(OBSERVE, self._controls, self.assigned, self.observed, out, contacts, episode, self.world.kernel_args(),
             settings, 0, self.num_worlds)
         return obs

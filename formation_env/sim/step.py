@@ -42,8 +42,7 @@ class Episode(NamedTuple):
 class Settings(NamedTuple):
     """The numbers of a step: action scaling (v_max m/s, omega_max rad/s, allow_reverse), dt s,
     hysteresis m (assignment), max_cycles, per_second and weights (`rewards.reward_weights`),
-    slots (`observations.Slots`), and which stages run in the kernel: move_targets (targets on
-    their constant arcs), place (the nodes), priority (Algorithm 1; else `assigned` comes in)."""
+    slots (`observations.Slots`)."""
 
     v_max: float
     omega_max: float
@@ -54,9 +53,6 @@ class Settings(NamedTuple):
     per_second: bool
     weights: np.ndarray
     slots: Slots
-    move_targets: bool
-    place: bool
-    priority: bool
 
 
 class Contacts(NamedTuple):
@@ -71,7 +67,7 @@ class Contacts(NamedTuple):
 class Outputs(NamedTuple):
     """What a step writes, new arrays each step: nodes (`Nodes`; from Python the (3, B, K, 2)
     block of pos, vel, dir), assigned (B, N) int64 (-1: no
-    node; filled by the caller when not Settings.priority), error (B, N) m, rewards (B, N) and
+    node; filled by the ASSIGN stage or the caller), error (B, N) m, rewards (B, N) and
     obs (B, N, size) float32 (no rows: not observed)."""
 
     nodes: Nodes
@@ -84,7 +80,7 @@ class Outputs(NamedTuple):
 @jit
 def _settings_of(s):
     """s (`Settings` or its `jit.plain` tuple) as `Settings`."""
-    return Settings(s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7], Slots(*s[8]), s[9], s[10], s[11])
+    return Settings(s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7], Slots(*s[8]))
 
 
 @jit
@@ -116,16 +112,6 @@ def _physics(actions, contacts, episode, w, s, first, stop):
 
 
 @jit
-def _locate(episode, nodes, s, first, stop):
-    """Worlds first..stop-1: the main targets along their arcs (if s.move_targets), then the
-    nodes into nodes (`Nodes`)."""
-    for b in range(first, stop):
-        if s.move_targets:
-            move_target(episode.target, s.dt, b)
-        place_nodes(episode.target, episode.offset, nodes, b)
-
-
-@jit
 def _assign(w, episode, nodes, previous, hysteresis, out, scratch, b):
     """Algorithm 1 in world b into out (B, N) from the previous assignment (B, N); scratch:
     (dist (N, K), order (N,) int64, taken (K,) bool)."""
@@ -148,17 +134,11 @@ def _errors(w, nodes, assigned, error, b):
 
 
 @jit
-def _after_events(previous, observed, out, contacts, episode, w, s, first, stop):
-    """Worlds first..stop-1 after their events: targets and nodes (if s.place), the assignment
-    (if s.priority, from previous (B, N)), the distance errors, the rewards of the observed
-    (B, N) robots and, if out.obs has rows, the observations, into `Outputs` out."""
-    n, k = episode.present.shape[1], episode.node_mask.shape[1]
-    scratch = (np.empty((n, k)), np.empty(n, np.int64), np.empty(k, np.bool_))
-    if s.place:
-        _locate(episode, out.nodes, s, first, stop)
+def _after_events(observed, out, contacts, episode, w, s, first, stop):
+    """Worlds first..stop-1 once targets, nodes and assignment are in place: the distance
+    errors, the rewards of the observed (B, N) robots and, if out.obs has rows, the
+    observations, into `Outputs` out."""
     for b in range(first, stop):
-        if s.priority:
-            _assign(w, episode, out.nodes, previous, s.hysteresis, out.assigned, scratch, b)
         _errors(w, out.nodes, out.assigned, out.error, b)
         reward_world(out.rewards, w, out.error, out.assigned, contacts.counts, contacts.now.any, episode.controls, s,
                      observed, b)
@@ -166,7 +146,7 @@ def _after_events(previous, observed, out, contacts, episode, w, s, first, stop)
         _observe(out, episode, w, s, observed, first, stop)
 
 
-PHYSICS, NODES, ASSIGN, AFTER, OBSERVE = 1, 2, 4, 8, 16  # the stages `run` runs, as bits
+PHYSICS, TARGETS, NODES, ASSIGN, AFTER, OBSERVE = 1, 2, 4, 8, 16, 32  # the stages `run` runs, as bits
 
 
 @jit
@@ -180,24 +160,28 @@ def _observe(out, episode, w, s, observed, first, stop):
 
 @jit
 def run(stages, actions, previous, observed, out, contacts, episode, w, s, first, stop):
-    """The `stages` (bits) of worlds first..stop-1, in this order: PHYSICS (`_physics`), NODES
-    (`_locate` into out's nodes), ASSIGN (Algorithm 1 into out.assigned from previous), AFTER
-    (`_after_events`), OBSERVE (out.obs only). Python's one entry to the step, so that one
-    compiled body serves all: a step with no event due runs PHYSICS | AFTER; one with events
-    PHYSICS, the events, AFTER; a reset NODES | ASSIGN, then AFTER; `observations()` OBSERVE.
-    The groups come as `jit.plain` tuples (or named)."""
+    """The `stages` (bits) of worlds first..stop-1, in this order: PHYSICS (`_physics`), TARGETS
+    (main targets along their constant arcs), NODES (into out's nodes), ASSIGN (Algorithm 1 into
+    out.assigned from previous), AFTER (`_after_events`), OBSERVE (out.obs only). Python's one
+    entry to the step, so that one compiled body serves all: a step with no event due runs them
+    from PHYSICS to AFTER in one call; one with events PHYSICS, the events, then the rest; a reset
+    NODES and ASSIGN, then AFTER; `observations()` OBSERVE. The groups come as `jit.plain`
+    tuples (or named)."""
     contacts, episode, w, s = _named(contacts, episode, w, s)
     out = _outputs_of(out)
     if stages & PHYSICS:
         _physics(actions, contacts, episode, w, s, first, stop)
-    if stages & NODES:
-        _locate(episode, out.nodes, s, first, stop)
+    for b in range(first, stop):
+        if stages & TARGETS:
+            move_target(episode.target, s.dt, b)
+        if stages & NODES:
+            place_nodes(episode.target, episode.offset, out.nodes, b)
     if stages & ASSIGN:
         n, k = episode.present.shape[1], episode.node_mask.shape[1]
         scratch = (np.empty((n, k)), np.empty(n, np.int64), np.empty(k, np.bool_))
         for b in range(first, stop):
             _assign(w, episode, out.nodes, previous, s.hysteresis, out.assigned, scratch, b)
     if stages & AFTER:
-        _after_events(previous, observed, out, contacts, episode, w, s, first, stop)
+        _after_events(observed, out, contacts, episode, w, s, first, stop)
     if stages & OBSERVE:
         _observe(out, episode, w, s, observed, first, stop)
