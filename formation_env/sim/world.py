@@ -72,7 +72,12 @@ class Touch(NamedTuple):
     @classmethod
     def zeros(cls, b, n, m):
         """Nobody touches anybody in b worlds of n robots and m obstacles."""
-        return cls(np.zeros((b, n, n), bool), np.zeros((b, n, m), bool), np.zeros((b, n), bool), np.zeros((b, n), bool))
+        return cls(*_untouched(b, n, m))
+
+
+def _untouched(b, n, m):
+    """The arrays of `Touch.zeros` as a plain tuple (what a step hands its kernel)."""
+    return np.zeros((b, n, n), bool), np.zeros((b, n, m), bool), np.zeros((b, n), bool), np.zeros((b, n), bool)
 
 
 @jit
@@ -425,8 +430,7 @@ class World:
         """Zeroed outputs of a step's contacts: (a `Touch`'s arrays as a plain tuple, event
         counts (B, N, 3) int64)."""
         (b, n), m = self.active.shape, self.obstacle_mask.shape[1]
-        return (np.zeros((b, n, n), bool), np.zeros((b, n, m), bool), np.zeros((b, n), bool),
-                np.zeros((b, n), bool)), np.zeros((b, n, 3), np.int64)
+        return _untouched(b, n, m), np.zeros((b, n, 3), np.int64)
 
     def step(self, controls, dt):
         """Advance every world by dt (s) under controls (B, N, 2) = (v m/s, omega rad/s).
