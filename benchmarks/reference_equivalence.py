@@ -6,7 +6,7 @@ controller) into a temporary folder. One version (`--record-with`, default the e
 whose engine does not change under you) records the observation sequences of closed-loop
 reference rollouts: the paper scenarios paper_diamond and paper_obstacles and every entry of the
 `standard` evaluation suite, `--worlds` worlds each, run past the end of the episode so that the
-worlds restart, under the default params and under paper_strict=True. Both versions then replay
+worlds restart, under the default params. Both versions then replay
 every sequence in order (the controller has memory) through a ReferencePolicy of their own, in
 separate processes; the policy sees only the observations (a stand-in env carries the scenario's
 action scaling and layout), so only the controllers differ. The working tree's replay alternates
@@ -14,7 +14,10 @@ float32 and float64 observations. Per case it prints the largest difference of t
 in float64 (from the diagnostics v and omega: the float32 actions can differ by a rounding step
 when v does by an ulp) and in float32, the largest setpoint and omega_s differences, and the steps
 whose discrete diagnostics (mode, obstacle, direction, phase, and the flags) differ. Exits 1
-when an action differs by more than --tol (1e-9) or anything discrete differs.
+when an action differs by more than --tol (1e-9) or anything discrete differs. Since 0.3.0 (#21:
+the direction latch, the speed barrier's b, the final approach) the default controller acts
+otherwise than 0.2.0's on purpose, so against older revisions this now reports those differences;
+`--speed` still compares the two controllers' cost.
 
 `--speed` also times act_batch on recorded closed-loop observations of 1024 worlds x 4 robots
 (random scenario, 4 obstacles) in both versions, alternating processes, median of --rounds
@@ -40,7 +43,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 THIS = Path(__file__).resolve()
-PARAMS = {"defaults": {}, "paper_strict": {"paper_strict": True}}
+PARAMS = {"defaults": {}}  # paper_strict went with 0.3.0 (#21): ReferenceParams.literal() has no 0.2 twin
 DISCRETE = ("mode", "obstacle", "direction", "phase", "obstacle_is_robot", "shadowed", "held", "unreachable")
 SPEED_CASE = ("random", {"num_robots": 4, "num_obstacles": 4})
 

@@ -24,6 +24,7 @@ from formation_env.policies.reference.attraction import (
 )
 from formation_env.policies.reference.driver import Limits, Past
 from formation_env.policies.reference.law import (
+    approach_speed,
     approach_limit,
     barrier_speed,
     heading_error,
@@ -103,21 +104,32 @@ def test_eq12_distance_decreases_for_both_target_cases():
     rng = np.random.default_rng(0)
     v_t, v = 0.04, 0.1
     for e, theta_t in zip(rng.uniform(-1, 1, (1000, 2)), rng.uniform(-np.pi, np.pi, 1000)):
-        theta_s, d_s, frozen, unreachable = attraction_setpoint(tuple(e), theta_t, v_t, v, 0.0)
+        theta_s, d_s, unreachable = attraction_setpoint(tuple(e), theta_t, v_t, v)
         gamma = np.arctan2(e[1], e[0])
-        assert not unreachable and not frozen and d_s == pytest.approx(np.hypot(*e))
+        assert not unreachable and d_s == pytest.approx(np.hypot(*e))
         assert v_t * np.cos(gamma - theta_t) - v * np.cos(gamma - theta_s) < 0  # eq. (6)
 
 
-def test_unreachable_node_falls_back_to_pure_pursuit_and_freeze_near_the_node():
+def test_unreachable_node_falls_back_to_pure_pursuit_and_no_freeze_near_the_node():
     # node faster than the robot, moving across the line of sight: eq. (12) has no solution
-    theta_s, _, frozen, unreachable = attraction_setpoint((1.0, 0.0), np.pi / 2, 0.2, 0.1, 0.005)
-    assert unreachable and not frozen and theta_s == 0.0
-    theta_s, d_s, frozen, unreachable = attraction_setpoint((0.001, 0.002), 0.7, 0.04, 0.05, 0.005)
-    assert frozen and not unreachable and theta_s == 0.7
-    theta_s, *_ = attraction_setpoint((0.001, 0.0), 0.7, 0.0, 0.0, 0.005)
-    assert theta_s == 0.0  # node at rest: keep the own heading, 0 in the robot frame
+    theta_s, _, unreachable = attraction_setpoint((1.0, 0.0), np.pi / 2, 0.2, 0.1)
+    assert unreachable and theta_s == 0.0
+    # 2 mm from the node eq. (12) still holds: no freeze to the node heading
+    e = (0.001, 0.002)
+    theta_s, d_s, unreachable = attraction_setpoint(e, 0.7, 0.04, 0.05)
+    gamma = math.atan2(e[1], e[0])
+    assert not unreachable and theta_s == pytest.approx(gamma + math.asin(0.8 * math.sin(0.7 - gamma)))
     assert speed_ratio(0.04, 0.0) == 0.0 and speed_ratio(0.04, 0.08) == 0.5
+
+
+def test_final_approach_floor_closes_the_last_millimetres_exponentially():
+    """eq. (20a) alone leaves v - v_T ~ d^2 / sigma^2 near the node (algebraic closing); the floor
+    v_T + k_f d closes at rate k_f."""
+    v_t, v_max, sigma, k_f = 0.042, 0.15, 0.15, 0.3
+    for d in (0.005, 0.001, 1e-4):
+        paper = linear_speed(d, v_t, v_max, sigma) - v_t
+        assert paper == pytest.approx((v_max - v_t) * d * d / sigma**2, rel=1e-2)
+        assert approach_speed(d, v_t, k_f) - v_t == pytest.approx(k_f * d) and k_f * d > 10 * paper
 
 
 # --- limit cycles, eqs. (17)-(19), Algorithm 2 ------------------------------------------------
@@ -292,7 +304,7 @@ def test_lyapunov_decreases_under_the_unsaturated_law_attraction():
         e = node - (x, y)
         d, _ = line_of_sight(tuple(e))
         v = linear_speed(d, v_t, 0.15, 0.15)
-        theta_s, _, _, _ = attraction_setpoint(tuple(e), theta_t, v_t, v, 0.0)
+        theta_s, _, _ = attraction_setpoint(tuple(e), theta_t, v_t, v)
         local = heading_error(theta_s, theta)  # set-point in the robot frame
         omega_s = 0.0 if theta_prev is None else setpoint_rate(local, theta_prev, omega_prev * dt, dt)
         values.append(lyapunov(local))
@@ -441,12 +453,19 @@ def test_shadow_target_moves_a_covered_node_to_the_rim():
 def test_hindering_and_the_closest_one():
     bodies = _bodies([[1.0, 0.0], [0.4, 0.0], [0.5, 1.0]], [0.06, 0.06, 0.06])
     candidates(bodies, 0.065, 0.04, 0.1, True)
-    assert closest_hindering((1.5, 0.0), bodies) == 1  # both on the way: the closer one
-    assert closest_hindering((0.0, 1.0), bodies) == -1  # nothing between the robot and (0, 1)
+    assert closest_hindering((1.5, 0.0), bodies, -1, 0.0, True) == 1  # both on the way: the closer one
+    assert closest_hindering((1.5, 0.0), bodies, 0, 0.7, True) == 0  # the avoided one stays within the margin
+    assert closest_hindering((0.0, 1.0), bodies, -1, 0.0, True) == -1  # nothing between the robot and (0, 1)
     # robots count only within R_I + robot_range, and not at all without avoid_robots
     robots = _bodies([[0.6, 0.0], [0.25, 0.0]], [0.065, 0.065], robot=[True, True])
     candidates(robots, 0.065, 0.04, 0.1, True)
-    assert robots["considered"].tolist() == [False, True] and closest_hindering((1.0, 0.0), robots) == 1
+    assert robots["considered"].tolist() == [False, True] and closest_hindering((1.0, 0.0), robots, -1, 0.0, True) == 1
+    # inside a robot's circle, that robot behind us on our way does not hinder us: it gives way
+    close = _bodies([[0.1, 0.05]], [0.065], robot=[True])
+    candidates(close, 0.065, 0.04, 0.1, True)
+    assert closest_hindering((1.0, 0.0), close, -1, 0.0, True) == 0
+    assert closest_hindering((-1.0, 0.0), close, -1, 0.0, True) == -1
+    assert closest_hindering((-1.0, 0.0), close, -1, 0.0, False) == 0
     candidates(robots, 0.065, 0.04, 0.1, False)
     assert not robots["considered"].any()
 
@@ -462,8 +481,7 @@ def test_match_body_follows_identity_not_slot():
 def _past(**kw):
     """A `driver.Past` of a robot that has just appeared, with the given fields changed."""
     fresh = dict(avoiding=False, body_xy=(0.0, 0.0), body_is_robot=False, r_i=0.0, s=0, repulsive=False,
-                 hold_until=-math.inf, time=0.0, theta_s=0.0, node_index=-1.0, node_xy=(0.0, 0.0), shadowed=False,
-                 frozen=False)
+                 hold_until=-math.inf, time=0.0, theta_s=0.0, node_index=-1.0, node_xy=(0.0, 0.0), shadowed=False)
     return Past(**{**fresh, **kw})
 
 
@@ -489,7 +507,13 @@ def test_selection_hierarchy_and_latching():
     assert _select([1.0, 0.0], _bodies([[0.5, -0.02]], [0.06]), past).s == -1  # 4 cm off: a nearby body
     same = _select([1.0, 0.0], _bodies([[0.5, 0.0]], [0.06]), past)
     assert same.s == -1 and not same.switched  # 2 cm off: the same body, found again by its position
-    assert _select([1.0, 0.0], _bodies([[0.5, -0.02]], [0.06]), past, paper_strict=True).s == 1
+    assert _select([1.0, 0.0], _bodies([[0.5, -0.02]], [0.06]), past, latch_direction=False).s == 1
+    # never across a change of body kind, never when the kept direction points the cycle behind the robot
+    near = _past(avoiding=True, body_xy=(0.2, 0.02), r_i=0.165, s=-1)
+    assert _select([1.0, 0.0], _bodies([[0.2, -0.02]], [0.06]), near).s == -1
+    assert _select([1.0, 0.0], _bodies([[0.2, -0.02]], [0.065], robot=[True]), near).s == 1
+    behind = _past(avoiding=True, body_xy=(0.05, -0.16), r_i=0.165, s=-1)  # CCW here: field along -x
+    assert _select([1.0, 0.0], _bodies([[0.05, -0.16]], [0.06]), behind).s == 1
     # the next body close to the last one keeps the direction; a far one picks its own
     assert _select([1.0, 0.0], _bodies([[0.6, -0.02]], [0.06]), past).s == -1
     assert _select([1.5, 0.0], _bodies([[1.2, -0.02]], [0.06]), past).s == 1
@@ -518,7 +542,7 @@ def test_chatter_guard_holds_the_obstacle_after_repeated_switches():
     held = _past(avoiding=True, body_xy=(0.3, 0.0), s=1, r_i=0.165, time=1.2, hold_until=hold_until)
     clear = _select([0.0, 1.0], bodies, held)  # the target no longer needs avoidance, but the hold keeps it
     assert clear.avoiding and clear.held and not clear.switched
-    assert not _select([0.0, 1.0], bodies, held, paper_strict=True).avoiding
+    assert not _select([0.0, 1.0], bodies, held, chatter_switches=0).avoiding
     assert not _select([0.0, 1.0], bodies, held._replace(time=3.5)).avoiding  # the hold has ended
 
 
@@ -527,11 +551,10 @@ def test_params_validate():
         ReferenceParams(xi=0.05, delta=0.04)
     with pytest.raises(ValueError, match="sigma"):
         ReferenceParams(sigma=0.0)
-    strict = ReferenceParams(paper_strict=True)
-    assert not (strict.use_shadow_target or strict.use_latch or strict.use_clusters or strict.use_chatter_guard
-                or strict.use_turn_before_go or strict.use_velocity_compensation) and strict.barrier == 0.0
-    g = Gains.from_params(strict)
-    assert g.compensation == limit_cycle.OFF and not (g.shadow or g.latch or g.clusters or g.chatter_guard)
+    g = Gains.from_params(ReferenceParams.literal())
+    assert g.compensation == limit_cycle.OFF and not (g.shadow or g.latch or g.clusters or g.chatter_guard
+                                                       or g.turn_before_go or g.ignore_behind or g.normalized)
+    assert g.barrier == g.approach_gain == g.switch_margin == 0.0 and g.robot_range == math.inf
     assert Gains.from_params(ReferenceParams(robot_compensation="none")).compensation == limit_cycle.NONE
 
 

@@ -22,26 +22,18 @@ def rollout(scenario, seeds, **params):
     """Run `len(seeds)` worlds of `scenario` under the reference policy, batched; world w replays
     parallel_env(...).reset(seed=seeds[0] + w). Returns arrays over T steps: t (T,), error
     (T, B, N) m (nan when absent or without a node), gap_robot, gap_obstacle (T, B, N) m, contacts
-    (T, B, N, 3) events, mode, obstacle_world (T, B, N) index of the avoided scenario obstacle
-    (-1: none, -2: a robot), theta_tilde (T, B, N) rad."""
+    (T, B, N, 3) events, mode, body (T, B, N) the avoided body (`avoided_body`), theta_tilde
+    (T, B, N) rad."""
     venv = formation_env.vector_env(scenario, num_worlds=len(seeds), seed=int(seeds[0]))
     policy = ReferencePolicy(venv, **params)
     obs, info = venv.reset()
     sim = venv.sim
-    rows = {k: [] for k in ("t", "error", "gap_robot", "gap_obstacle", "contacts", "mode", "obstacle_world", "theta_tilde")}
+    rows = {k: [] for k in ("t", "error", "gap_robot", "gap_obstacle", "contacts", "mode", "body", "theta_tilde")}
     for k in range(venv.scenario.cycles):
         active = sim.present.copy()
         actions = policy.act_batch(obs)
         d = policy.diagnostics_batch
-        # Which world obstacle is being avoided: robot-frame centre -> world -> nearest obstacle.
-        pose = sim.world.pose
-        c, s = np.cos(pose[..., 2]), np.sin(pose[..., 2])
-        loc = np.nan_to_num(d["obstacle_xy"])
-        wx = pose[..., 0] + c * loc[..., 0] - s * loc[..., 1]
-        wy = pose[..., 1] + s * loc[..., 0] + c * loc[..., 1]
-        ob = np.where(sim.world.obstacle_mask[..., None], sim.world.obstacle_pos, np.inf)[:, None]  # (B,1,M,2)
-        near = np.argmin(np.hypot(wx[..., None] - ob[..., 0], wy[..., None] - ob[..., 1]), -1) if ob.shape[2] else 0
-        which = np.where(d["mode"] == 1, np.where(d["obstacle_is_robot"], -2, near), -1)
+        which = avoided_body(sim, d)
         obs, _, _, _, info = venv.step(actions)
         gap_r, gap_o = sim.world.min_gaps()
         last = k == venv.scenario.cycles - 1  # the vector env has already reset the worlds then
@@ -51,14 +43,37 @@ def rollout(scenario, seeds, **params):
         rows["gap_obstacle"].append(np.where(active, np.inf if last else gap_o, np.inf))
         rows["contacts"].append(info["collisions"])
         rows["mode"].append(np.where(active, d["mode"], -1))
-        rows["obstacle_world"].append(np.where(active, which, -1))
+        rows["body"].append(np.where(active, which, -1))
         rows["theta_tilde"].append(np.where(active & (d["mode"] >= 0), d["setpoint"], np.nan))
     return {k: np.asarray(v) for k, v in rows.items()}
 
 
-def episodes(avoiding):
-    """Number of avoidance episodes (rising edges of `avoiding` (T, ...)) per trailing index."""
-    return (np.diff(avoiding.astype(np.int8), axis=0, prepend=0) == 1).sum(0)
+def avoided_body(sim, d):
+    """Which body each robot avoids (B, N): -1 none, m < M the scenario obstacle m, M + j robot j.
+    The policy's diagnostics give the body's centre in the robot's frame; the judge maps it to the
+    world and takes the nearest body of that kind (a cluster: its nearest member)."""
+    pose, wd = sim.world.pose, sim.world
+    c, s = np.cos(pose[..., 2]), np.sin(pose[..., 2])
+    loc = np.nan_to_num(d["obstacle_xy"])
+    at = np.stack([pose[..., 0] + c * loc[..., 0] - s * loc[..., 1], pose[..., 1] + s * loc[..., 0] + c * loc[..., 1]], -1)
+    m, n = wd.obstacle_mask.shape[1], pose.shape[1]
+    obstacles = np.where(wd.obstacle_mask[..., None], wd.obstacle_pos, np.inf)[:, None]  # (B, 1, M, 2)
+    robots = np.where((wd.active[:, None, :] & ~np.eye(n, dtype=bool))[..., None], pose[:, None, :, :2], np.inf)
+    nearest = lambda centres: np.argmin(np.linalg.norm(at[:, :, None] - centres, axis=-1), -1)  # noqa: E731
+    obstacle = nearest(obstacles) if m else np.zeros(pose.shape[:2], int)
+    return np.where(d["mode"] == 1, np.where(d["obstacle_is_robot"], m + nearest(robots), obstacle), -1)
+
+
+def episodes(body):
+    """Avoidance episodes per trailing index of body (T, ...) (`avoided_body`): intervals of
+    avoiding one body, so a switch from one body straight to another starts a new one."""
+    before = np.concatenate([np.full_like(body[:1], -1), body[:-1]])
+    return ((body >= 0) & (body != before)).sum(0)
+
+
+def switches(body):
+    """Switches from avoiding one body straight to avoiding another, per trailing index of body (T, ...)."""
+    return ((body[1:] >= 0) & (body[:-1] >= 0) & (body[1:] != body[:-1])).sum(0)
 
 
 def diamond_criteria(r):
@@ -80,14 +95,17 @@ def diamond_criteria(r):
 
 
 def obstacles_criteria(r):
-    """paper_spec section 11, scenario B, per world. Slots: 0 = R1 (O1 = obstacle 0 on its way),
-    1 = R2, 2 = R3 (O2 = obstacle 1)."""
-    t, e, ow = r["t"], r["error"], r["obstacle_world"]
+    """paper_spec section 11, scenario B, per world, with avoidance seen body by body. Slots: 0 =
+    R1 (O1 = obstacle 0 on its way), 1 = R2, 2 = R3 (O2 = obstacle 1)."""
+    t, e, body = r["t"], r["error"], r["body"]
     at = lambda s: int(round(s / (t[1] - t[0]))) - 1  # noqa: E731
+    only = lambda k, m: (body[:, :, k] == m).any(0) & ((body[:, :, k] == m) | (body[:, :, k] < 0)).all(0)  # noqa: E731
+    avoiding = r["mode"] == 1
     return {
-        "r1_avoids_o1": (ow[:, :, 0] == 0).any(0), "r3_avoids_o2": (ow[:, :, 2] == 1).any(0),
-        "r2_obstacle_avoidance_steps": (ow[:, :, 1] >= 0).sum(0), "r2_robot_yield_steps": (ow[:, :, 1] == -2).sum(0),
-        "r1_episodes": episodes(r["mode"][:, :, 0] == 1), "r3_episodes": episodes(r["mode"][:, :, 2] == 1),
+        "r1_avoids_only_o1": only(0, 0), "r3_avoids_only_o2": only(2, 1), "r2_avoidance_steps": avoiding[:, :, 1].sum(0),
+        "r1_episodes": episodes(body[:, :, 0]), "r3_episodes": episodes(body[:, :, 2]),
+        "body_switches": switches(body).sum(-1),
+        "heading_error_avoiding": np.nanmax(np.where(avoiding, np.abs(r["theta_tilde"]), 0.0), axis=(0, 2)),
         "min_gap_obstacle": r["gap_obstacle"].min(axis=(0, 2)), "min_gap_robot": r["gap_robot"].min(axis=(0, 2)),
         "contacts": r["contacts"].sum(axis=(0, 2, 3)),
         "error_30s": np.nanmax(e[at(30.0)], -1), "error_60s": np.nanmax(e[-1], -1),
@@ -102,11 +120,13 @@ CRITERIA = [
     ("paper_diamond", "error_90s", "< 0.02 m", lambda v: v < TOL, "all"),
     ("paper_diamond", "theta_tilde_p95_80_90s", "< 0.2 rad", lambda v: v < 0.2, "all"),
     ("paper_diamond", "robot_contacts", "0 in >= 95 % of seeds", lambda v: v == 0, 0.95),
-    ("paper_obstacles", "r1_avoids_o1", "true", lambda v: v.astype(bool), "all"),
-    ("paper_obstacles", "r3_avoids_o2", "true", lambda v: v.astype(bool), "all"),
-    ("paper_obstacles", "r2_obstacle_avoidance_steps", "0", lambda v: v == 0, "all"),
+    ("paper_obstacles", "r1_avoids_only_o1", "true", lambda v: v.astype(bool), "all"),
+    ("paper_obstacles", "r3_avoids_only_o2", "true", lambda v: v.astype(bool), "all"),
+    ("paper_obstacles", "r2_avoidance_steps", "0 (no body at all)", lambda v: v == 0, "all"),
     ("paper_obstacles", "r1_episodes", "exactly 1", lambda v: v == 1, "all"),
     ("paper_obstacles", "r3_episodes", "exactly 1", lambda v: v == 1, "all"),
+    ("paper_obstacles", "body_switches", "0", lambda v: v == 0, "all"),
+    ("paper_obstacles", "heading_error_avoiding", "< pi/2 rad", lambda v: v < np.pi / 2, "all"),
     ("paper_obstacles", "min_gap_obstacle", "> 0.01 m", lambda v: v > 0.01, "all"),
     ("paper_obstacles", "min_gap_robot", "> 0 m", lambda v: v > 0.0, "all"),
     ("paper_obstacles", "error_30s", "< 0.02 m", lambda v: v < TOL, "all"),

@@ -1,6 +1,7 @@
 """Policies: reset(seed), act({agent: obs}) -> {agent: action}, act_batch((B, N, D)) -> (B, N, 2).
 
-reference        the paper's controller (policies.reference), observations only
+reference        the paper's controller (policies.reference), observations only, with our [X] rules
+reference_paper  the same controller as the paper writes it (ReferenceParams.literal)
 random           uniform actions, seeded by reset(seed)
 potential_field  artificial potential fields, the classic baseline
 go_to_target     the paper's attraction controller with obstacle avoidance switched off

@@ -37,6 +37,7 @@ def make_policy(name, env, **kwargs):
 
 
 register_policy("reference", ReferencePolicy)
+register_policy("reference_paper", ReferencePolicy.paper)
 register_policy("random", RandomPolicy)
 register_policy("potential_field", PotentialFieldPolicy)
 register_policy("go_to_target", GoToTargetPolicy)

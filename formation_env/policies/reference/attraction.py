@@ -45,18 +45,16 @@ def setpoint_angle(gamma, theta_t, b):
 
 
 @jit
-def attraction_setpoint(error, theta_t, v_target, v_robot, eps_d):
-    """Attraction set-point (theta_S rad, d_S m, frozen bool, unreachable bool) of eq. (12) [P].
+def attraction_setpoint(error, theta_t, v_target, v_robot):
+    """Attraction set-point (theta_S rad, d_S m, unreachable bool) of eq. (12) [P].
 
     error = p_T - p_robot (m), robot frame; theta_t (rad) node heading; v_target, v_robot (m/s),
-    the robot speed being the one commanded in the same period (eq. 20a) so that b <= 1 holds.
-    Within eps_d (m) of the node gamma is dominated by noise: the set-point freezes [X] to the node
-    heading theta_T, or to the robot's own heading (0) when the node is at rest; not unreachable."""
+    the robot speed being the one it is commanded in the same period, after every speed limit,
+    so that b = v_T / v is the ratio it actually runs at. No freeze near the node: where d_S is
+    tiny, gamma is still the exact line of sight (eq. 12 keeps it constant), not noise."""
     d_s, gamma = line_of_sight(error)
     theta_s, unreachable = setpoint_angle(gamma, theta_t, speed_ratio(v_target, v_robot))
-    if d_s < eps_d:
-        return (theta_t if v_target > 0.0 else 0.0), d_s, True, False
-    return theta_s, d_s, False, unreachable
+    return theta_s, d_s, unreachable
 
 
 @jit

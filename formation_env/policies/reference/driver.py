@@ -22,7 +22,7 @@ import numpy as np
 from ...sim.jit import arc, jit
 from ...sim.observations import HEAD, NEIGHBOUR
 from .attraction import attraction_setpoint, setpoint_rate
-from .law import barrier_speed, heading_error, linear_speed, lyapunov, saturate, turn_before_go, turn_rate
+from .law import approach_speed, barrier_speed, heading_error, linear_speed, lyapunov, saturate, turn_before_go, turn_rate
 from .limit_cycle import Cycle, compensation, cycle_setpoint, cycle_setpoint_rate
 from .selection import BODY, record_switch, select
 from .vectors import length
@@ -76,7 +76,6 @@ class Memory(NamedTuple):
     node_xy: np.ndarray  # (B,N,2) m
     node_vel: np.ndarray  # (B,N,2) m/s
     shadowed: np.ndarray  # (B,N) bool
-    frozen: np.ndarray  # (B,N) bool
 
     @classmethod
     def fresh(cls, b, n, history):
@@ -84,7 +83,7 @@ class Memory(NamedTuple):
         every slot absent and as `forget` leaves it; progress inf, so any progress is a restart."""
         shape = {"progress": (b,), "body_xy": (b, n, 2), "body_vel": (b, n, 2), "node_xy": (b, n, 2),
                  "node_vel": (b, n, 2), "switch_times": (b, n, history)}
-        flags = ("present", "avoiding", "body_is_robot", "repulsive", "shadowed", "frozen")
+        flags = ("present", "avoiding", "body_is_robot", "repulsive", "shadowed")
         dtype = {**dict.fromkeys(flags, np.bool_), "s": np.int64}
         fill = {"progress": np.inf, "switch_times": -np.inf, "hold_until": -np.inf, "node_index": -1.0}
         return cls(*(np.full(shape.get(f, (b, n)), fill.get(f, 0), dtype.get(f, np.float64)) for f in cls._fields))
@@ -148,7 +147,6 @@ class Past(NamedTuple):
     node_index: float
     node_xy: tuple
     shadowed: bool
-    frozen: bool
 
 
 class Command(NamedTuple):
@@ -160,7 +158,6 @@ class Command(NamedTuple):
     omega_s: float  # rad/s, set-point rate
     v: float  # m/s, after saturation (0 without a node)
     omega: float  # rad/s, after saturation (0 without a node)
-    frozen: bool  # of the attraction set-point
     unreachable: bool  # of the attraction set-point
 
 
@@ -221,7 +218,7 @@ def forget(memory, w, i):
     memory.body_xy[w, i], memory.body_vel[w, i], memory.node_xy[w, i], memory.node_vel[w, i] = 0.0, 0.0, 0.0, 0.0
     memory.r_i[w, i], memory.s[w, i], memory.switch_times[w, i], memory.hold_until[w, i] = 0.0, 0, -np.inf, -np.inf
     memory.time[w, i], memory.theta_s[w, i], memory.node_index[w, i] = 0.0, 0.0, -1.0
-    memory.shadowed[w, i], memory.frozen[w, i] = False, False
+    memory.shadowed[w, i] = False
 
 
 @jit
@@ -234,8 +231,7 @@ def recall(memory, w, i, motion, dt):
     return Past(avoiding=memory.avoiding[w, i], body_xy=body_xy, body_is_robot=memory.body_is_robot[w, i],
                 r_i=memory.r_i[w, i], s=memory.s[w, i], repulsive=memory.repulsive[w, i],
                 hold_until=memory.hold_until[w, i], time=memory.time[w, i], theta_s=memory.theta_s[w, i],
-                node_index=memory.node_index[w, i], node_xy=node_xy, shadowed=memory.shadowed[w, i],
-                frozen=memory.frozen[w, i])
+                node_index=memory.node_index[w, i], node_xy=node_xy, shadowed=memory.shadowed[w, i])
 
 
 @jit
@@ -253,19 +249,20 @@ def remember(memory, w, i, robot, sel, cmd, past, g):
     memory.theta_s[w, i], memory.node_index[w, i] = cmd.theta_s, robot.node_index
     memory.node_xy[w, i, 0], memory.node_xy[w, i, 1] = robot.node
     memory.node_vel[w, i, 0], memory.node_vel[w, i, 1] = robot.node_vel
-    memory.shadowed[w, i], memory.frozen[w, i] = sel.shadowed, cmd.frozen
+    memory.shadowed[w, i] = sel.shadowed
 
 
 @jit
-def attraction(sel, v_t, theta_t, past, motion, g):
-    """Attraction set-point [P]: (theta_S rad, v m/s from eq. 20a, omega_S rad/s by finite
-    difference [X], frozen, unreachable) for the node at sel.target (after the shadow rule) moving
-    at v_t (m/s) along theta_t (rad)."""
+def attraction(sel, v_t, theta_t, past, motion, barrier, g):
+    """Attraction set-point [P]: (theta_S rad, v m/s, omega_S rad/s by finite difference [X],
+    unreachable) for the node at sel.target (after the shadow rule) moving at v_t (m/s) along
+    theta_t (rad). v: eq. (20a), at least the final-approach floor [X], then the speed barrier
+    (m/s); eq. (12)'s b = v_T / v is taken at that final v."""
     d_target = length(sel.target)
-    v = min(max(linear_speed(d_target, v_t, g.v_max, g.sigma), 0.0), g.v_max)
-    theta_s, _, frozen, unreachable = attraction_setpoint(sel.target, theta_t, v_t, v, g.eps_d)
-    omega_s = 0.0 if frozen else setpoint_rate(theta_s, past.theta_s, motion.rotation, g.dt)
-    return theta_s, v, omega_s, frozen, unreachable
+    v = max(linear_speed(d_target, v_t, g.v_max, g.sigma), approach_speed(d_target, v_t, g.approach_gain))
+    v = min(max(v, 0.0), g.v_max, barrier)
+    theta_s, _, unreachable = attraction_setpoint(sel.target, theta_t, v_t, v)
+    return theta_s, v, setpoint_rate(theta_s, past.theta_s, motion.rotation, g.dt), unreachable
 
 
 @jit
@@ -296,21 +293,20 @@ def command(robot, sel, past, motion, fresh, barrier, g):
     node_gap = length((robot.node[0] - past.node_xy[0], robot.node[1] - past.node_xy[1]))
     node_switch = robot.node_index != past.node_index or node_gap > g.node_jump
     v_t = 0.0 if sel.shadowed else robot.v_t  # the shadow point is at rest
-    theta_s, v, omega_s, frozen, unreachable = attraction(sel, v_t, robot.theta_t, past, motion, g)
-    v = min(v, barrier)
+    theta_s, v, omega_s, unreachable = attraction(sel, v_t, robot.theta_t, past, motion, barrier, g)
     if sel.avoiding:
         theta_s, v, omega_s = avoidance(sel, v_t, barrier, g)
     omega_s = min(max(omega_s, -g.omega_max), g.omega_max)
     # omega_S restarts from 0 [X] where the set-point is not the continuation of last period's: the robot
-    # just appeared; controller, body, direction, phase, node or shadow changed; in attraction, the freeze.
+    # just appeared; controller, body, direction, phase, node or shadow changed.
     if (fresh or sel.switched or sel.s != past.s or sel.repulsive != past.repulsive or node_switch
-            or sel.shadowed != past.shadowed or (not sel.avoiding and frozen != past.frozen)):
+            or sel.shadowed != past.shadowed):
         omega_s = 0.0
     tilde = heading_error(theta_s, 0.0)
     v, omega = saturate(v, turn_rate(omega_s, tilde, g.k1), g.omega_max, g.v_wheel_max, g.wheel_base)
     if not robot.has_node:
         v, omega = 0.0, 0.0
-    return Command(robot.has_node, theta_s, tilde, omega_s, v, omega, frozen, unreachable)
+    return Command(robot.has_node, theta_s, tilde, omega_s, v, omega, unreachable)
 
 
 @jit

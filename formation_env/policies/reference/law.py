@@ -23,6 +23,15 @@ def linear_speed(d_s, v_target, v_max, sigma):
 
 
 @jit
+def approach_speed(d_s, v_target, gain):
+    """Final-approach speed floor v_T + k_f d_S (m/s) [X], k_f = gain (1/s). Eq. (20a) alone closes
+    the last centimetres like v - v_T ~ d_S^2 / sigma^2, algebraically (~1/t: 4-6 mm are left
+    after 60 s); a speed excess proportional to d_S closes them exponentially, at rate ~k_f along
+    the line of sight, and keeps v >= v_T (b <= 1). Idle beyond d_S ~ k_f sigma^2 / (v_max - v_T)."""
+    return v_target + gain * d_s
+
+
+@jit
 def heading_error(theta_s, theta):
     """theta~ = theta_S - theta (rad), eq. (21) [P], wrapped to (-pi, pi] [X] so that a set-point
     crossing +-pi never asks for a full turn."""

@@ -11,7 +11,7 @@ numbers except v_T = 4.2 cm/s). Defaults follow paper_spec.md section 9.
 | delta                 | Delta     | 0.04     | m     | P / X  | safety margin, R_I = R_O + R_R + Delta               |
 | xi                    | xi        | 0.01     | m     | P / X  | limit-cycle offset, R_c = R_I -/+ xi (Alg. 2)        |
 | mu                    | mu        | 1.0      | 1     | X      | radial gain of the normalized limit cycle            |
-| eps_d                 | eps_d     | 0.005    | m     | X      | line-of-sight freeze radius                          |
+| approach_gain         | k_f       | 0.3      | 1/s   | X      | final approach: v >= v_T + k_f d_S (0 = eq. 20a only)|
 | omega_max             | omega_max | 4.0      | rad/s | X      | turn-rate saturation                                 |
 | v_wheel_max           | -         | 0.40     | m/s   | X      | wheel speed limit (Khepera III)                      |
 | wheel_base            | L         | 0.0916   | m     | X      | wheel track (Khepera III)                            |
@@ -24,6 +24,8 @@ numbers except v_T = 4.2 cm/s). Defaults follow paper_spec.md section 9.
 | robot_compensation    | -         | approach | -     | X      | robots: their approach only ("full": all, "none")    |
 | shadow_target         | -         | True     | -     | X      | node inside an influence circle -> its rim           |
 | latch_direction       | -         | True     | -     | X      | keep s for the whole avoidance episode               |
+| switch_margin         | -         | 0.02     | m     | X      | the avoided body stays unless another is this closer |
+| ignore_behind         | -         | True     | -     | X      | a robot behind us on our way never hinders us        |
 | keep_direction_range  | -         | 2.0      | R_I   | X      | A -> B switch keeps s when |O_A O_B| < 2 R_I,A       |
 | cluster_obstacles     | -         | True     | -     | X      | merge obstacles whose influence circles overlap      |
 | cluster_passes        | -         | 2        | 1     | X      | merge passes (clusters of clusters)                  |
@@ -35,15 +37,15 @@ numbers except v_T = 4.2 cm/s). Defaults follow paper_spec.md section 9.
 | barrier_margin        | -         | 0.005    | m     | X      | gap the speed barrier keeps free                     |
 | match_tolerance       | -         | 0.03     | m     | X      | identity match of a latched body between steps       |
 | node_jump             | -         | 0.01     | m     | X      | node moved more than predicted -> node switch        |
-| paper_strict          | -         | False    | -     | X      | turn every [X] safety addition off (ablations)       |
 
-`paper_strict` switches off shadow target, direction latching, clustering, chatter guard, turn-before-go,
-the speed barrier and velocity compensation; read the effective switches through the `use_*` properties
-and `barrier`. Robots still avoid each other in strict mode (the paper requires it, Sec. I).
+`ReferenceParams.literal()` is the paper as written (the `reference_paper` policy): every [X] rule
+off, eqs. (17)-(18) in metres, other robots avoided as obstacles at any range (the paper requires it,
+Sec. I). What it keeps because a simulation cannot run without it is listed in its docstring.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -60,7 +62,7 @@ class ReferenceParams:
     delta: float = 0.04
     xi: float = 0.01
     mu: float = 1.0
-    eps_d: float = 0.005
+    approach_gain: float = 0.3
     omega_max: float = 4.0
     v_wheel_max: float = 0.40
     wheel_base: float = 0.0916
@@ -73,6 +75,8 @@ class ReferenceParams:
     robot_compensation: str = "approach"
     shadow_target: bool = True
     latch_direction: bool = True
+    switch_margin: float = 0.02
+    ignore_behind: bool = True
     keep_direction_range: float = 2.0
     cluster_obstacles: bool = True
     cluster_passes: int = 2
@@ -84,11 +88,10 @@ class ReferenceParams:
     barrier_margin: float = 0.005
     match_tolerance: float = 0.03
     node_jump: float = 0.01
-    paper_strict: bool = False
 
     def __post_init__(self):
-        positive = ("v_max", "sigma", "k1", "omega_max", "v_wheel_max", "wheel_base", "dt", "eps_d")
-        non_negative = ("delta", "xi", "mu", "robot_range", "match_tolerance", "node_jump", "chatter_window",
+        positive = ("v_max", "sigma", "k1", "omega_max", "v_wheel_max", "wheel_base", "dt")
+        non_negative = ("delta", "xi", "mu", "approach_gain", "switch_margin", "robot_range", "match_tolerance", "node_jump", "chatter_window",
                         "chatter_hold", "speed_barrier", "barrier_margin")
         for name in positive + non_negative:
             value = getattr(self, name)
@@ -101,48 +104,34 @@ class ReferenceParams:
             # The paper requires xi < Delta: the attractive orbit R_I - xi must stay off the obstacle margin.
             raise ValueError(f"ReferenceParams.xi must be < delta, got xi={self.xi!r}, delta={self.delta!r}")
 
-    @property
-    def use_shadow_target(self):
-        return self.shadow_target and not self.paper_strict
-
-    @property
-    def use_latch(self):
-        return self.latch_direction and not self.paper_strict
-
-    @property
-    def use_clusters(self):
-        return self.cluster_obstacles and not self.paper_strict
-
-    @property
-    def use_chatter_guard(self):
-        return self.chatter_switches > 0 and not self.paper_strict
-
-    @property
-    def use_turn_before_go(self):
-        return self.turn_before_go and not self.paper_strict
-
-    @property
-    def barrier(self):
-        """Effective speed-barrier rate alpha (1/s), 0 when off."""
-        return 0.0 if self.paper_strict else self.speed_barrier
-
-    @property
-    def use_velocity_compensation(self):
-        return self.velocity_compensation and not self.paper_strict
+    @classmethod
+    def literal(cls, **overrides):
+        """The paper as written (Benzerrouk et al. 2010), the `reference_paper` policy: eqs. (17)-(18)
+        in metres, Algorithm 2's direction and phase chosen afresh every period, the closest
+        hindering body (obstacles, and every other robot at any range), eq. (12) with eq. (20a)'s
+        speed, eq. (20b). Every [X] rule is off: no clusters, shadow target, latch, chatter guard,
+        turn-before-go, speed barrier, velocity compensation or final-approach speed. Kept, because
+        a simulation cannot run without them: the speed and wheel limits (saturation), angle
+        wrapping, pure pursuit where eq. (12) has no solution, omega_S by finite difference
+        (attraction) or along the field (avoidance), and dt."""
+        paper = dict(normalized_cycle=False, robot_range=math.inf, velocity_compensation=False, shadow_target=False,
+                     latch_direction=False, cluster_obstacles=False, chatter_switches=0, turn_before_go=False,
+                     speed_barrier=0.0, approach_gain=0.0, switch_margin=0.0, ignore_behind=False)
+        return cls(**{**paper, **overrides})
 
 
 # Gains' fields, in the order `from_params` gives them, and their types.
 _GAINS = [("dt", float), ("v_max", float), ("sigma", float), ("k1", float), ("delta", float), ("xi", float),
-          ("mu", float), ("eps_d", float), ("omega_max", float), ("v_wheel_max", float), ("wheel_base", float),
+          ("mu", float), ("approach_gain", float), ("omega_max", float), ("v_wheel_max", float), ("wheel_base", float),
           ("normalized", bool), ("speed_to_obstacle", bool), ("avoid_robots", bool), ("robot_range", float),
-          ("compensation", int), ("shadow", bool), ("latch", bool), ("keep_range", float), ("clusters", bool),
+          ("compensation", int), ("shadow", bool), ("switch_margin", float), ("ignore_behind", bool), ("latch", bool), ("keep_range", float), ("clusters", bool),
           ("passes", int), ("chatter_guard", bool), ("window", float), ("hold", float), ("turn_before_go", bool),
           ("barrier", float), ("barrier_margin", float), ("match_tolerance", float), ("node_jump", float)]
 
 
 class Gains(NamedTuple("Gains", _GAINS)):
     """ReferenceParams as the plain numbers the compiled controller reads (`from_params`), with
-    the effective switches resolved (paper_strict applied). Units as in the module table;
+    the switches resolved. Units as in the module table;
     compensation is limit_cycle.OFF, APPROACH, FULL or NONE."""
 
     __slots__ = ()
@@ -151,11 +140,11 @@ class Gains(NamedTuple("Gains", _GAINS)):
     def from_params(cls, p):
         """Gains of a ReferenceParams p."""
         modes = {"approach": limit_cycle.APPROACH, "full": limit_cycle.FULL, "none": limit_cycle.NONE}
-        mode = modes[p.robot_compensation] if p.use_velocity_compensation else limit_cycle.OFF
+        mode = modes[p.robot_compensation] if p.velocity_compensation else limit_cycle.OFF
         return cls(float(p.dt), float(p.v_max), float(p.sigma), float(p.k1), float(p.delta), float(p.xi),
-                   float(p.mu), float(p.eps_d), float(p.omega_max), float(p.v_wheel_max), float(p.wheel_base),
+                   float(p.mu), float(p.approach_gain), float(p.omega_max), float(p.v_wheel_max), float(p.wheel_base),
                    bool(p.normalized_cycle), bool(p.speed_to_obstacle), bool(p.avoid_robots), float(p.robot_range),
-                   int(mode), bool(p.use_shadow_target), bool(p.use_latch), float(p.keep_direction_range),
-                   bool(p.use_clusters), int(p.cluster_passes), bool(p.use_chatter_guard), float(p.chatter_window),
-                   float(p.chatter_hold), bool(p.use_turn_before_go), float(p.barrier), float(p.barrier_margin),
+                   int(mode), bool(p.shadow_target), float(p.switch_margin), bool(p.ignore_behind), bool(p.latch_direction), float(p.keep_direction_range),
+                   bool(p.cluster_obstacles), int(p.cluster_passes), p.chatter_switches > 0, float(p.chatter_window),
+                   float(p.chatter_hold), bool(p.turn_before_go), float(p.speed_barrier), float(p.barrier_margin),
                    float(p.match_tolerance), float(p.node_jump))

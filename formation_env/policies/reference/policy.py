@@ -52,6 +52,12 @@ class ReferencePolicy(BatchPolicy):
         self.memory = None
         self.diagnostics_batch = {}
 
+    @classmethod
+    def paper(cls, env, **overrides):
+        """The `reference_paper` policy: the controller as the paper writes it (`ReferenceParams.literal`)."""
+        sc = env.scenario
+        return cls(env, ReferenceParams.literal(v_max=sc.v_max, omega_max=sc.omega_max, dt=sc.dt), **overrides)
+
     def reset(self, seed=None):
         """Forget every slot's memory (the seed is unused: the controller is deterministic)."""
         self.memory = None

@@ -17,7 +17,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ...sim.jit import jit
-from .limit_cycle import avoidance_direction, cycle_radius, influence_radius, obstacle_frame
+from .limit_cycle import Cycle, avoidance_direction, cycle_field, cycle_radius, influence_radius, obstacle_frame
 from .vectors import length
 
 
@@ -170,16 +170,22 @@ def shadow_target(target, bodies, xi):
 
 
 @jit
-def closest_hindering(target, bodies):
+def closest_hindering(target, bodies, current, margin, ignore_behind):
     """The closest hindering body [P "the closest obstacle"]: slot, or -1 when none hinders.
 
     A considered body hinders when the segment robot -> target meets its circle of influence
-    [R: Adouane's rule as recalled]; a robot inside the circle is always hindered. Closest means
-    by distance to the circle of influence, ties to the lower slot."""
+    [R: Adouane's rule as recalled]; a robot inside the circle is always hindered, except [X, if
+    ignore_behind] by another robot that lies behind it along the way to its target: of two robots
+    that meet, the one behind gives way (both would otherwise swerve). Closest means by distance to
+    the circle of influence, ties to the lower slot; [X] the body avoided last period (slot
+    current, -1: none) keeps the place unless another is closer by more than margin (m), so two
+    neighbouring bodies do not take turns."""
     best, k = math.inf, -1
     for j in range(len(bodies)):
-        if bodies[j].considered and segment_hits_disk(target, (bodies[j].x, bodies[j].y), bodies[j].r_i):
-            clearance = length((bodies[j].x, bodies[j].y)) - bodies[j].r_i
+        body = bodies[j]
+        behind = ignore_behind and body.robot and body.x * target[0] + body.y * target[1] <= 0.0
+        if body.considered and not behind and segment_hits_disk(target, (body.x, body.y), body.r_i):
+            clearance = length((body.x, body.y)) - body.r_i - (margin if j == current else 0.0)
             if clearance < best:
                 best, k = clearance, j
     return k
@@ -211,6 +217,25 @@ def record_switch(times, now, window, hold, hold_until):
 
 
 @jit
+def latched_direction(chosen, same, body_xy, is_robot, r_c, past, g):
+    """Direction s of the avoided body at body_xy (m), given Algorithm 2's choice `chosen` [P]: the
+    direction of the episode before is kept [X] while the same body is avoided (`same`) or the next
+    body is of the same kind and lies within keep_range R_I of the previous one, so that a robot
+    does not swap sides when y_o crosses 0 or between neighbouring obstacles. Never when the kept
+    direction's cycle (radius r_c m) points behind the robot while Algorithm 2's does not: a latch
+    that turns the set-point ~180 deg (seen on a switch from an obstacle to a robot) is no latch."""
+    if not g.latch or past.s == 0 or past.s == chosen:
+        return chosen
+    moved = length((body_xy[0] - past.body_xy[0], body_xy[1] - past.body_xy[1]))
+    if not (same or (past.avoiding and is_robot == past.body_is_robot and moved < g.keep_range * past.r_i)):
+        return chosen
+    rel = (-body_xy[0], -body_xy[1])
+    kept = cycle_field(rel, Cycle(float(past.s), r_c, g.mu, g.normalized))[0]  # x: along the heading
+    ahead = cycle_field(rel, Cycle(float(chosen), r_c, g.mu, g.normalized))[0]
+    return chosen if kept < 0.0 <= ahead else past.s
+
+
+@jit
 def select(target, has_node, r_robot, bodies, past, g):
     """One period of set-point selection for one robot: a `Selection`. target (m) the node, has_node
     (bool); r_robot (m) own radius; bodies (K,) `BODY` as observed (the clustering rewrites them);
@@ -221,16 +246,15 @@ def select(target, has_node, r_robot, bodies, past, g):
     shadowed onto its rim; (4)-(5) the closest hindering body is avoided [P], none -> attraction [P];
     (6) [X] chatter guard: after more than `chatter_switches` switches within `chatter_window` s the
     current body is kept for `chatter_hold` s while it is still observed; (7) direction s of
-    Algorithm 2, [X] latched for the whole episode with one body and kept when the next body lies
-    within keep_direction_range R_I of the previous one; (8) phase and R_c of Algorithm 2."""
+    Algorithm 2, [X] latched (`latched_direction`); (8) phase and R_c of Algorithm 2."""
     if g.clusters:
         cluster_obstacles(bodies, r_robot, g.delta, g.passes)
     candidates(bodies, r_robot, g.delta, g.robot_range, g.avoid_robots)
     shadowed = False
     if g.shadow:
         target, shadowed = shadow_target(target, bodies, g.xi)
-    closest = closest_hindering(target, bodies) if has_node else -1
     matched = match_body(past.body_xy, past.body_is_robot, bodies, g.match_tolerance) if past.avoiding else -1
+    closest = closest_hindering(target, bodies, matched, g.switch_margin, g.ignore_behind) if has_node else -1
     held = g.chatter_guard and has_node and matched >= 0 and past.time < past.hold_until
     k = matched if held else closest
     avoiding = k >= 0
@@ -240,11 +264,8 @@ def select(target, has_node, r_robot, bodies, past, g):
         r_i, is_robot = bodies[k].r_i, bodies[k].robot
     x_o, y_o = obstacle_frame((-body_xy[0], -body_xy[1]), (target[0] - body_xy[0], target[1] - body_xy[1]))
     same = avoiding and k == matched
-    moved = length((body_xy[0] - past.body_xy[0], body_xy[1] - past.body_xy[1]))
-    nearby = avoiding and past.avoiding and moved < g.keep_range * past.r_i
-    latched = g.latch and (same or nearby) and past.s != 0  # [X] keep the direction of the episode before
-    s = (past.s if latched else avoidance_direction(y_o)) if avoiding else 0  # [P] Algorithm 2
     r_c, repulsive = cycle_radius(r_i, x_o, g.xi)
+    s = latched_direction(avoidance_direction(y_o), same, body_xy, is_robot, r_c, past, g) if avoiding else 0
     switched = avoiding != past.avoiding or (avoiding and not same)
     return Selection(avoiding=avoiding, body=k, s=s, repulsive=repulsive and avoiding, r_c=r_c if avoiding else 0.0,
                      r_i=r_i, body_xy=body_xy, body_vel=body_vel, body_is_robot=is_robot, target=target,
