@@ -52,6 +52,7 @@ from formation_env.policies.reference.selection import (
     candidates,
     closest_hindering,
     cluster_obstacles,
+    narrow_passages,
     match_body,
     record_switch,
     segment_hits_disk,
@@ -356,14 +357,14 @@ def test_speed_barrier_limits_only_the_approach():
     assert approach_limit((-0.2, 0.0), (0.0, 0.0), 0.01, False, 4.0) == math.inf
     r_robot, margin = 0.065, 0.005
     ahead = _bodies([[0.2, 0.0]], [0.2 - 0.01 - r_robot - margin])
-    assert barrier_speed(ahead, r_robot, 4.0, margin) == pytest.approx(0.04)
-    assert barrier_speed(ahead, r_robot, 0.0, margin) == math.inf  # alpha = 0: off
+    assert barrier_speed(ahead, r_robot, 4.0, margin)[0] == pytest.approx(0.04)
+    assert barrier_speed(ahead, r_robot, 0.0, margin)[0] == math.inf  # alpha = 0: off
     robot = _bodies([[0.2, 0.0]], [0.2 - 0.01 - r_robot - margin], robot=[True], vel=[[0.1, 0.0]])
-    assert barrier_speed(robot, r_robot, 4.0, margin) == pytest.approx(0.02)  # half of the gap each
+    assert barrier_speed(robot, r_robot, 4.0, margin)[0] == pytest.approx(0.02)  # half of the gap each
     leaving = _bodies([[0.2, 0.0]], [0.2 - 0.01 - r_robot - margin], vel=[[0.03, 0.0]])
-    assert barrier_speed(leaving, r_robot, 4.0, margin) == pytest.approx(0.07)  # credited its speed away
+    assert barrier_speed(leaving, r_robot, 4.0, margin)[0] == pytest.approx(0.07)  # credited its speed away
     touching = _bodies([[0.2, 0.0]], [0.2 - r_robot])
-    assert barrier_speed(touching, r_robot, 4.0, margin) == 0.0  # never negative
+    assert barrier_speed(touching, r_robot, 4.0, margin)[0] == 0.0  # never negative
 
 
 def test_unit_action_inverts_the_env_scaling():
@@ -460,12 +461,13 @@ def test_hindering_and_the_closest_one():
     robots = _bodies([[0.6, 0.0], [0.25, 0.0]], [0.065, 0.065], robot=[True, True])
     candidates(robots, 0.065, 0.04, 0.1, True)
     assert robots["considered"].tolist() == [False, True] and closest_hindering((1.0, 0.0), robots, -1, 0.0, True) == 1
-    # inside a robot's circle, that robot behind us on our way does not hinder us: it gives way
-    close = _bodies([[0.1, 0.05]], [0.065], robot=[True])
-    candidates(close, 0.065, 0.04, 0.1, True)
-    assert closest_hindering((1.0, 0.0), close, -1, 0.0, True) == 0
-    assert closest_hindering((-1.0, 0.0), close, -1, 0.0, True) == -1
-    assert closest_hindering((-1.0, 0.0), close, -1, 0.0, False) == 0
+    # inside a robot's circle, that robot behind us (heading +x) does not hinder us: it gives way
+    ahead, behind = _bodies([[0.1, 0.05]], [0.065], robot=[True]), _bodies([[-0.1, 0.05]], [0.065], robot=[True])
+    for bodies in ahead, behind:
+        candidates(bodies, 0.065, 0.04, 0.1, True)
+    assert closest_hindering((-1.0, 0.0), ahead, -1, 0.0, True) == 0
+    assert closest_hindering((1.0, 0.0), behind, -1, 0.0, True) == -1
+    assert closest_hindering((1.0, 0.0), behind, -1, 0.0, False) == 0
     candidates(robots, 0.065, 0.04, 0.1, False)
     assert not robots["considered"].any()
 
@@ -487,7 +489,7 @@ def _past(**kw):
 
 def _select(target, bodies, past=None, **kw):
     g = Gains.from_params(ReferenceParams(**kw))
-    return select(tuple(map(float, target)), True, 0.065, bodies, past or _past(), g)
+    return select(tuple(map(float, target)), True, 0.065, bodies, -1, past or _past(), g)
 
 
 def test_selection_hierarchy_and_latching():
@@ -580,3 +582,33 @@ def test_functions_are_short_and_take_few_arguments():
                 lines = node.end_lineno - node.lineno + 1
                 count = len(node.args.args) + len(node.args.kwonlyargs)
                 assert lines <= 80 and count <= 12, (module.__name__, node.name, lines, count)
+
+
+def test_narrow_passages_keep_the_middle_of_a_gap_free():
+    """Two obstacles 20 cm apart (surface): their R_I circles (Delta = 4 cm) would overlap and read
+    as a wall; narrowed, they touch in the middle of the gap, and the 13 cm robot fits."""
+    bodies = _bodies([[0.5, 0.15], [0.5, -0.15]], [0.05, 0.05])
+    candidates(bodies, 0.065, 0.04, 0.1, True)
+    assert bodies["r_i"].tolist() == pytest.approx([0.155, 0.155])  # 0.31 > 0.30 apart: they overlap
+    narrow_passages(bodies, 0.065, 0.04)
+    assert bodies["r_i"].tolist() == pytest.approx([0.15, 0.15])  # touching at the gap's middle
+    assert bodies['r_i'].sum() == pytest.approx(0.30)  # their sum: the centre distance, no overlap
+    far = _bodies([[0.5, 0.3], [0.5, -0.3]], [0.05, 0.05])
+    candidates(far, 0.065, 0.04, 0.1, True)
+    narrow_passages(far, 0.065, 0.04)
+    assert far["r_i"].tolist() == pytest.approx([0.155, 0.155])  # wide apart: untouched
+    # a gap the robot cannot pass with pass_margin each side is one cluster instead
+    tight = _bodies([[0.5, 0.12], [0.5, -0.12]], [0.05, 0.05])
+    cluster_obstacles(tight, 0.065, 0.02, 2)
+    assert tight["mask"].tolist() == [True, False]
+
+
+def test_a_body_that_holds_the_robot_still_is_the_one_avoided():
+    bodies = _bodies([[1.0, 0.0], [0.138, 0.0]], [0.06, 0.065], robot=[False, True])
+    v, slot = barrier_speed(bodies, 0.065, 4.0, 0.005)
+    assert slot == 1 and v < 0.01  # the robot 8 mm ahead sets the barrier
+    target = (2.0, 0.3)
+    g = Gains.from_params(ReferenceParams())
+    sel = select(target, True, 0.065, bodies.copy(), 1, _past(), g)
+    assert sel.avoiding and sel.body == 1 and sel.body_is_robot
+    assert select(target, False, 0.065, bodies.copy(), 1, _past(), g).body == -1  # no node: nothing to avoid

@@ -23,7 +23,8 @@ ANY_KINDS = ("line", "arc", "waypoints")  # what trajectory = "any" draws from
 class RandomScenario(ScenarioBase):
     """Procedural scenario: `num_robots` robots behind a structure of `shape`, `num_obstacles`
     obstacles within `corridor` (m) of the main target's path, at least `min_gap` (m) apart so
-    robots can pass (fields: docs/scenarios.md). Impossible layouts are redrawn; after
+    robots can pass, and `final_clearance` (m) clear of the formation's nodes at the episode's end
+    (fields: docs/scenarios.md). Impossible layouts are redrawn; after
     LAYOUT_TRIES failures the error says why."""
 
     name: str = "random"
@@ -37,6 +38,7 @@ class RandomScenario(ScenarioBase):
     obstacle_radius: tuple[float, float] = (0.04, 0.1)
     corridor: float = 0.5
     min_gap: float = 0.2
+    final_clearance: float = 0.0
     robot_radius: float = KHEPERA_RADIUS
     min_separation: float = 0.2
 
@@ -48,6 +50,7 @@ class RandomScenario(ScenarioBase):
         _require(self.trajectory in (*TRAJECTORIES, "any"), f"{p}.trajectory", f"must be one of {(*TRAJECTORIES, 'any')}", self.trajectory)
         fixed = _FIXED_SIZE.get(self.shape)
         _require(fixed in (None, self.num_robots), f"{p}.shape", f"has {fixed} nodes but num_robots = {self.num_robots}", self.shape)
+        _require(self.final_clearance >= 0, f"{p}.final_clearance", "must be >= 0 m", self.final_clearance)
         lo, hi = self.obstacle_radius
         _require(0 < lo <= hi, f"{p}.obstacle_radius", "must be a range 0 < low <= high (m)", self.obstacle_radius)
         # Surface shape/speed/feasibility errors, and layouts that can never be placed (obstacles
@@ -137,6 +140,7 @@ class RandomScenario(ScenarioBase):
         centres (M, 2) m and radii (M,) m. They lie along the first 75 % of the path, so the
         last part of an episode measures holding the formation, not avoiding."""
         path = self._cached_path(trajectory)
+        final = self._final_nodes(path[-1])
         centres, radii = np.zeros((self.num_obstacles, 2)), np.zeros(self.num_obstacles)
         for j in range(self.num_obstacles):
             for _ in range(LAYOUT_TRIES):
@@ -146,12 +150,19 @@ class RandomScenario(ScenarioBase):
                 r = rng.uniform(*self.obstacle_radius)
                 c = np.array([px - off * math.sin(th), py + off * math.cos(th)])
                 near = np.hypot(c[0] - centres[:j, 0], c[1] - centres[:j, 1]) < r + radii[:j] + self.min_gap
-                if not (c[0] < 0.2 + r and abs(c[1]) < 0.9 + r) and not near.any():  # start region kept free
+                reach = r + self.robot_radius + self.final_clearance
+                blocks = self.final_clearance > 0 and (np.hypot(*(final - c).T) < reach).any()
+                if not (c[0] < 0.2 + r and abs(c[1]) < 0.9 + r) and not near.any() and not blocks:  # start kept free
                     centres[j], radii[j] = c, r
                     break
             else:
                 raise ScenarioError(f"scenario {self.name!r}: cannot place {self.num_obstacles} obstacles with min_gap {self.min_gap} m")
         return centres, radii
+
+    def _final_nodes(self, pose):
+        """Node positions (K, 2) m of the formation around the main target's pose (x, y, theta)."""
+        d, phi = self._nodes
+        return pose[:2] + d[:, None] * np.stack([np.cos(pose[2] + phi), np.sin(pose[2] + phi)], -1)
 
     def _place_robots(self, centres, radii, rng):
         """Start poses (N, 3) drawn as `Scenario.sample` draws them for the random robot slots."""

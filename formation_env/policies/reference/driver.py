@@ -253,14 +253,20 @@ def remember(memory, w, i, robot, sel, cmd, past, g):
 
 
 @jit
+def attraction_speed(d_target, v_t, g):
+    """The attraction's speed (m/s) before the barrier: eq. (20a) [P], at least the final-approach
+    floor [X], within [0, v_max]; d_target (m) to the node moving at v_t (m/s)."""
+    v = max(linear_speed(d_target, v_t, g.v_max, g.sigma), approach_speed(d_target, v_t, g.approach_gain))
+    return min(max(v, 0.0), g.v_max)
+
+
+@jit
 def attraction(sel, v_t, theta_t, past, motion, barrier, g):
     """Attraction set-point [P]: (theta_S rad, v m/s, omega_S rad/s by finite difference [X],
     unreachable) for the node at sel.target (after the shadow rule) moving at v_t (m/s) along
     theta_t (rad). v: eq. (20a), at least the final-approach floor [X], then the speed barrier
     (m/s); eq. (12)'s b = v_T / v is taken at that final v."""
-    d_target = length(sel.target)
-    v = max(linear_speed(d_target, v_t, g.v_max, g.sigma), approach_speed(d_target, v_t, g.approach_gain))
-    v = min(max(v, 0.0), g.v_max, barrier)
+    v = min(attraction_speed(length(sel.target), v_t, g), barrier)
     theta_s, _, unreachable = attraction_setpoint(sel.target, theta_t, v_t, v)
     return theta_s, v, setpoint_rate(theta_s, past.theta_s, motion.rotation, g.dt), unreachable
 
@@ -360,8 +366,10 @@ def act(obs, memory, g, col, limits, actions, diag):
                 forget(memory, w, i)
             motion = ego_motion(robot.v, robot.omega, g.dt)
             past = recall(memory, w, i, motion, g.dt)
-            barrier = barrier_speed(bodies, robot.radius, g.barrier, g.barrier_margin)  # before clustering
-            sel = select(robot.node, robot.has_node, robot.radius, bodies, past, g)
+            barrier, blocker = barrier_speed(bodies, robot.radius, g.barrier, g.barrier_margin)  # before clustering
+            wanted = attraction_speed(length(robot.node), robot.v_t, g)
+            blocker = blocker if barrier < g.blocked_speed < wanted else -1  # held still while it has far to go
+            sel = select(robot.node, robot.has_node, robot.radius, bodies, blocker, past, g)
             cmd = command(robot, sel, past, motion, fresh, barrier, g)
             remember(memory, w, i, robot, sel, cmd, past, g)
             record(diag, w, i, sel, cmd)

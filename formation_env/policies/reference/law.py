@@ -77,21 +77,24 @@ def approach_limit(xy, vel, gap, is_robot, alpha):
 
 @jit
 def barrier_speed(bodies, r_robot, alpha, margin):
-    """Speed barrier [X]: the largest v (m/s, >= 0) whose approach rate v cos(beta) toward every
-    observed body stays within alpha gap, so that a surface gap can only shrink like exp(-alpha t)
-    and never closes; inf when alpha (1/s) is 0 (off) or nothing is ahead. bodies (K,)
-    `selection.BODY` as observed (not clustered), robot frame; r_robot (m) own radius; margin (m)
-    the gap kept free. Robots share a gap (each closes at most half of it). Idle far from bodies:
-    with alpha = 4 /s it bites only within v / alpha ~ 4 cm."""
+    """Speed barrier [X]: (v, slot): the largest v (m/s, >= 0) whose approach rate v cos(beta)
+    toward every observed body stays within alpha gap, so that a surface gap can only shrink like
+    exp(-alpha t) and never closes, and the slot of the body that sets it (-1: none); v = inf
+    when alpha (1/s) is 0 (off) or nothing is ahead. bodies (K,) `selection.BODY` as observed (not
+    clustered), robot frame; r_robot (m) own radius; margin (m) the gap kept free. Robots share a
+    gap (each closes at most half of it). Idle far from bodies: with alpha = 4 /s it bites only
+    within v / alpha ~ 4 cm."""
     if not alpha > 0.0:
-        return math.inf
-    lowest = math.inf
+        return math.inf, -1
+    lowest, slot = math.inf, -1
     for j in range(len(bodies)):
         body = bodies[j]
         if body.mask:
             gap = (0.5 if body.robot else 1.0) * (length((body.x, body.y)) - body.radius - r_robot - margin)
-            lowest = min(lowest, approach_limit((body.x, body.y), (body.vx, body.vy), gap, body.robot, alpha))
-    return max(lowest, 0.0)
+            limit = approach_limit((body.x, body.y), (body.vx, body.vy), gap, body.robot, alpha)
+            if limit < lowest:
+                lowest, slot = limit, j
+    return max(lowest, 0.0), slot
 
 
 @jit

@@ -27,13 +27,15 @@ numbers except v_T = 4.2 cm/s). Defaults follow paper_spec.md section 9.
 | switch_margin         | -         | 0.02     | m     | X      | the avoided body stays unless another is this closer |
 | ignore_behind         | -         | True     | -     | X      | a robot behind us on our way never hinders us        |
 | keep_direction_range  | -         | 2.0      | R_I   | X      | A -> B switch keeps s when |O_A O_B| < 2 R_I,A       |
-| cluster_obstacles     | -         | True     | -     | X      | merge obstacles whose influence circles overlap      |
+| cluster_obstacles     | -         | True     | -     | X      | merge obstacles the robot cannot pass between        |
+| pass_margin           | -         | 0.02     | m     | X      | least margin each side in a gap (< delta: narrowing) |
 | cluster_passes        | -         | 2        | 1     | X      | merge passes (clusters of clusters)                  |
 | chatter_switches      | -         | 4        | 1     | X      | more switches than this within ...                   |
 | chatter_window        | -         | 5.0      | s     | X      | ... this window trigger a hold of ...                |
 | chatter_hold          | -         | 2.0      | s     | X      | ... this long on the current obstacle                |
 | turn_before_go        | -         | True     | -     | X      | v *= max(0, cos theta~) in avoidance                 |
 | speed_barrier         | alpha     | 4.0      | 1/s   | X      | approach rate <= alpha * gap (robots: half); 0 = off |
+| blocked_speed         | -         | 0.01     | m/s   | X      | a body holding v below this is the one avoided       |
 | barrier_margin        | -         | 0.005    | m     | X      | gap the speed barrier keeps free                     |
 | match_tolerance       | -         | 0.03     | m     | X      | identity match of a latched body between steps       |
 | node_jump             | -         | 0.01     | m     | X      | node moved more than predicted -> node switch        |
@@ -79,6 +81,7 @@ class ReferenceParams:
     ignore_behind: bool = True
     keep_direction_range: float = 2.0
     cluster_obstacles: bool = True
+    pass_margin: float = 0.02
     cluster_passes: int = 2
     chatter_switches: int = 4
     chatter_window: float = 5.0
@@ -86,13 +89,14 @@ class ReferenceParams:
     turn_before_go: bool = True
     speed_barrier: float = 4.0
     barrier_margin: float = 0.005
+    blocked_speed: float = 0.01
     match_tolerance: float = 0.03
     node_jump: float = 0.01
 
     def __post_init__(self):
         positive = ("v_max", "sigma", "k1", "omega_max", "v_wheel_max", "wheel_base", "dt")
-        non_negative = ("delta", "xi", "mu", "approach_gain", "switch_margin", "robot_range", "match_tolerance", "node_jump", "chatter_window",
-                        "chatter_hold", "speed_barrier", "barrier_margin")
+        non_negative = ("delta", "xi", "mu", "approach_gain", "switch_margin", "pass_margin", "robot_range", "match_tolerance", "node_jump", "chatter_window",
+                        "chatter_hold", "speed_barrier", "barrier_margin", "blocked_speed")
         for name in positive + non_negative:
             value = getattr(self, name)
             if not (value > 0 if name in positive else value >= 0):
@@ -100,6 +104,10 @@ class ReferenceParams:
         if self.robot_compensation not in ("approach", "full", "none"):
             raise ValueError(f"ReferenceParams.robot_compensation must be 'approach', 'full' or 'none', "
                              f"got {self.robot_compensation!r}")
+        if not self.xi < self.pass_margin <= self.delta:
+            # The attractive orbit R_I - xi must stay off the margin, narrowed ones included.
+            raise ValueError(f"ReferenceParams needs xi < pass_margin <= delta, got xi={self.xi!r}, "
+                             f"pass_margin={self.pass_margin!r}, delta={self.delta!r}")
         if not self.xi < self.delta:
             # The paper requires xi < Delta: the attractive orbit R_I - xi must stay off the obstacle margin.
             raise ValueError(f"ReferenceParams.xi must be < delta, got xi={self.xi!r}, delta={self.delta!r}")
@@ -116,7 +124,8 @@ class ReferenceParams:
         (attraction) or along the field (avoidance), and dt."""
         paper = dict(normalized_cycle=False, robot_range=math.inf, velocity_compensation=False, shadow_target=False,
                      latch_direction=False, cluster_obstacles=False, chatter_switches=0, turn_before_go=False,
-                     speed_barrier=0.0, approach_gain=0.0, switch_margin=0.0, ignore_behind=False)
+                     speed_barrier=0.0, blocked_speed=0.0, approach_gain=0.0, switch_margin=0.0, ignore_behind=False)
+        paper["pass_margin"] = overrides.get("delta", cls.delta)  # no narrowing
         return cls(**{**paper, **overrides})
 
 
@@ -124,9 +133,9 @@ class ReferenceParams:
 _GAINS = [("dt", float), ("v_max", float), ("sigma", float), ("k1", float), ("delta", float), ("xi", float),
           ("mu", float), ("approach_gain", float), ("omega_max", float), ("v_wheel_max", float), ("wheel_base", float),
           ("normalized", bool), ("speed_to_obstacle", bool), ("avoid_robots", bool), ("robot_range", float),
-          ("compensation", int), ("shadow", bool), ("switch_margin", float), ("ignore_behind", bool), ("latch", bool), ("keep_range", float), ("clusters", bool),
+          ("compensation", int), ("shadow", bool), ("switch_margin", float), ("ignore_behind", bool), ("latch", bool), ("keep_range", float), ("clusters", bool), ("pass_margin", float),
           ("passes", int), ("chatter_guard", bool), ("window", float), ("hold", float), ("turn_before_go", bool),
-          ("barrier", float), ("barrier_margin", float), ("match_tolerance", float), ("node_jump", float)]
+          ("barrier", float), ("barrier_margin", float), ("blocked_speed", float), ("match_tolerance", float), ("node_jump", float)]
 
 
 class Gains(NamedTuple("Gains", _GAINS)):
@@ -145,6 +154,6 @@ class Gains(NamedTuple("Gains", _GAINS)):
                    float(p.mu), float(p.approach_gain), float(p.omega_max), float(p.v_wheel_max), float(p.wheel_base),
                    bool(p.normalized_cycle), bool(p.speed_to_obstacle), bool(p.avoid_robots), float(p.robot_range),
                    int(mode), bool(p.shadow_target), float(p.switch_margin), bool(p.ignore_behind), bool(p.latch_direction), float(p.keep_direction_range),
-                   bool(p.cluster_obstacles), int(p.cluster_passes), p.chatter_switches > 0, float(p.chatter_window),
-                   float(p.chatter_hold), bool(p.turn_before_go), float(p.speed_barrier), float(p.barrier_margin),
+                   bool(p.cluster_obstacles), float(p.pass_margin), int(p.cluster_passes), p.chatter_switches > 0, float(p.chatter_window),
+                   float(p.chatter_hold), bool(p.turn_before_go), float(p.speed_barrier), float(p.barrier_margin), float(p.blocked_speed),
                    float(p.match_tolerance), float(p.node_jump))

@@ -148,6 +148,23 @@ def candidates(bodies, r_robot, delta, robot_range, avoid_robots):
 
 
 @jit
+def narrow_passages(bodies, r_robot, delta):
+    """Shrink the margin of two static obstacles whose circles of influence overlap although the
+    robot fits between them [X]: each keeps R_I = R_O + R_R + Delta' with Delta' = gap / 2 - R_R,
+    so that the circles touch in the middle of the gap instead of closing it. (Obstacles whose
+    gap is narrower than 2 (R_R + pass_margin) were merged into one by the clustering.) Without
+    it a 20 cm gap, 7 cm wider than the robot, reads as a wall and the robot goes round the lot."""
+    for a in range(len(bodies)):
+        for b in range(a + 1, len(bodies)):
+            p, q = bodies[a], bodies[b]
+            if p.considered and q.considered and not (p.robot or q.robot):
+                half = 0.5 * (length((q.x - p.x, q.y - p.y)) - p.radius - q.radius)
+                if half < r_robot + delta:
+                    p.r_i = min(p.r_i, p.radius + half)
+                    q.r_i = min(q.r_i, q.radius + half)
+
+
+@jit
 def shadow_target(target, bodies, xi):
     """Move a node that lies inside a considered static circle of influence to that circle's rim
     [X]: (target m, shadowed bool). Otherwise the segment robot -> node can never clear the disk and
@@ -175,15 +192,15 @@ def closest_hindering(target, bodies, current, margin, ignore_behind):
 
     A considered body hinders when the segment robot -> target meets its circle of influence
     [R: Adouane's rule as recalled]; a robot inside the circle is always hindered, except [X, if
-    ignore_behind] by another robot that lies behind it along the way to its target: of two robots
-    that meet, the one behind gives way (both would otherwise swerve). Closest means by distance to
+    ignore_behind] by another robot behind it (x <= 0: the robot frame's heading is +x): of two
+    robots that meet, the one behind gives way (both would otherwise swerve). Closest means by distance to
     the circle of influence, ties to the lower slot; [X] the body avoided last period (slot
     current, -1: none) keeps the place unless another is closer by more than margin (m), so two
     neighbouring bodies do not take turns."""
     best, k = math.inf, -1
     for j in range(len(bodies)):
         body = bodies[j]
-        behind = ignore_behind and body.robot and body.x * target[0] + body.y * target[1] <= 0.0
+        behind = ignore_behind and body.robot and body.x <= 0.0
         if body.considered and not behind and segment_hits_disk(target, (body.x, body.y), body.r_i):
             clearance = length((body.x, body.y)) - body.r_i - (margin if j == current else 0.0)
             if clearance < best:
@@ -236,20 +253,25 @@ def latched_direction(chosen, same, body_xy, is_robot, r_c, past, g):
 
 
 @jit
-def select(target, has_node, r_robot, bodies, past, g):
+def select(target, has_node, r_robot, bodies, blocker, past, g):
     """One period of set-point selection for one robot: a `Selection`. target (m) the node, has_node
     (bool); r_robot (m) own radius; bodies (K,) `BODY` as observed (the clustering rewrites them);
+    blocker the slot of a body that holds the robot still through the speed barrier (-1: none);
     past (`driver.Past`) the previous period's choice in the current frame; g `Gains`.
 
-    Rules, in order: (1) [X] clusters of overlapping static obstacles become one; (2) robots count as
-    obstacles only within R_I + robot_range; (3) [X] a node inside a static circle of influence is
-    shadowed onto its rim; (4)-(5) the closest hindering body is avoided [P], none -> attraction [P];
+    Rules, in order: (1) [X] clusters of static obstacles the robot cannot pass between (gap < 2
+    (R_R + pass_margin)) become one; (2) robots count as obstacles only within R_I + robot_range,
+    [X] narrow passages keep their middle free (`narrow_passages`); (3) [X] a node inside a static circle of influence is
+    shadowed onto its rim; (4)-(5) the closest hindering body is avoided [P], none -> attraction [P], [X] unless a body holds
+    the robot still through the speed barrier: that one is avoided;
     (6) [X] chatter guard: after more than `chatter_switches` switches within `chatter_window` s the
     current body is kept for `chatter_hold` s while it is still observed; (7) direction s of
     Algorithm 2, [X] latched (`latched_direction`); (8) phase and R_c of Algorithm 2."""
     if g.clusters:
-        cluster_obstacles(bodies, r_robot, g.delta, g.passes)
+        cluster_obstacles(bodies, r_robot, g.pass_margin, g.passes)
     candidates(bodies, r_robot, g.delta, g.robot_range, g.avoid_robots)
+    if g.pass_margin < g.delta:
+        narrow_passages(bodies, r_robot, g.delta)
     shadowed = False
     if g.shadow:
         target, shadowed = shadow_target(target, bodies, g.xi)
@@ -257,6 +279,8 @@ def select(target, has_node, r_robot, bodies, past, g):
     closest = closest_hindering(target, bodies, matched, g.switch_margin, g.ignore_behind) if has_node else -1
     held = g.chatter_guard and has_node and matched >= 0 and past.time < past.hold_until
     k = matched if held else closest
+    if has_node and blocker >= 0:  # [X] a body that stops the robot is the one to go round
+        k = bodies[blocker].group if g.clusters and not bodies[blocker].robot else blocker
     avoiding = k >= 0
     body_xy, body_vel, r_i, is_robot = (0.0, 0.0), (0.0, 0.0), 0.0, False
     if avoiding:
