@@ -1,4 +1,7 @@
 import os
+import subprocess
+import sys
+from pathlib import Path
 
 os.environ["SDL_VIDEODRIVER"] = "dummy"
 os.environ["SDL_AUDIODRIVER"] = "dummy"
@@ -127,3 +130,51 @@ def test_video_file_is_atomic_and_checks_frames(tmp_path):
     aborted.append(frame)
     aborted.abort()
     assert not (tmp_path / "aborted.gif").exists() and no_temp_files(tmp_path)
+
+
+def moving_frames(n, height=600, width=800):
+    """n frames like the renderer's: a light background, a grid, a disk-sized square that moves."""
+    base = np.full((height, width, 3), 245, np.uint8)
+    base[::100], base[:, ::100] = 200, 200
+    for k in range(n):
+        frame = base.copy()
+        x, y = 20 + (7 * k) % (width - 60), 30 + (3 * k) % (height - 60)
+        frame[y:y + 26, x:x + 26] = (31, 119, 180)
+        yield frame
+
+
+def test_gif_frames_reach_the_file_as_they_come(tmp_path):
+    """(ffmpeg buffers an mp4's packets as it likes: its memory is checked below.)"""
+    video = VideoFile(tmp_path / "v.gif", fps=20)
+    sizes = []
+    for frame in moving_frames(120, 240, 320):
+        video.append(frame)
+        temp = [p for p in tmp_path.iterdir() if ".tmp" in p.name]
+        sizes.append(temp[0].stat().st_size if temp else 0)
+    assert 0 < sizes[40] < sizes[80] < sizes[-1]  # in a few kB at a time (the file's buffer)
+    video.close()
+    assert len(read_frames(tmp_path / "v.gif")) == 120
+
+
+PEAK = """
+import resource, sys
+sys.path.insert(0, {tests!r})
+from test_recording import moving_frames
+from formation_env.render import VideoFile
+video = VideoFile(sys.argv[1], fps=20)
+for frame in moving_frames(int(sys.argv[2])):
+    video.append(frame)
+video.close()
+print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)  # KiB on Linux
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="ru_maxrss is in KiB on Linux")
+@pytest.mark.parametrize("ext", FORMATS)
+def test_recording_memory_does_not_grow_with_the_episode(tmp_path, ext):
+    """Peak memory of a process writing 800 x 600 frames: 250 frames cost no more than 10 (holding
+    the frames, as GIFs once did, costs >= 0.48 MB each: 115 MB more here)."""
+    script = PEAK.format(tests=str(Path(__file__).parent))
+    peaks = [int(subprocess.run([sys.executable, "-c", script, str(tmp_path / f"v{n}.{ext}"), str(n)], check=True,
+                                capture_output=True, text=True).stdout) for n in (10, 250)]
+    assert peaks[1] - peaks[0] < 25 * 1024, peaks

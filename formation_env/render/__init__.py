@@ -5,7 +5,7 @@ neither pygame nor a display (nor imageio or matplotlib)."""
 _MODULES = {name: module for module, names in {  # exported name -> the module defining it
     "pygame_renderer": ("PygameRenderer", "ROBOT_COLOURS", "OBSTACLE_COLOUR", "robot_colour", "RENDER_MODES"),
     "viewer": ("run_viewer", "Viewer", "ViewerControls", "ViewerState", "Rollout", "world_overlay"),
-    "recording": ("record_episode", "RecordEpisode", "VideoFile"),
+    "recording": ("record_episode", "RecordEpisode", "VideoFile", "write_png"),
     "figures": ("paper_figures", "run_experiment"),
 }.items() for name in names}
 __all__ = list(_MODULES)

@@ -1,10 +1,11 @@
-"""Episode videos, ".mp4" (H.264 via imageio-ffmpeg, streamed) or ".gif" (Pillow, frames in memory:
-0.48 MB per 800 x 600 frame, so `every` > 1 for long episodes), written beside the path and moved
-into place (a reader never sees half a video). Writer libraries are imported on a video's opening.
+"""Episode videos, ".mp4" (H.264 via imageio-ffmpeg) or ".gif" (Pillow), streamed to a file
+beside the path frame by frame (memory does not grow with the episode) and moved into place at
+the end (a reader never sees half a video). Writer libraries are imported on a video's opening.
 """
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import os
 import uuid
@@ -26,14 +27,30 @@ def _temp_beside(path):
     return path.with_name(f".{path.stem}.{os.getpid()}-{uuid.uuid4().hex[:8]}.tmp{path.suffix}")
 
 
+def _require(module, what):
+    """Import `module`, or raise an ImportError that names the extra to install."""
+    try:
+        return importlib.import_module(module)
+    except ImportError as exc:
+        raise ImportError(f"{what} needs {module.split('.')[0]}: pip install 'formation-env[video]'") from exc
+
+
+def write_png(frame, path):
+    """Write an (H, W, 3) uint8 frame to `path` as PNG, atomically (a reader never sees half a file)."""
+    os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
+    import pygame
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = _temp_beside(path)
+    pygame.image.save(pygame.surfarray.make_surface(np.ascontiguousarray(np.asarray(frame).swapaxes(0, 1))), str(tmp))
+    os.replace(tmp, path)
+
+
 def _mp4_writer(tmp, fps):
     """An imageio writer streaming (H, W, 3) uint8 frames to ffmpeg (libx264, yuv420p)."""
-    try:
-        importlib.import_module("imageio_ffmpeg")
-    except ImportError as exc:
-        raise ImportError("writing .mp4 needs imageio-ffmpeg: pip install imageio imageio-ffmpeg "
-                          "(or record a .gif)") from exc
-    imageio = importlib.import_module("imageio.v2")
+    _require("imageio_ffmpeg", "writing .mp4")
+    imageio = _require("imageio.v2", "writing .mp4")
     # yuv420p needs even sides; macro_block_size=2 pads odd ones by one pixel instead of
     # imageio's default of rescaling to multiples of 16 (which changes the frame size).
     return imageio.get_writer(str(tmp), format="FFMPEG", mode="I", fps=fps, codec="libx264",
@@ -41,26 +58,34 @@ def _mp4_writer(tmp, fps):
 
 
 class _GifWriter:
-    """Collects palette-quantized frames and writes an endlessly looping GIF on close."""
+    """Writes each frame to the file as it comes: palette-quantized (Pillow's GIF encoder), as
+    the rectangle that changed since the frame before, left in place (disposal 1)."""
 
     def __init__(self, tmp, fps):
-        self._image = importlib.import_module("PIL.Image")
-        self._tmp = tmp
+        self._image = _require("PIL.Image", "writing .gif")
+        self._gif = _require("PIL.GifImagePlugin", "writing .gif")
+        self._file = open(tmp, "wb")
         self._duration_ms = 1000.0 / fps
-        self._frames = []
+        self._previous = None
 
     def append_data(self, frame):
-        img = self._image.fromarray(frame)
-        self._frames.append(img.quantize(colors=GIF_COLOURS, method=self._image.Quantize.MEDIANCUT))
+        box = (0, 0, frame.shape[1], frame.shape[0])  # left, top, right, bottom px
+        if self._previous is not None:
+            changed = (frame != self._previous).any(-1)
+            rows, cols = np.flatnonzero(changed.any(1)), np.flatnonzero(changed.any(0))
+            # an unchanged frame still gets its (1 px) image, so the frame count and timing hold
+            box = (int(cols[0]), int(rows[0]), int(cols[-1]) + 1, int(rows[-1]) + 1) if rows.size else (0, 0, 1, 1)
+        img = self._image.fromarray(frame[box[1]:box[3], box[0]:box[2]])
+        img = img.quantize(colors=GIF_COLOURS, method=self._image.Quantize.MEDIANCUT)
+        if self._previous is None:
+            self._file.write(b"".join(self._gif.getheader(img, info={"loop": 0, "duration": self._duration_ms})[0]))
+        self._file.write(b"".join(self._gif.getdata(img, offset=box[:2], duration=self._duration_ms, disposal=1,
+                                                    include_color_table=True)))
+        self._previous = frame.copy()  # the caller may reuse its array
 
     def close(self):
-        if not self._frames:
-            return
-        first, *rest = self._frames
-        # Pillow merges a frame identical to the one before into it (longer duration); the
-        # renderer's clock in the HUD changes every step, so episode frames never merge.
-        first.save(self._tmp, format="GIF", save_all=True, append_images=rest, duration=self._duration_ms,
-                   loop=0, disposal=1)
+        self._file.write(b";")  # the GIF trailer
+        self._file.close()
 
 
 class VideoFile:
@@ -111,10 +136,14 @@ class VideoFile:
         return self.path
 
     def abort(self):
-        """Forget the frames and delete the temporary file."""
+        """Stop writing (ffmpeg too) and delete the temporary file."""
+        writer, self._writer = self._writer, None
+        if writer is not None:
+            with contextlib.suppress(Exception):  # a writer that failed may fail again on close
+                writer.close()
         if self._tmp is not None:
             self._tmp.unlink(missing_ok=True)
-        self._writer = self._tmp = None
+        self._tmp = None
 
 
 class RecordEpisode(BaseParallelWrapper):
@@ -122,7 +151,8 @@ class RecordEpisode(BaseParallelWrapper):
     `reset`, every `every`-th step and the last (1 + ceil(n / every) for n steps), written at the
     episode's end, the next `reset` or `close` to `episode_path(k)`. fps: playback frames/s
     (1 / (every * dt) is real time); policy_name: HUD line "policy: NAME" when not None.
-    `paths`, `frames` and `sizes` ((width, height) px) describe the files written."""
+    `paths`, `frames` and `sizes` ((width, height) px) describe the files written; `last_frame`
+    is the latest frame drawn."""
 
     def __init__(self, env, path, fps=20, every=1, policy_name=None):
         super().__init__(env)
@@ -139,7 +169,7 @@ class RecordEpisode(BaseParallelWrapper):
         self.policy_name = policy_name
         self.paths, self.frames, self.sizes = [], [], []
         self.episode = -1
-        self._video = None
+        self._video = self.last_frame = None
         self._steps = 0  # in the current episode
 
     def episode_path(self, k):
@@ -185,6 +215,7 @@ class RecordEpisode(BaseParallelWrapper):
             renderer.policy_name = self.policy_name
             frame = self.env.render()
         self._video.append(frame)
+        self.last_frame = frame
 
     def _finish(self):
         if self._video is None:
@@ -197,12 +228,13 @@ class RecordEpisode(BaseParallelWrapper):
             self.sizes.append(video.size)
 
 
-def record_episode(scenario, policy, seed, path, max_cycles=None, fps=20, every=1):
+def record_episode(scenario, policy, seed, path, max_cycles=None, fps=20, every=1, frame_path=None):
     """Run one episode of `policy` (see `viewer.make_rollout`, named in the HUD) on `scenario`
     with `seed` and write its video to `path` (".mp4" or ".gif"); max_cycles: steps (None: the
-    scenario's); fps: playback frames/s; every: frame stride in steps (see `RecordEpisode`).
-    Returns {"path", "frames", "steps", "t_end" (s simulated), "fps", "width", "height" (px),
-    "format" ("mp4" | "gif"), "scenario", "policy", "seed", "final_error" ({agent: m})}."""
+    scenario's); fps: playback frames/s; every: frame stride in steps (see `RecordEpisode`);
+    frame_path: also write the last frame there as PNG. Returns {"path", "frames", "steps",
+    "t_end" (s simulated), "fps", "width", "height" (px), "format" ("mp4" | "gif"), "scenario",
+    "policy", "seed", "final_error" ({agent: m}), "frame" (frame_path or None)}."""
     import formation_env
 
     env = RecordEpisode(formation_env.parallel_env(scenario, render_mode="rgb_array", max_cycles=max_cycles),
@@ -216,8 +248,11 @@ def record_episode(scenario, policy, seed, path, max_cycles=None, fps=20, every=
         final_error = {a: float(info["distance_error"]) for a, info in sorted(rollout.infos.items())}
     finally:
         env.close()
+    if frame_path is not None:
+        write_png(env.last_frame, frame_path)
     width, height = env.sizes[-1]
     return {"path": str(env.paths[-1]), "frames": env.frames[-1], "steps": rollout.steps,
             "t_end": rollout.steps * env.unwrapped.dt, "fps": fps, "width": width, "height": height,
             "format": Path(path).suffix.lower().lstrip("."), "scenario": env.unwrapped.scenario.name,
-            "policy": env.policy_name, "seed": seed, "final_error": final_error}
+            "policy": env.policy_name, "seed": seed, "final_error": final_error,
+            "frame": None if frame_path is None else str(frame_path)}
