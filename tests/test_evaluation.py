@@ -1,9 +1,14 @@
 """Evaluation harness: same seed same table, workers and resume do not change results."""
 
+import io
 import json
+import shutil
+import sys
+from pathlib import Path
 
 import pytest
 
+import formation_env
 from formation_env.evaluation import engine_fingerprint, evaluate, format_table, load_suite, suite_names
 
 SUITE_TOML = """
@@ -81,3 +86,95 @@ def test_ray_backend_matches_local(suite, tmp_path):
     remote, _ = evaluate(["random"], suite, episodes=1, seed=0, backend="ray", workers=1, progress=False)
     strip = lambda rows: [{k: v for k, v in r.items() if k != "error_curve"} for r in rows]  # noqa: E731
     assert json.dumps(strip(local), default=str) == json.dumps(strip(remote), default=str)
+
+
+def _suite_of(tmp_path, scenario, name="one.toml"):
+    path = tmp_path / name
+    path.write_text(f'[[entries]]\nlabel = "short"\nscenario = "{scenario}"\noverrides = {{ max_cycles = 100 }}\n')
+    return str(path)
+
+
+def test_a_changed_scenario_file_reruns_its_episodes(tmp_path):
+    """The resume key holds the scenario file's content: an edited TOML at the same path is run again."""
+    scenario = tmp_path / "mine.toml"
+    original = (Path(formation_env.__file__).parent / "scenarios" / "data" / "paper_obstacles.toml").read_text()
+    scenario.write_text(original)
+    suite = _suite_of(tmp_path, scenario.as_posix())
+    evaluate(["reference"], suite, episodes=1, out=tmp_path / "r", progress=False)
+    before = (tmp_path / "r" / "episodes.csv").read_text()
+    scenario.write_text(original.replace("speed = 0.042", "speed = 0.08"))
+    evaluate(["reference"], suite, episodes=1, out=tmp_path / "r", progress=False)
+    evaluate(["reference"], suite, episodes=1, out=tmp_path / "fresh", progress=False)
+    after = (tmp_path / "r" / "episodes.csv").read_text()
+    assert after != before and after == (tmp_path / "fresh" / "episodes.csv").read_text()
+
+
+def test_fresh_ignores_and_overwrites_recorded_episodes(suite, tmp_path):
+    out = tmp_path / "r"
+    evaluate(["random"], suite, episodes=1, seed=0, out=out, progress=False)
+    full = (out / "episodes.csv").read_text()
+    path = out / "episodes.jsonl"
+    records = [{**json.loads(line), "score": -1.0} for line in path.read_text().splitlines()]
+    path.write_text("".join(json.dumps(r) + "\n" for r in records))
+    rows, _ = evaluate(["random"], suite, episodes=1, seed=0, out=out, progress=False)
+    assert [r["score"] for r in rows] == [-1.0, -1.0]  # a resumed run reuses what it recorded
+    evaluate(["random"], suite, episodes=1, seed=0, out=out, progress=False, fresh=True)
+    assert (out / "episodes.csv").read_text() == full
+    assert len(path.read_text().splitlines()) == 2  # overwritten, not appended to
+
+
+def test_a_policy_given_twice_is_an_error(suite):
+    with pytest.raises(ValueError, match="'random' is given twice"):
+        evaluate(["random", "reference", "random"], suite, episodes=1, progress=False)
+
+
+@pytest.fixture(scope="module")
+def two_checkpoints(tmp_path_factory):
+    """Two real PPO checkpoints (a few hundred robot transitions each, different seeds)."""
+    pytest.importorskip("stable_baselines3")
+    from formation_env.training.train import load_config, train
+
+    cfg = load_config("baselines/configs/ppo_residual_apf4.toml")
+    cfg["env"].update(num_worlds=2, num_robots=3, num_obstacles=1, max_cycles=40)
+    cfg["algo"].update(n_steps=32, batch_size=64, n_epochs=1)
+    cfg["train"].update(timesteps=192, torch_threads=1, curriculum_obstacles=[1])
+    cfg.pop("eval")
+    dirs = [tmp_path_factory.mktemp(f"ckpt{seed}") for seed in (0, 1)]
+    for seed, out in zip((0, 1), dirs):
+        train(cfg, out, seed=seed, progress=False)
+    return dirs
+
+
+def test_a_replaced_checkpoint_reruns_its_episodes(two_checkpoints, suite, tmp_path):
+    """Replacing model.zip (and its vecnormalize.pkl, config.json) at the same path gives the new
+    model's scores, not the rows recorded for the old one."""
+    a, b = two_checkpoints
+    live = tmp_path / "live"
+    live.mkdir()
+    policy = f"sb3:{live / 'model.zip'}"
+
+    def install(src):
+        for name in ("model.zip", "vecnormalize.pkl", "config.json"):
+            shutil.copy(src / name, live / name)
+
+    install(a)
+    evaluate([policy], suite, episodes=1, out=tmp_path / "r", progress=False)
+    old = (tmp_path / "r" / "episodes.csv").read_text()
+    install(b)
+    evaluate([policy], suite, episodes=1, out=tmp_path / "fresh", progress=False)
+    new = (tmp_path / "fresh" / "episodes.csv").read_text()
+    assert new != old  # the two models score differently, so the check below can tell them apart
+    evaluate([policy], suite, episodes=1, out=tmp_path / "r", progress=False)
+    assert (tmp_path / "r" / "episodes.csv").read_text() == new
+
+
+def test_progress_bar_is_tqdm_on_a_terminal(suite, monkeypatch):
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+
+    screen = Terminal()
+    monkeypatch.setattr(sys, "stderr", screen)
+    evaluate(["random"], suite, episodes=1, progress=True)
+    text = screen.getvalue()
+    assert "2/2" in text and ("episode/s" in text or "s/episode" in text)

@@ -1,7 +1,8 @@
 """Evaluation harness: every (policy, suite entry, seed) episode scored with the same metrics.
 DIR/episodes.csv (one row per episode) and DIR/summary.json (means, 95 % CIs) are written
 atomically; DIR/episodes.jsonl gets each episode as it finishes, with the `engine_fingerprint` of
-the code that ran it, so an interrupted run resumes and records of other code are run again.
+the code that ran it and the `inputs_fingerprint` of its checkpoint and scenario files, so an
+interrupted run resumes and records of other code or other files are run again.
 """
 
 from __future__ import annotations
@@ -9,17 +10,18 @@ from __future__ import annotations
 import contextlib
 import csv
 import hashlib
+import importlib.util
 import io
 import json
 import math
 import os
 import sys
-import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
 from .plots import CURVE_PERIOD, write_plots
 from .metrics import EpisodeRecorder, episode_metrics, formation_error
@@ -55,11 +57,49 @@ def suite_names():
 def load_suite(name):
     """(description, [SuiteEntry]) of a bundled suite name or a suite TOML path."""
     path = Path(name) if str(name).endswith(".toml") else SUITES / f"{name}.toml"
-    if not path.exists():
-        raise ValueError(f"unknown suite {name!r}; bundled: {suite_names()} (or a .toml path)")
-    data = tomllib.loads(path.read_text())
-    entries = [SuiteEntry(e["label"], e["scenario"], dict(e.get("overrides", {}))) for e in data["entries"]]
+    if not path.is_file():
+        raise ValueError(f"unknown suite {name!r}; bundled: {', '.join(suite_names())} (or a .toml path)")
+    try:
+        data = tomllib.loads(path.read_text())
+        entries = [SuiteEntry(e["label"], e["scenario"], dict(e.get("overrides", {}))) for e in data["entries"]]
+    except tomllib.TOMLDecodeError as err:
+        raise ValueError(f"suite {path}: not valid TOML: {err}") from None
+    except (KeyError, TypeError, AttributeError, ValueError) as err:
+        raise ValueError(f"suite {path}: needs [[entries]] tables with label, scenario and overrides ({err!r})") from None
+    labels = [e.label for e in entries]
+    if len(set(labels)) < len(labels):
+        raise ValueError(f"suite {path}: entry labels must differ, got {labels}")
     return data.get("description", ""), entries
+
+
+def check_suite(name):
+    """The entries of suite `name`, each scenario built once: a ValueError names a bad suite or entry."""
+    _, entries = load_suite(name)
+    for e in entries:
+        try:
+            FormationParallelEnv(e.scenario, **e.overrides).close()
+        except (ValueError, TypeError, OSError) as err:
+            raise ValueError(f"suite {name}, entry {e.label!r}: {err}") from None
+    return entries
+
+
+def check_policies(names):
+    """Raise a ValueError naming the first bad policy: given twice (each is scored once), unknown,
+    a checkpoint that is not there, or a checkpoint without stable-baselines3 installed."""
+    from ..policies import policy_names
+    from ..policies.registry import SB3_PREFIX
+
+    names = list(names)
+    for k, name in enumerate(names):
+        if name in names[:k]:
+            raise ValueError(f"policy {name!r} is given twice (each policy is scored once)")
+        if not name.startswith(SB3_PREFIX):
+            if name not in policy_names():
+                raise ValueError(f"unknown policy {name!r}; registered: {', '.join(policy_names())} or {SB3_PREFIX}PATH")
+        elif not Path(name[len(SB3_PREFIX):]).is_file():
+            raise ValueError(f"policy {name!r}: no checkpoint file at {name[len(SB3_PREFIX):]}")
+        elif importlib.util.find_spec("stable_baselines3") is None:
+            raise ValueError(f"policy {name!r} needs stable-baselines3: pip install 'formation-env[rl]'")
 
 
 def run_episode(policy_name, entry, seed):
@@ -105,35 +145,60 @@ def engine_fingerprint():
     return digest.hexdigest()[:12]
 
 
+def inputs_fingerprint(policy, entry):
+    """12 hex digits of a hash of what an episode depends on beside formation_env's code: the policy
+    name and, for "sb3:PATH", the checkpoint's files (model.zip, vecnormalize.pkl and config.json
+    beside it); the suite entry's scenario and overrides, and its TOML file when it is a path."""
+    from ..policies.registry import SB3_PREFIX
+
+    files = [Path(entry.scenario)] if str(entry.scenario).endswith(".toml") else []
+    if policy.startswith(SB3_PREFIX):
+        model = Path(policy[len(SB3_PREFIX):])
+        files += [model, model.parent / "vecnormalize.pkl", model.parent / "config.json"]
+    digest = hashlib.sha256(json.dumps([policy, str(entry.scenario), entry.overrides], sort_keys=True, default=str).encode())
+    for path in files:
+        digest.update(b"\0" + (path.read_bytes() if path.is_file() else b"(none)"))
+    return digest.hexdigest()[:12]
+
+
+def progress_bar(total, unit, enabled=True, **kwargs):
+    """A tqdm bar on stderr counting `total` `unit`s; drawn only when `enabled` and stderr is a
+    terminal, so logs and pipes get no bar."""
+    return tqdm(total=total, unit=unit, disable=None if enabled else True, dynamic_ncols=True, **kwargs)
+
+
 def evaluate(policies, suite="paper", episodes=20, seed=0, out=None, workers=1, backend="local",
-             progress=True, plots=False):
+             progress=True, plots=False, fresh=False):
     """Score every policy on every entry of `suite` for seeds seed .. seed + episodes - 1; returns
-    (rows, summary). With `out`, writes there (plots/ too with `plots`), resuming a run."""
+    (rows, summary). With `out`, writes there (plots/ too with `plots`), resuming a run unless `fresh`."""
+    check_policies(policies)
+    if int(episodes) != episodes or episodes < 1 or int(seed) != seed or seed < 0:
+        raise ValueError(f"episodes must be an integer >= 1 and seed >= 0, got episodes={episodes!r}, seed={seed!r}")
     _, entries = load_suite(suite)
     jobs = [(p, e, seed + k) for p in policies for e in entries for k in range(episodes)]
     out = Path(out) if out is not None else None
-    done = {}
-    engine = engine_fingerprint()
+    done, engine, inputs = {}, engine_fingerprint(), {}
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
-        done, stale = _load_partial(out / "episodes.jsonl", engine)
-        if stale and progress:
-            print(f"{out / 'episodes.jsonl'}: {stale} episodes recorded by other formation_env code "
-                  f"(not engine {engine}) are run again", file=sys.stderr)
+        inputs = {(p, e.label): inputs_fingerprint(p, e) for p in policies for e in entries}
+        if not fresh:
+            done, others = _load_partial(out / "episodes.jsonl", engine, inputs)
+            stale = sum((p, e.label, k) in others for p, e, k in jobs)
+            if stale and progress:
+                print(f"{out / 'episodes.jsonl'}: {stale} episodes recorded by other formation_env code (not engine "
+                      f"{engine}) or from other checkpoint or scenario files are run again", file=sys.stderr)
     todo = [j for j in jobs if (j[0], j[1].label, j[2]) not in done]
-    bar = _Progress(len(jobs), len(jobs) - len(todo), enabled=progress)
-    try:
-        with open(out / "episodes.jsonl", "a") if out is not None else contextlib.nullcontext() as sink:
-            if sink is not None and sink.tell() > 0 and not (out / "episodes.jsonl").read_bytes().endswith(b"\n"):
-                sink.write("\n")  # end a line cut by an interruption, so the next row starts clean
-            for row in _execute(todo, workers, backend):
-                done[(row["policy"], row["scenario"], row["seed"])] = row
-                if sink is not None:
-                    sink.write(json.dumps({**_jsonable(row), "engine": engine}) + "\n")
-                    sink.flush()
-                bar.advance()
-    finally:
-        bar.close()
+    with progress_bar(len(jobs), "episode", progress, initial=len(jobs) - len(todo)) as bar, \
+            open(out / "episodes.jsonl", "w" if fresh else "a") if out is not None else contextlib.nullcontext() as sink:
+        if sink is not None and sink.tell() > 0 and not (out / "episodes.jsonl").read_bytes().endswith(b"\n"):
+            sink.write("\n")  # end a line cut by an interruption, so the next row starts clean
+        for row in _execute(todo, workers, backend):
+            done[(row["policy"], row["scenario"], row["seed"])] = row
+            if sink is not None:
+                record = {**_jsonable(row), "engine": engine, "inputs": inputs[(row["policy"], row["scenario"])]}
+                sink.write(json.dumps(record) + "\n")
+                sink.flush()
+            bar.update()
     rows = [done[(p, e.label, s)] for p, e, s in jobs]
     summary = summarize(rows)
     if out is not None:
@@ -248,50 +313,28 @@ def _jsonable(obj):
     return obj
 
 
-def _load_partial(path, engine):
-    """Finished episodes {(policy, scenario, seed): row} that `engine` recorded in `path`, and the count of others."""
-    rows, stale = {}, 0
+def _load_partial(path, engine, inputs):
+    """Finished episodes {(policy, scenario, seed): row} in `path` that `engine` recorded from the
+    files this run has ({(policy, scenario): inputs_fingerprint}), and the keys of the episodes
+    recorded only otherwise."""
+    rows, stale = {}, set()
     for line in path.read_text().splitlines() if path.exists() else []:
         try:
             r = json.loads(line)
         except json.JSONDecodeError:
             continue  # a line cut by an interruption
-        if r.pop("engine", None) != engine:
-            stale += 1
+        if (r.get("policy"), r.get("scenario")) not in inputs:
+            continue  # a policy or scenario this run does not score
+        if r.pop("engine", None) != engine or r.pop("inputs", None) != inputs[(r["policy"], r["scenario"])]:
+            stale.add((r["policy"], r["scenario"], r["seed"]))
             continue
         r = {k: np.nan if v is None and k not in ("converge_time", "reconfiguration_time") else v
              for k, v in r.items()}
         rows[(r["policy"], r["scenario"], r["seed"])] = r
-    return rows, stale
+    return rows, stale - rows.keys()
 
 
 def _atomic_write(path, text):
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(text)
     os.replace(tmp, path)
-
-
-class _Progress:
-    """A one-line progress bar on stderr with an ETA."""
-
-    def __init__(self, total, done=0, enabled=True):
-        self.total, self.done, self.enabled = total, done, enabled and total > 0
-        self.start, self.start_done = time.time(), done
-        self._draw()
-
-    def advance(self):
-        self.done += 1
-        self._draw()
-
-    def _draw(self):
-        if self.enabled:
-            rate = (self.done - self.start_done) / max(time.time() - self.start, 1e-9)
-            eta = (self.total - self.done) / rate if rate > 0 else float("nan")
-            filled = int(30 * self.done / self.total)
-            bar = "#" * filled + "." * (30 - filled)
-            sys.stderr.write(f"\r[{bar}] {self.done}/{self.total} episodes  ETA {eta:5.0f} s")
-            sys.stderr.flush()
-
-    def close(self):
-        if self.enabled:
-            sys.stderr.write("\n")

@@ -13,14 +13,14 @@ import numpy as np
 import formation_env
 from formation_env.policies import ReferencePolicy
 
-from .harness import _atomic_write
+from .harness import _atomic_write, progress_bar
 
 TOL = 0.02  # m: "reached" (paper_spec section 11)
 
 
-def rollout(scenario, seeds, **params):
-    """Run `len(seeds)` worlds of `scenario` under the reference policy, batched; world w replays
-    parallel_env(...).reset(seed=seeds[0] + w). Returns arrays over T steps: t (T,), error
+def rollout(scenario, seeds, progress=False, **params):
+    """Run `len(seeds)` worlds of `scenario` under the reference policy, batched (a progress bar of
+    its steps with `progress`); world w replays parallel_env(...).reset(seed=seeds[0] + w). Returns arrays over T steps: t (T,), error
     (T, B, N) m (nan when absent or without a node), gap_robot, gap_obstacle (T, B, N) m, contacts
     (T, B, N, 3) events, mode, obstacle_world (T, B, N) index of the avoided scenario obstacle
     (-1: none, -2: a robot), theta_tilde (T, B, N) rad."""
@@ -29,7 +29,8 @@ def rollout(scenario, seeds, **params):
     obs, info = venv.reset()
     sim = venv.sim
     rows = {k: [] for k in ("t", "error", "gap_robot", "gap_obstacle", "contacts", "mode", "obstacle_world", "theta_tilde")}
-    for k in range(venv.scenario.cycles):
+    steps = venv.scenario.cycles
+    for k in progress_bar(steps, "step", progress, iterable=range(steps), desc=scenario):
         active = sim.present.copy()
         actions = policy.act_batch(obs)
         d = policy.diagnostics_batch
@@ -115,9 +116,10 @@ CRITERIA = [
 MEASURE = {"paper_diamond": diamond_criteria, "paper_obstacles": obstacles_criteria}
 
 
-def check(seeds=20, **params):
-    """Run both experiments on seeds 0 .. seeds-1; returns rows (dicts) of the pass/fail table."""
-    measured = {name: fn(rollout(name, np.arange(seeds), **params)) for name, fn in MEASURE.items()}
+def check(seeds=20, progress=False, **params):
+    """Run both experiments on seeds 0 .. seeds-1 (progress bars with `progress`); returns rows
+    (dicts) of the pass/fail table."""
+    measured = {name: fn(rollout(name, np.arange(seeds), progress, **params)) for name, fn in MEASURE.items()}
     rows = []
     for scenario, key, threshold, ok, need in CRITERIA:
         value = np.asarray(measured[scenario][key])
