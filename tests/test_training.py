@@ -121,3 +121,42 @@ def test_unknown_algorithm_is_named(tmp_path):
         load_config(bad)
     with pytest.raises(FileNotFoundError, match="nowhere.toml"):
         load_config(tmp_path / "nowhere.toml")
+
+
+def test_train_rounds_timesteps_to_whole_rollouts_says_so_and_checkpoints_a_handful(tmp_path, capsys):
+    """One rollout is 64 steps x 6 robot slots = 384 transitions: --timesteps 500 trains 768 (two
+    curriculum stages of one rollout) and says so before and after; 1536 is trained exactly."""
+    from stable_baselines3 import PPO
+
+    cfg = _tiny(load_config("baselines/configs/ppo_residual_apf4.toml"), 10_000)
+    cfg["algo"].update(n_steps=64, batch_size=64, n_epochs=1)
+    del cfg["eval"]
+    config = tmp_path / "ppo.json"
+    config.write_text(json.dumps(cfg))
+    for asked, trained in ((500, 768), (1536, 1536)):
+        out = tmp_path / f"run{asked}"
+        assert cli(["train", "--config", str(config), "--out", str(out), "--timesteps", str(asked)]) == 0
+        captured = capsys.readouterr()
+        assert PPO.load(out / "model.zip").num_timesteps == trained
+        meta = json.loads((out / "config.json").read_text())
+        assert (meta["timesteps"], meta["timesteps_requested"], meta["rollout_transitions"]) == (trained, asked, 384)
+        assert captured.err.startswith(f"training {trained:,} robot transitions in {trained // 384} rollouts of 384")
+        assert ("rounded up to whole rollouts" in captured.err) == (asked != trained)
+        assert "\r" not in captured.err  # no progress bar when stderr is not a terminal
+        assert f"after {trained:,} robot transitions" in captured.out
+        snapshots = sorted((out / "checkpoints").iterdir())
+        assert 1 <= len(snapshots) <= 5, snapshots
+        for snap in snapshots:  # each a policy: sb3:OUT/checkpoints/step_N/model.zip
+            assert {p.name for p in snap.iterdir()} == {"model.zip", "vecnormalize.pkl", "config.json"}
+            assert 0 < PPO.load(snap / "model.zip").num_timesteps <= trained
+
+
+def test_checkpoint_every_sets_the_snapshot_period(tmp_path, capsys):
+    cfg = _tiny(load_config("baselines/configs/ppo_residual_apf4.toml"), 1536)
+    cfg["algo"].update(n_steps=64, batch_size=64, n_epochs=1)
+    del cfg["eval"]
+    config = tmp_path / "ppo.json"
+    config.write_text(json.dumps(cfg))
+    assert cli(["train", "--config", str(config), "--out", str(tmp_path / "run"), "--checkpoint-every", "384"]) == 0
+    steps = sorted(int(p.name.split("_")[1]) for p in (tmp_path / "run" / "checkpoints").iterdir())
+    assert steps == [384, 768, 1152]  # at each rollout start: the model has learnt from all before it

@@ -15,6 +15,7 @@ import csv
 import importlib.util
 import io
 import json
+import math
 import os
 import shutil
 import sys
@@ -24,7 +25,7 @@ from pathlib import Path
 import numpy as np
 import stable_baselines3
 import torch
-from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback
+from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.logger import configure
 from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
@@ -32,7 +33,7 @@ from .arguments import add_train_arguments
 from ..envs.residual import ResidualVectorEnv
 from ..envs.sb3_vec import FormationSB3VecEnv, MaskAbsentSlots
 from ..envs.vector import FormationVectorEnv
-from ..evaluation.harness import _atomic_write, evaluate
+from ..evaluation.harness import _atomic_write, evaluate, progress_bar
 from ..evaluation.plots import pyplot, save_png
 from ..policies.sb3 import ALGORITHMS
 from ..scenarios import RewardWeights
@@ -53,13 +54,19 @@ def load_config(path):
         if not Path(path).is_file():
             raise FileNotFoundError(f"no training config at {path}")
         text = Path(path).read_text()
-        cfg = json.loads(text) if str(path).endswith(".json") else tomllib.loads(text)
+        try:
+            cfg = json.loads(text) if str(path).endswith(".json") else tomllib.loads(text)
+        except ValueError as err:  # TOMLDecodeError and JSONDecodeError
+            raise ValueError(f"{path}: not valid {'JSON' if str(path).endswith('.json') else 'TOML'}: {err}") from None
     for table in TABLES:
         if table not in cfg:
             raise ValueError(f"{path}: missing [{table}] table")
     name = cfg["algo"].get("name", "").upper()
     if name not in ALGORITHMS:
         raise ValueError(f"{path}: [algo] name must be one of {ALGORITHMS}, got {cfg['algo'].get('name')!r}")
+    for key in ("timesteps", "checkpoint_every"):
+        if not isinstance(cfg["train"].get(key, 1), int) or cfg["train"].get(key, 1) < 1:
+            raise ValueError(f"{path}: [train] {key} must be an integer >= 1, got {cfg['train'][key]!r}")
     return cfg
 
 
@@ -84,127 +91,173 @@ def new_model(algo_cfg, venv, seed):
     return algo("MlpPolicy", venv, seed=seed, device="cpu", policy_kwargs=policy_kwargs, verbose=0, **kwargs)
 
 
-def train(config, out, seed=None, timesteps=None, resume=False, progress=True, command=None):
+def rollout_size(model):
+    """Robot transitions one collection of `model` adds: n_steps x robot slots for PPO, train_freq
+    steps x robot slots for SAC; training budgets are whole collections."""
+    steps = getattr(model, "n_steps", None)
+    if steps is None:
+        steps = model.train_freq.frequency if model.train_freq.unit.value == "step" else 1
+    return steps * model.n_envs
+
+
+def _plan(requested, stages, unit, start):
+    """Cumulative robot transitions at the end of each curriculum stage (equal shares of `requested`,
+    each rounded up to whole collections of `unit`), and the sentence that says so."""
+    ends = [math.ceil((k + 1) * requested / len(stages) / unit) * unit for k in range(len(stages))]
+    planned = max(ends[-1] - start, 0)
+    text = f"{planned:,} robot transitions in {planned // unit} rollout{'s' * (planned != unit)} of {unit:,}"
+    if ends[-1] != requested:
+        text += f" ({requested:,} rounded up to whole rollouts)"
+    idle = [n for n, b, e in zip(stages, [0] + ends[:-1], ends) if b == e > start]  # rounding left them none
+    if len(stages) > 1 and idle:
+        text += f"; curriculum stages with {idle} obstacles get no rollout"
+    return ends, text
+
+
+def _setup(cfg, out, seed, obstacles, resume):
+    """The normalized VecEnv and the model (continued from OUT/model.zip with `resume`)."""
+    raw = make_env(cfg["env"], seed, obstacles, cfg.get("residual"))
+    if resume and (out / "vecnormalize.pkl").exists():
+        venv = VecNormalize.load(str(out / "vecnormalize.pkl"), raw)
+    else:
+        venv = VecNormalize(raw, norm_obs=True, norm_reward=True, clip_obs=10.0, gamma=cfg["algo"].get("gamma", 0.99))
+    if resume and (out / "model.zip").exists():
+        model = getattr(stable_baselines3, cfg["algo"]["name"].upper()).load(str(out / "model.zip"), env=venv, device="cpu")
+    else:
+        model = new_model(cfg["algo"], venv, seed)
+    tensorboard = importlib.util.find_spec("tensorboard") is not None
+    model.set_logger(configure(str(out), ["csv", "tensorboard"] if tensorboard else ["csv"]))
+    return venv, model
+
+
+def train(config, out, seed=None, timesteps=None, resume=False, progress=True, command=None, checkpoint_every=None):
     """Train as `config` (a TOML path or dict) says and write everything into `out`; returns the metadata
-    written to OUT/config.json (throughput in robot transitions per second)."""
+    written to OUT/config.json. `timesteps` (robot transitions, the total with `resume`) is rounded up
+    to whole rollouts, said on stderr before training; the metadata's `timesteps` is the number trained
+    (throughput in robot transitions per second). Snapshots every `checkpoint_every` transitions (5 a run)."""
     cfg = load_config(config)
     run = cfg["train"]
     seed = int(run.get("seed", 0)) if seed is None else seed
-    timesteps = int(timesteps or run["timesteps"])
+    requested = timesteps or run.get("timesteps")
+    if requested is None:
+        raise ValueError("no training budget: pass timesteps or set [train] timesteps")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(int(run.get("torch_threads", 1)))
 
     stages = run.get("curriculum_obstacles") or [None]  # obstacle counts, e.g. [0, 2, 4]: equal shares of the budget
-    residual = cfg.get("residual")
-    raw = make_env(cfg["env"], seed, stages[0], residual)
-    if resume and (out / "vecnormalize.pkl").exists():
-        venv = VecNormalize.load(str(out / "vecnormalize.pkl"), raw)
-    else:
-        venv = VecNormalize(raw, norm_obs=True, norm_reward=True, clip_obs=10.0, gamma=cfg["algo"].get("gamma", 0.99))
+    venv, model = _setup(cfg, out, seed, stages[0], resume)
+    unit, start_steps = rollout_size(model), model.num_timesteps
+    ends, plan = _plan(requested, stages, unit, start_steps)
+    print(f"training {plan}", file=sys.stderr)
     algo_name = cfg["algo"]["name"].upper()
-    if resume and (out / "model.zip").exists():
-        model = getattr(stable_baselines3, algo_name).load(str(out / "model.zip"), env=venv, device="cpu")
-    else:
-        model = new_model(cfg["algo"], venv, seed)
-    tensorboard = importlib.util.find_spec("tensorboard") is not None
-    model.set_logger(configure(str(out), ["csv", "tensorboard"] if tensorboard else ["csv"]))
-
-    meta = {"algorithm": algo_name, "config": cfg, "seed": seed, "timesteps": timesteps,
+    meta = {"algorithm": algo_name, "config": cfg, "seed": seed, "timesteps_requested": requested,
+            "rollout_transitions": unit, "plan": plan,
             "command": command or " ".join([os.path.basename(sys.executable), *sys.argv]),
             "versions": {"stable_baselines3": stable_baselines3.__version__, "torch": torch.__version__}}
     _write_meta(out, meta)  # written first, so that checkpoints taken on the way load as policies
 
+    every = checkpoint_every or run.get("checkpoint_every") or math.ceil(max(ends[-1] - start_steps, 1) / 5 / unit) * unit
     evaluator = _Evaluator(out, meta, **cfg["eval"]) if "eval" in cfg else None
-    callbacks = [CheckpointCallback(save_freq=max(timesteps // 10 // venv.num_envs, 1),
-                                    save_path=str(out / "checkpoints"), save_vecnormalize=True),
-                 MaskAbsentSlots() if algo_name == "PPO" else None,  # absent robot slots stay out of the update
-                 evaluator, _Progress(timesteps, model.num_timesteps, evaluator) if progress else None]
+    bar = progress_bar(max(ends[-1] - start_steps, 0), "transition", progress, unit_scale=True)
+    callbacks = [_Checkpoints(out, meta, every), MaskAbsentSlots() if algo_name == "PPO" else None,  # absent robot
+                 evaluator, _Progress(bar, evaluator)]  # slots stay out of the PPO update
     callbacks = [c for c in callbacks if c is not None]
-    start = time.time()
-    per_stage = timesteps // len(stages)
-    resumed, current = model.num_timesteps > 0, 0
-    for k, obstacles in enumerate(stages):
-        # A resumed run picks the curriculum up where it stopped, towards the same total budget.
-        todo = (k + 1) * per_stage - model.num_timesteps if resumed else per_stage
-        if todo <= 0:
-            continue
-        if k != current:  # next curriculum stage: same normalizer and model, more obstacles
-            venv.venv = make_env(cfg["env"], seed + k, obstacles, residual)
-            model.set_env(venv)
-            current = k
-        model.learn(todo, callback=callbacks, reset_num_timesteps=False, progress_bar=False)
+    start, current = time.time(), 0
+    with bar:
+        for k, obstacles in enumerate(stages):
+            # A resumed run picks the curriculum up where it stopped, towards the same total budget.
+            todo = math.ceil(max(ends[k] - model.num_timesteps, 0) / unit) * unit
+            if todo == 0:
+                continue
+            if k != current:  # next curriculum stage: same normalizer and model, more obstacles
+                venv.venv = make_env(cfg["env"], seed + k, obstacles, cfg.get("residual"))
+                model.set_env(venv)
+                current = k
+            model.learn(todo, callback=callbacks, reset_num_timesteps=False, progress_bar=False)
     elapsed = time.time() - start
-    if progress:
-        sys.stderr.write("\n")
-
-    model.save(str(out / "model.zip"))
-    venv.save(str(out / "vecnormalize.pkl"))
     eval_seconds = evaluator.seconds if evaluator else 0.0
+    trained = model.num_timesteps - start_steps
+    meta.update(timesteps=trained, total_timesteps=model.num_timesteps, train_seconds=elapsed, eval_seconds=eval_seconds,
+                env_steps_per_second=trained / max(elapsed - eval_seconds, 1e-9))
+    _snapshot(model, meta, out)
     if evaluator is not None:
         evaluator.run(model.num_timesteps)  # the final policy's score closes the curve
-    meta.update(train_seconds=elapsed, eval_seconds=eval_seconds,
-                env_steps_per_second=timesteps / max(elapsed - eval_seconds, 1e-9))
-    _write_meta(out, meta)
     _curve(out)
     return meta
 
 
 class _Progress(BaseCallback):
-    """A progress line on stderr every 2 s: steps, collection throughput, return, last score."""
+    """Advances a tqdm bar by each step's robot transitions; shows the mean episode return and the last score."""
 
-    def __init__(self, total, start_steps, evaluator=None):
+    def __init__(self, bar, evaluator=None):
         super().__init__()
-        self.total, self.start, self.start_steps, self.shown = total, time.time(), start_steps, 0.0
-        self.evaluator = evaluator
+        self.bar, self.evaluator = bar, evaluator
 
     def _on_step(self):
-        now = time.time()
-        if now - self.shown >= 2.0:
-            self.shown = now
-            done = self.num_timesteps - self.start_steps
-            busy = now - self.start - (self.evaluator.seconds if self.evaluator else 0.0)
-            rate = done / max(busy, 1e-9)
-            ep = [e["r"] for e in self.model.ep_info_buffer] if self.model.ep_info_buffer else [float("nan")]
-            last = float(self.evaluator.rows[-1]["score"]) if self.evaluator and self.evaluator.rows else float("nan")
-            sys.stderr.write(f"\r{done:>10d}/{self.total} steps  {rate:7.0f} steps/s  ep_return {np.mean(ep):9.2f}  "
-                             f"score {last:5.1f}  ETA {(self.total - done) / max(rate, 1e-9):6.0f} s")
-            sys.stderr.flush()
+        self.bar.update(self.training_env.num_envs)
+        return True
+
+    def _on_rollout_end(self):
+        returns = [e["r"] for e in self.model.ep_info_buffer or []]
+        last = self.evaluator.rows[-1]["score"] if self.evaluator and self.evaluator.rows else None
+        shown = [f"ep_return {np.mean(returns):.2f}"] if returns else []
+        if last not in (None, ""):  # a row read back from eval.csv holds text
+            shown.append(f"score {float(last):.1f}")
+        self.bar.set_postfix_str("  ".join(shown), refresh=False)
+
+
+class _Periodic(BaseCallback):
+    """Calls `run(timesteps)` at the first rollout start at or after each multiple of `every` robot
+    transitions: there the model has learnt from every transition collected so far."""
+
+    def __init__(self, every):
+        super().__init__()
+        self.every, self.next_at = int(every), None
+
+    def _on_training_start(self):  # the first learn() call (a curriculum stage's keeps what is due)
+        if self.next_at is None:
+            self.next_at = (self.num_timesteps // self.every + 1) * self.every
+
+    def _on_rollout_start(self):
+        if self.num_timesteps >= self.next_at:
+            self.next_at = (self.num_timesteps // self.every + 1) * self.every
+            self.run(self.num_timesteps)
+
+    def _on_step(self):
         return True
 
 
-class _Evaluator(BaseCallback):
+class _Checkpoints(_Periodic):
+    """Snapshots OUT/checkpoints/step_N, each loadable as `sb3:OUT/checkpoints/step_N/model.zip`."""
+
+    def __init__(self, out, meta, every):
+        super().__init__(every)
+        self.out, self.meta = Path(out), meta
+
+    def run(self, timesteps):
+        """Snapshot the current model."""
+        _snapshot(self.model, self.meta, self.out / "checkpoints" / f"step_{timesteps}")
+
+
+class _Evaluator(_Periodic):
     """Every `every` robot transitions: snapshot the model (with its normalizer and config) and
     score it with the evaluation harness on `suite`, `episodes` seeds from `seed` (kept apart
     from the seeds results are reported on); one row per evaluation in OUT/eval.csv."""
 
     def __init__(self, out, meta, suite="standard", episodes=1, every=5_000_000, seed=1000):
-        super().__init__()
+        super().__init__(every)
         self.out, self.meta = Path(out), meta
-        self.suite, self.episodes, self.every, self.seed = suite, int(episodes), int(every), int(seed)
+        self.suite, self.episodes, self.seed = suite, int(episodes), int(seed)
         self.rows, self.seconds, self.start = [], 0.0, time.time()
         if (self.out / "eval.csv").exists():  # a resumed run extends its curve
             self.rows = list(csv.DictReader((self.out / "eval.csv").open()))
-
-    def _on_training_start(self):  # at every learn() call: the next multiple of `every` from here
-        self.next_at = (self.num_timesteps // self.every + 1) * self.every
-
-    def _on_step(self):
-        if self.num_timesteps >= self.next_at:
-            self.next_at += self.every
-            self.run(self.num_timesteps)
-        return True
 
     def run(self, timesteps):
         """Score the current model now; appends to and rewrites OUT/eval.csv."""
         t0 = time.time()
         snap = self.out / "checkpoints" / f"eval_{timesteps}"
-        snap.mkdir(parents=True, exist_ok=True)
-        self.model.save(str(snap / "model.zip"))
-        normalizer = self.model.get_vec_normalize_env()
-        if normalizer is not None:
-            normalizer.save(str(snap / "vecnormalize.pkl"))
-        _write_meta(snap, self.meta)
+        _snapshot(self.model, self.meta, snap)
         name = f"sb3:{snap / 'model.zip'}"
         _, summary = evaluate([name], suite=self.suite, episodes=self.episodes, seed=self.seed, progress=False)
         overall = summary[name]["all"]
@@ -220,6 +273,16 @@ class _Evaluator(BaseCallback):
         if row["score"] is not None and (not earlier or row["score"] > max(earlier)):
             _replace_dir(snap, self.out / "best")  # the best score so far on the evaluation seeds
         self.seconds += time.time() - t0
+
+
+def _snapshot(model, meta, directory):
+    """A directory that loads as a policy: model.zip, vecnormalize.pkl (the normalizer's statistics) and config.json."""
+    directory.mkdir(parents=True, exist_ok=True)
+    model.save(str(directory / "model.zip"))
+    normalizer = model.get_vec_normalize_env()
+    if normalizer is not None:
+        normalizer.save(str(directory / "vecnormalize.pkl"))
+    _write_meta(directory, meta)
 
 
 def _replace_dir(src, dest):
@@ -260,12 +323,16 @@ def _curve(out):
 
 def run_from_args(args):
     """Run `train` for parsed arguments and print where the model went."""
-    command = " ".join(["formation-env train", *(f"--{k} {v}" for k in ("config", "out", "seed", "timesteps")
+    command = " ".join(["formation-env train", *(f"--{k.replace('_', '-')} {v}" for k in
+                                                   ("config", "out", "seed", "timesteps", "checkpoint_every")
                                                    if (v := getattr(args, k)) is not None),
                         *(["--resume"] if args.resume else [])])
-    meta = train(args.config, args.out, args.seed, args.timesteps, args.resume, command=command)
-    print(f"saved {Path(args.out) / 'model.zip'} after {meta['timesteps']} steps in {meta['train_seconds']:.0f} s "
-          f"({meta['env_steps_per_second']:.0f} steps/s)")
+    meta = train(args.config, args.out, args.seed, args.timesteps, args.resume, command=command,
+                 checkpoint_every=args.checkpoint_every)
+    rounded = "" if meta["total_timesteps"] == meta["timesteps_requested"] else \
+        f"; {meta['timesteps_requested']:,} asked for, in whole rollouts of {meta['rollout_transitions']:,}"
+    print(f"saved {Path(args.out) / 'model.zip'} after {meta['timesteps']:,} robot transitions ({meta['total_timesteps']:,} "
+          f"in all{rounded}) in {meta['train_seconds']:.0f} s ({meta['env_steps_per_second']:.0f} transitions/s)")
     return 0
 
 
