@@ -137,3 +137,12 @@ def test_help_lists_names_from_the_registries_and_defaults(capsys):
 def test_evaluate_progress_is_silent_when_stderr_is_not_a_terminal(tmp_path, capsys):
     assert main(["evaluate", "--policy", "random", "--suite", "paper", "--episodes", "1", "--out", str(tmp_path)]) == 0
     assert capsys.readouterr().err == ""
+
+
+def test_recording_without_its_writer_names_the_extra(tmp_path, capsys, monkeypatch):
+    monkeypatch.setitem(sys.modules, "imageio_ffmpeg", None)  # as if it were not installed
+    with pytest.raises(SystemExit) as stop:
+        main(["run", "--max-cycles", "5", "--record", str(tmp_path / "ep.mp4")])
+    err = capsys.readouterr().err
+    assert stop.value.code == 2 and err.count("\n") == 1 and "pip install 'formation-env[video]'" in err
+    assert list(tmp_path.iterdir()) == []

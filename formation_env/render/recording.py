@@ -49,8 +49,7 @@ def write_png(frame, path):
 
 def _mp4_writer(tmp, fps):
     """An imageio writer streaming (H, W, 3) uint8 frames to ffmpeg (libx264, yuv420p)."""
-    _require("imageio_ffmpeg", "writing .mp4")
-    imageio = _require("imageio.v2", "writing .mp4")
+    imageio = importlib.import_module("imageio.v2")
     # yuv420p needs even sides; macro_block_size=2 pads odd ones by one pixel instead of
     # imageio's default of rescaling to multiples of 16 (which changes the frame size).
     return imageio.get_writer(str(tmp), format="FFMPEG", mode="I", fps=fps, codec="libx264",
@@ -62,8 +61,8 @@ class _GifWriter:
     the rectangle that changed since the frame before, left in place (disposal 1)."""
 
     def __init__(self, tmp, fps):
-        self._image = _require("PIL.Image", "writing .gif")
-        self._gif = _require("PIL.GifImagePlugin", "writing .gif")
+        self._image = importlib.import_module("PIL.Image")
+        self._gif = importlib.import_module("PIL.GifImagePlugin")
         self._file = open(tmp, "wb")
         self._duration_ms = 1000.0 / fps
         self._previous = None
@@ -99,6 +98,9 @@ class VideoFile:
             raise ValueError(f"video path must end in one of {FORMATS}, got {str(path)!r}")
         if not fps > 0:
             raise ValueError(f"fps must be > 0, got {fps!r}")
+        mp4 = self.path.suffix.lower() == ".mp4"
+        for module in ("imageio_ffmpeg", "imageio.v2") if mp4 else ("PIL.GifImagePlugin",):
+            _require(module, f"writing {self.path.suffix.lower()}")  # now, not mid-episode
         self.fps = fps
         self.frames = 0
         self.size = None  # (width, height) px of the frames
