@@ -123,16 +123,22 @@ def test_unknown_algorithm_is_named(tmp_path):
         load_config(tmp_path / "nowhere.toml")
 
 
+def _rollouts_of_384(tmp_path, timesteps):
+    """A PPO config file whose rollout is 64 steps x 2 worlds x 3 robots = 384 robot transitions."""
+    cfg = _tiny(load_config("baselines/configs/ppo_residual_apf4.toml"), timesteps)
+    cfg["algo"].update(n_steps=64, batch_size=64, n_epochs=1)
+    del cfg["eval"]
+    config = tmp_path / "ppo.json"
+    config.write_text(json.dumps(cfg))
+    return config
+
+
 def test_train_rounds_timesteps_to_whole_rollouts_says_so_and_checkpoints_a_handful(tmp_path, capsys):
     """One rollout is 64 steps x 6 robot slots = 384 transitions: --timesteps 500 trains 768 (two
     curriculum stages of one rollout) and says so before and after; 1536 is trained exactly."""
     from stable_baselines3 import PPO
 
-    cfg = _tiny(load_config("baselines/configs/ppo_residual_apf4.toml"), 10_000)
-    cfg["algo"].update(n_steps=64, batch_size=64, n_epochs=1)
-    del cfg["eval"]
-    config = tmp_path / "ppo.json"
-    config.write_text(json.dumps(cfg))
+    config = _rollouts_of_384(tmp_path, 10_000)
     for asked, trained in ((500, 768), (1536, 1536)):
         out = tmp_path / f"run{asked}"
         assert cli(["train", "--config", str(config), "--out", str(out), "--timesteps", str(asked)]) == 0
@@ -152,11 +158,7 @@ def test_train_rounds_timesteps_to_whole_rollouts_says_so_and_checkpoints_a_hand
 
 
 def test_checkpoint_every_sets_the_snapshot_period(tmp_path, capsys):
-    cfg = _tiny(load_config("baselines/configs/ppo_residual_apf4.toml"), 1536)
-    cfg["algo"].update(n_steps=64, batch_size=64, n_epochs=1)
-    del cfg["eval"]
-    config = tmp_path / "ppo.json"
-    config.write_text(json.dumps(cfg))
+    config = _rollouts_of_384(tmp_path, 1536)
     assert cli(["train", "--config", str(config), "--out", str(tmp_path / "run"), "--checkpoint-every", "384"]) == 0
     steps = sorted(int(p.name.split("_")[1]) for p in (tmp_path / "run" / "checkpoints").iterdir())
     assert steps == [384, 768, 1152]  # at each rollout start: the model has learnt from all before it
