@@ -255,11 +255,13 @@ def observation_table(obstacles=4, robots=4):
     """The per-robot observation, field by field, from `ObservationLayout.fields()`."""
     from formation_env.sim.observations import ObservationLayout
 
+    layout = ObservationLayout(obstacles=obstacles, robots=robots)
     rows = []
-    for index, name, unit, desc in ObservationLayout(obstacles=obstacles, robots=robots).fields():
+    for (index, name, unit, desc), bounds in zip(layout.fields(), layout.field_bounds()):
         frame = _FRAME.get(name.rsplit("_", 1)[-1], "-")
-        rows.append([index, f"`{name}`", unit, frame, desc])
-    return _table(["index", "name", "unit", "frame", "description"], rows)
+        low, high = (b if isinstance(b, str) else f"{b:g}" for b in bounds)
+        rows.append([index, f"`{name}`", unit, frame, low, high, desc])
+    return _table(["index", "name", "unit", "frame", "low", "high", "description"], rows)
 
 
 # (block, repeat, fields (name, unit)) of `state_vector`, in order; all world frame.

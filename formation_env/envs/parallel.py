@@ -7,7 +7,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from .. import render as renderers  # names load on first use: no pygame until a frame is drawn
-from ..sim.observations import state_size, state_vector
+from ..sim.observations import observation_bounds, state_size, state_vector
 from ..scenarios import get_scenario
 from ..sim.simulation import Simulation
 
@@ -24,8 +24,9 @@ class FormationParallelEnv(ParallelEnv):
 
     Actions: `Box(-1, 1, (2,), float32)` per agent, a[0] -> v in [0, v_max] ([-v_max, v_max] with
     `allow_reverse`), a[1] -> omega in [-omega_max, omega_max]; a bad one raises ValueError.
-    Observations: `Box(-inf, inf, (obs_dim,), float32)` per agent in the robot's own frame, fields
-    in `env.observation_layout.fields()` and docs/observations.md. Rewards: docs/rewards.md.
+    Observations: `Box(low, high, (obs_dim,), float32)` per agent in the robot's own frame, finite
+    bounds where a field has one (`observation_bounds`); fields in
+    `env.observation_layout.fields()` and docs/observations.md. Rewards: docs/rewards.md.
     Infos (per agent): "t" (s), "node" (int, -1 none), "distance_error" (m), "collisions" =
     {"robot", "obstacle", "wall"} contact events that started this step, "pose" (x, y, theta).
 
@@ -46,7 +47,7 @@ class FormationParallelEnv(ParallelEnv):
         self.observation_layout = self.sim.layout
         self.possible_agents = [f"robot_{i}" for i in range(self.scenario.dims()[0])]
         self._slot = {a: i for i, a in enumerate(self.possible_agents)}
-        self._obs_space = spaces.Box(-np.inf, np.inf, (self.observation_layout.size,), np.float32)
+        self._obs_space = spaces.Box(*observation_bounds(self.observation_layout, self.scenario), dtype=np.float32)
         self._act_spaces = {a: spaces.Box(-1.0, 1.0, (2,), np.float32) for a in self.possible_agents}
         self.state_space = spaces.Box(-np.inf, np.inf, (state_size(self.scenario.dims()),), np.float32)
         self.agents, self._agent_set = [], set()

@@ -10,6 +10,7 @@ import numpy as np
 from gymnasium import spaces
 
 from ..sim.jit import jit
+from ..sim.observations import observation_bounds
 from ..scenarios import get_scenario
 from ..sim.simulation import Simulation
 
@@ -48,7 +49,7 @@ class FormationVectorEnv:
         self.num_slots = self.scenario.dims()[0]
         self._action_shape = (self.num_worlds, self.num_slots, 2)
         self.observation_layout = self.sim.layout
-        self.single_observation_space = spaces.Box(-np.inf, np.inf, (self.sim.layout.size,), np.float32)
+        self.single_observation_space = spaces.Box(*observation_bounds(self.sim.layout, self.scenario), dtype=np.float32)
         self.single_action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
         self._seed = seed
         self._rngs = None

@@ -38,6 +38,26 @@ NEIGHBOUR = (
     ("vx", "m/s", "velocity (world velocity rotated into the robot frame)"),
     ("vy", "m/s", "velocity, robot frame"),
 )
+# (low, high) of every HEAD and NEIGHBOUR field: a number, or the scenario limit that sets it
+# (`LIMITS`, "-" for its negative); inf only where the world sets none: positions (no edge
+# unless an arena is set, and nodes may leave it) and radii (any positive size).
+HEAD_BOUNDS = {
+    "speed": ("-v_max", "v_max"), "turn_rate": ("-omega_max", "omega_max"), "radius": (0.0, np.inf),
+    "progress": (0.0, 1.0), "has_node": (0.0, 1.0), "node_index": (-1.0, "K-1"),
+    "node_x": (-np.inf, np.inf), "node_y": (-np.inf, np.inf), "node_cos": (-1.0, 1.0), "node_sin": (-1.0, 1.0),
+    # nodes move at <= NODE_SPEED_MARGIN * v_max, checked when a scenario is built
+    "node_vx": ("-v_max", "v_max"), "node_vy": ("-v_max", "v_max"),
+}
+NEIGHBOUR_BOUNDS = {
+    "mask": (0.0, 1.0), "x": (-np.inf, np.inf), "y": (-np.inf, np.inf), "radius": (0.0, np.inf),
+    "vx": ("-v_body", "v_body"), "vy": ("-v_body", "v_body"),
+}
+LIMITS = {
+    "v_max": "the scenario's v_max (m/s)",
+    "omega_max": "the scenario's omega_max (rad/s)",
+    "K-1": "the last node index (K node slots)",
+    "v_body": "max(v_max, the fastest obstacle's speed) (m/s)",
+}
 
 
 @dataclass(frozen=True)
@@ -72,6 +92,11 @@ class ObservationLayout:
             for k in range(count):
                 rows += [(f"{kind}{k}_{name}", unit, desc) for name, unit, desc in NEIGHBOUR]
         return [(i, *row) for i, row in enumerate(rows)]
+
+    def field_bounds(self):
+        """[(low, high)] for every entry of the vector: numbers or `LIMITS` names."""
+        return [HEAD_BOUNDS[name] for name, _, _ in HEAD] + [
+            NEIGHBOUR_BOUNDS[name] for name, _, _ in NEIGHBOUR] * (self.obstacles + self.robots)
 
     def index(self, name):
         """Position of the head field `name` in the vector."""
@@ -191,6 +216,23 @@ def observe_worlds(out, w, nodes, assigned, progress, slots, observed, first, st
                 _obstacles(row, w, slots, gap_o, b, i, trig[0, i], trig[1, i])
             if kr:
                 _robots(row, w, slots, gap_r, trig, b, i)
+
+
+def observation_bounds(layout, scenario):
+    """(low, high), float32 (layout.size,), of a robot's observation in `scenario`: the
+    `field_bounds` with the scenario's limits put in."""
+    # explicit scenarios list their obstacles; the random scenario's stand still
+    fastest = max((math.hypot(o.vx, o.vy) for o in getattr(scenario, "obstacles", ())), default=0.0)
+    limits = {"v_max": scenario.v_max, "omega_max": scenario.omega_max, "K-1": scenario.dims()[2] - 1,
+              "v_body": max(scenario.v_max, fastest)}
+
+    def value(bound):
+        if not isinstance(bound, str):
+            return bound
+        return -limits[bound[1:]] if bound.startswith("-") else limits[bound]
+
+    rows = layout.field_bounds()
+    return tuple(np.array([value(row[k]) for row in rows], np.float32) for k in (0, 1))
 
 
 def state_vector(sim):
