@@ -6,9 +6,8 @@
 
 from __future__ import annotations
 
-from pettingzoo.utils.conversions import parallel_to_aec
-
 from .envs import ENV_NAME, FormationParallelEnv, FormationVectorEnv, vector_env
+from .envs.aec import aec_env
 from .scenarios import Scenario, get_scenario, load_scenario, register_scenario, scenario_names
 
 __version__ = "0.2.0"
@@ -16,14 +15,15 @@ __version__ = "0.2.0"
 raw_env = FormationParallelEnv
 
 
-def parallel_env(scenario="paper_diamond", render_mode=None, max_cycles=None, **overrides):
+def parallel_env(scenario="paper_diamond", render_mode=None, max_cycles=None, action_bounds="clip", **overrides):
     """The PettingZoo ParallelEnv for `scenario` (name, TOML path or Scenario) with overrides."""
-    return FormationParallelEnv(scenario=scenario, render_mode=render_mode, max_cycles=max_cycles, **overrides)
+    return FormationParallelEnv(scenario, render_mode, max_cycles, action_bounds, **overrides)
 
 
-def env(scenario="paper_diamond", render_mode=None, max_cycles=None, **overrides):
-    """The AEC view of `parallel_env` (pettingzoo's parallel_to_aec)."""
-    return parallel_to_aec(parallel_env(scenario, render_mode, max_cycles, **overrides))
+def env(scenario="paper_diamond", render_mode=None, max_cycles=None, action_bounds="clip", **overrides):
+    """The AEC view of `parallel_env` (`FormationAECEnv`: PettingZoo's parallel_to_aec that checks
+    each action as it is given)."""
+    return aec_env(parallel_env(scenario, render_mode, max_cycles, action_bounds, **overrides))
 
 
 def __getattr__(name):

@@ -61,7 +61,7 @@ def test_vector_actions_of_absent_slots_are_ignored():
     """Absent slots may hold anything (NaN, out of range): the episode is the one with zeros there;
     a present slot out of range is named in the error."""
     def run(fill):
-        venv = formation_env.vector_env("paper_diamond", num_worlds=2, seed=0)  # R4 joins at 40 s
+        venv = formation_env.vector_env("paper_diamond", num_worlds=2, seed=0, action_bounds="error")  # R4 joins at 40 s
         obs, info = venv.reset()
         a = np.full((2, venv.num_slots, 2), 0.5, np.float32)
         out = []

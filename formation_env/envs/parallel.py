@@ -10,6 +10,7 @@ from .. import render as renderers  # names load on first use: no pygame until a
 from ..sim.observations import observation_bounds, state_size, state_vector
 from ..scenarios import get_scenario
 from ..sim.simulation import Simulation
+from .checks import ROUNDING, action_bounds_mode, require_reset, unit_action
 
 ENV_NAME = "formation_v0"
 
@@ -23,7 +24,9 @@ class FormationParallelEnv(ParallelEnv):
     in docs/getting_started.md.
 
     Actions: `Box(-1, 1, (2,), float32)` per agent, a[0] -> v in [0, v_max] ([-v_max, v_max] with
-    `allow_reverse`), a[1] -> omega in [-omega_max, omega_max]; a bad one raises ValueError.
+    `allow_reverse`), a[1] -> omega in [-omega_max, omega_max]; entries beyond +-1 saturate
+    (`action_bounds="clip"`, the default) or raise ValueError ("error"); NaN, inf, a wrong shape
+    or agent always raise ValueError naming the agent and the value.
     Observations: `Box(low, high, (obs_dim,), float32)` per agent in the robot's own frame, finite
     bounds where a field has one (`observation_bounds`); fields in
     `env.observation_layout.fields()` and docs/observations.md. Rewards: docs/rewards.md.
@@ -31,12 +34,14 @@ class FormationParallelEnv(ParallelEnv):
     {"robot", "obstacle", "wall"} contact events that started this step, "pose" (x, y, theta).
 
     Arguments: `scenario`, a bundled name, a TOML path or a Scenario; `render_mode`: None, "human"
-    or "rgb_array"; `max_cycles`; any top-level scenario field as a keyword override.
+    or "rgb_array"; `max_cycles`; `action_bounds`, "clip" or "error"; any top-level scenario
+    field as a keyword override. `state()` and `render()` before `reset()` raise RuntimeError.
     """
 
     metadata = {"name": ENV_NAME, "render_modes": ["human", "rgb_array"], "render_fps": 20, "is_parallelizable": True}
 
-    def __init__(self, scenario="paper_diamond", render_mode=None, max_cycles=None, **overrides):
+    def __init__(self, scenario="paper_diamond", render_mode=None, max_cycles=None, action_bounds="clip", **overrides):
+        self.action_bounds = action_bounds_mode(action_bounds)
         if max_cycles is not None:
             overrides["max_cycles"] = max_cycles
         if render_mode not in (None, *self.metadata["render_modes"]):
@@ -132,7 +137,7 @@ class FormationParallelEnv(ParallelEnv):
             if all(type(v) is np.ndarray and v.shape == (2,) and v.dtype.kind in "fiu" for v in acts):
                 arr = np.array(acts, dtype=float)
                 top = np.abs(arr).max()  # NaN and inf fail both tests below
-                if top <= 1.0 + 1e-6:
+                if top <= 1.0 + ROUNDING or (self.action_bounds == "clip" and top < np.inf):
                     arr = arr if top <= 1.0 else np.clip(arr, -1.0, 1.0)
                     if list(actions) == self.possible_agents:
                         return arr[None]  # every slot, in slot order: the array is the batch
@@ -147,17 +152,13 @@ class FormationParallelEnv(ParallelEnv):
             raise ValueError(f"missing actions for agents {missing}")
         out = np.zeros((1, len(self.possible_agents), 2))
         for a, act in actions.items():
-            arr = np.asarray(act)
-            if arr.dtype.kind not in "fiu":
-                raise ValueError(f"action for {a} must be a real number array, got dtype {arr.dtype} ({act!r})")
-            if arr.shape != (2,):
-                raise ValueError(f"action for {a} must have shape (2,), got {arr.shape} ({act!r})")
-            if not np.all(np.isfinite(arr)):
-                raise ValueError(f"action for {a} contains NaN or inf: {act!r}")
-            if np.any(np.abs(arr) > 1.0 + 1e-6):
-                raise ValueError(f"action for {a} must lie in [-1, 1] (scaled to v, omega limits), got {act!r}")
-            out[0, self._slot[a]] = np.clip(arr, -1.0, 1.0)  # only float rounding is clipped here
+            out[0, self._slot[a]] = self.check_action(a, act)
         return out
+
+    def check_action(self, agent, action):
+        """`action` of `agent` as the (2,) float array a step applies, or ValueError naming both
+        (the AEC view checks each action as it is given, so an error blames its agent)."""
+        return unit_action(f"action for {agent}", action, self.action_bounds)
 
     def _sync_agents(self):
         self.agents = [a for a, p in zip(self.possible_agents, self.sim.present[0].tolist()) if p]
@@ -182,10 +183,12 @@ class FormationParallelEnv(ParallelEnv):
 
     def state(self):
         """Global state vector (world frame) for centralized critics; see `state_vector`."""
+        require_reset(self.sim, "state()")
         return state_vector(self.sim)[0]
 
     def render(self):
         """rgb_array: uint8 (H, W, 3) frame; human: draw to a window and return None."""
+        require_reset(self.sim, "render()")
         if self.render_mode is None:
             return None
         if self._renderer is None:

@@ -10,9 +10,10 @@ import numpy as np
 from gymnasium import spaces
 
 from ..sim.jit import jit
-from ..sim.observations import observation_bounds
+from ..sim.observations import observation_bounds, state_vector
 from ..scenarios import get_scenario
 from ..sim.simulation import Simulation
+from .checks import ROUNDING, action_bounds_mode, require_reset, unit_action
 
 
 @jit
@@ -31,6 +32,10 @@ def action_bound(actions, present):
 class FormationVectorEnv:
     """B worlds of one scenario. Observations (B, N, obs_dim) float32, actions (B, N, 2) in
     [-1, 1], rewards (B, N); absent robot slots are zero and flagged by info["active"] (B, N).
+    `single_observation_space` and `single_action_space` are one robot's (as in `parallel_env`).
+    Actions of present
+    robots beyond +-1 saturate (`action_bounds="clip"`) or raise ("error"); NaN or inf raise,
+    naming actions[w, i]. Absent slots' actions are ignored, whatever they hold.
 
     A world whose episode ends (truncation, or no robot left or to come) is reset in the same
     step: the returned observation is the new episode's first, and info["final_observation"],
@@ -40,7 +45,8 @@ class FormationVectorEnv:
     written by the env afterwards: a caller may keep it.
     """
 
-    def __init__(self, scenario="random", num_worlds=8, seed=None, **overrides):
+    def __init__(self, scenario="random", num_worlds=8, seed=None, action_bounds="clip", **overrides):
+        self.action_bounds = action_bounds_mode(action_bounds)
         self.scenario = get_scenario(scenario, **overrides)
         self.num_worlds = int(num_worlds)
         if self.num_worlds < 1:
@@ -70,8 +76,7 @@ class FormationVectorEnv:
 
     def step(self, actions):
         """Advance all worlds; returns obs, rewards (B, N), terminated (B, N), truncated (B, N), info."""
-        if self._rngs is None:
-            raise RuntimeError("call reset() before step()")
+        require_reset(self.sim, "step()")
         a = np.ascontiguousarray(actions)  # as the kernels take it, so that they copy nothing
         sim = self.sim
         shape = self._action_shape
@@ -79,17 +84,10 @@ class FormationVectorEnv:
             raise ValueError(f"actions must have shape {shape} (worlds, robot slots, 2), got {a.shape}")
         if a.dtype.kind not in "fiu":
             raise ValueError(f"actions must be real numbers, got dtype {a.dtype}")
-        # Absent slots' actions are ignored, whatever they hold (the action scaling zeroes them).
         # One pass for the common case: max |a| <= 1 (+ rounding) fails for NaN and inf as well.
         top = action_bound(a, sim.present)
-        if not top <= 1.0 + 1e-6:
-            live = np.broadcast_to(sim.present[..., None], shape)
-            bad = live & ~np.isfinite(a)
-            if bad.any():
-                w, i, _ = np.argwhere(bad)[0]
-                raise ValueError(f"actions[{w}, {i}] contains NaN or inf: {a[w, i]}")
-            w, i, _ = np.argwhere(live & (np.abs(a) > 1.0 + 1e-6))[0]
-            raise ValueError(f"actions[{w}, {i}] must lie in [-1, 1], got {a[w, i]}")
+        if not (top <= 1.0 + ROUNDING or (self.action_bounds == "clip" and top < np.inf)):
+            self._raise_for(a)
         obs = sim.step(a if top <= 1.0 else np.clip(a, -1.0, 1.0), observe=True)
         observed = sim.observed
         rewards = sim.reward.astype(np.float32)
@@ -111,7 +109,22 @@ class FormationVectorEnv:
         info["active"] = sim.present.copy()
         return obs, rewards, terminated, truncated, info
 
+    def _raise_for(self, actions):
+        """The error of the first present slot whose action is not finite, else (in "error"
+        mode) of the first one out of range."""
+        live = self.sim.present
+        bad = np.argwhere(live & ~np.isfinite(actions).all(-1))
+        if not len(bad):
+            bad = np.argwhere(live & (np.abs(actions) > 1.0 + ROUNDING).any(-1))
+        w, i = bad[0]
+        unit_action(f"actions[{w}, {i}]", actions[w, i], self.action_bounds)
 
-def vector_env(scenario="random", num_worlds=8, seed=None, **overrides):
+    def state(self):
+        """Global state (B, S) float32 of every world, world frame (see `state_vector`)."""
+        require_reset(self.sim, "state()")
+        return state_vector(self.sim)
+
+
+def vector_env(scenario="random", num_worlds=8, seed=None, action_bounds="clip", **overrides):
     """A `FormationVectorEnv` of `num_worlds` worlds of `scenario` (name, TOML path or object)."""
-    return FormationVectorEnv(scenario, num_worlds, seed, **overrides)
+    return FormationVectorEnv(scenario, num_worlds, seed, action_bounds, **overrides)
