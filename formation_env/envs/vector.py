@@ -32,8 +32,8 @@ def action_bound(actions, present):
 class FormationVectorEnv:
     """B worlds of one scenario. Observations (B, N, obs_dim) float32, actions (B, N, 2) in
     [-1, 1], rewards (B, N); absent robot slots are zero and flagged by info["active"] (B, N).
-    `single_observation_space` and `single_action_space` are one robot's (as in `parallel_env`).
-    Actions of present
+    `single_observation_space` and `single_action_space` are one robot's (as in `parallel_env`);
+    `GymnasiumVectorEnv` presents the worlds as a gymnasium.vector.VectorEnv. Actions of present
     robots beyond +-1 saturate (`action_bounds="clip"`) or raise ("error"); NaN or inf raise,
     naming actions[w, i]. Absent slots' actions are ignored, whatever they hold.
 
