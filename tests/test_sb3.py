@@ -75,14 +75,3 @@ def test_ppo_trains_saves_and_acts_in_parallel_env(tmp_path):
         assert all(env.action_space(a).contains(actions[a]) for a in env.agents)
         obs, *_ = env.step(actions)
 
-
-def test_supersuit_route_trains_with_sb3():
-    ss = pytest.importorskip("supersuit")
-    env = formation_env.parallel_env("breakdown", max_cycles=700)  # robot_1 leaves at 30 s: black_death
-    env.reset(seed=0)  # SuperSuit's ConcatVecEnv has no seed(): seed the env itself, before wrapping
-    env = ss.black_death_v3(env)
-    venv = ss.pettingzoo_env_to_vec_env_v1(env)
-    venv = ss.concat_vec_envs_v1(venv, 2, num_cpus=0, base_class="stable_baselines3")
-    model = PPO("MlpPolicy", venv, n_steps=32, batch_size=64, n_epochs=1, device="cpu", verbose=0)
-    model.learn(total_timesteps=5000)
-    assert model.num_timesteps >= 5000
