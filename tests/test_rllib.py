@@ -1,11 +1,13 @@
-"""The RLlib example trains one iteration on our parallel_env (local Ray)."""
+"""The RLlib example trains one iteration on our parallel_env (local Ray). scripts/test.sh runs
+this file in a venv of its own (.ci-rllib-venv): ray[rllib] pins gymnasium 1.2.2, the main run
+uses the newest."""
 
 import sys
 from pathlib import Path
 
 import pytest
 
-pytest.importorskip("ray.rllib", reason="ray[rllib] not installed (the test command installs the rllib extra)")
+pytest.importorskip("ray.rllib", reason="ray[rllib] not installed (scripts/test.sh installs it in .ci-rllib-venv)")
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "baselines"))
 
 import rllib_ppo  # noqa: E402
