@@ -35,8 +35,17 @@ def black_death_v3(env):
     return upstream(_Joiners(env)) if upstream is not None else _BlackDeath(_Joiners(env))
 
 
-def _zeros(space):
-    return np.zeros(space.shape, space.dtype)
+def _absent(env, agents, truncated=False):
+    """The five step dicts of `agents` absent from `env`'s world: zero observation, reward 0,
+    not terminated, `truncated`, info {} (one dict each)."""
+    return ({a: np.zeros(env.observation_space(a).shape, env.observation_space(a).dtype) for a in agents},
+            dict.fromkeys(agents, 0.0), dict.fromkeys(agents, False), dict.fromkeys(agents, truncated),
+            {a: {} for a in agents})
+
+
+def _merged(got, pads):
+    """Each of the dicts `got` (what the env reported) over the matching one of `pads`."""
+    return tuple({**pad, **dicts} for dicts, pad in zip(got, pads))
 
 
 class _Joiners(BaseParallelWrapper):
@@ -48,18 +57,16 @@ class _Joiners(BaseParallelWrapper):
         obs, infos = self.env.reset(seed=seed, options=options)
         self._seen = set(obs)
         self.agents = list(self.possible_agents)
-        waiting = [a for a in self.agents if a not in obs]
-        return {**obs, **{a: _zeros(self.observation_space(a)) for a in waiting}}, {**infos, **{a: {} for a in waiting}}
+        pads = _absent(self, [a for a in self.agents if a not in obs])
+        return _merged((obs, infos), (pads[0], pads[4]))
 
     def step(self, actions):
-        out = self.env.step({a: actions[a] for a in self.env.agents})
-        self._seen.update(out[0])
+        got = self.env.step({a: actions[a] for a in self.env.agents})
+        self._seen.update(got[0])
         waiting = [a for a in self.possible_agents if a not in self._seen]
         over = not self.env.agents
-        pads = ({a: _zeros(self.observation_space(a)) for a in waiting}, dict.fromkeys(waiting, 0.0),
-                dict.fromkeys(waiting, False), dict.fromkeys(waiting, over), {a: {} for a in waiting})
         self.agents = [] if over else [a for a in self.possible_agents if a in self.env.agents or a in waiting]
-        return tuple({**got, **pad} for got, pad in zip(out, pads))
+        return _merged(got, _absent(self, waiting, over))
 
 
 class _BlackDeath(BaseParallelWrapper):
@@ -69,23 +76,17 @@ class _BlackDeath(BaseParallelWrapper):
     def reset(self, seed=None, options=None):
         obs, infos = self.env.reset(seed=seed, options=options)
         self.agents = list(self.env.agents)
-        obs, _, infos = self._pad(obs, infos)
-        return obs, infos
+        pads = _absent(self, [a for a in self.agents if a not in obs])
+        return _merged((obs, infos), (pads[0], pads[4]))
 
     def step(self, actions):
-        obs, rewards, terms, truncs, infos = self.env.step({a: actions[a] for a in self.env.agents})
-        done = all(terms[a] or truncs[a] for a in terms)  # `or` where SuperSuit 3.11.0 has `and`
+        got = self.env.step({a: actions[a] for a in self.env.agents})
+        done = all(got[2][a] or got[3][a] for a in got[2])  # `or` where SuperSuit 3.11.0 has `and`
+        obs, rewards, _, _, infos = _merged(got, _absent(self, [a for a in self.agents if a not in got[0]]))
         flags = dict.fromkeys(self.agents, done)
-        obs, rewards, infos = self._pad(obs, infos, rewards)
         if done:
             self.agents = []
         return obs, rewards, flags, dict(flags), infos
-
-    def _pad(self, obs, infos, rewards=None):
-        """(obs, rewards, infos) with every agent in `agents` (rewards {} at reset)."""
-        gone = [a for a in self.agents if a not in obs]
-        return ({**{a: _zeros(self.observation_space(a)) for a in gone}, **obs},
-                {**dict.fromkeys(gone, 0.0), **(rewards or {})}, {**{a: {} for a in gone}, **infos})
 
 
 class _TruncatesAtOnce(ParallelEnv):
@@ -103,11 +104,12 @@ class _TruncatesAtOnce(ParallelEnv):
 
     def reset(self, seed=None, options=None):
         self.agents = ["probe"]
-        return {"probe": _zeros(self._box)}, {"probe": {}}
+        obs, _, _, _, infos = _absent(self, self.agents)
+        return obs, infos
 
     def step(self, actions):
         self.agents = []
-        return {"probe": _zeros(self._box)}, {"probe": 0.0}, {"probe": False}, {"probe": True}, {"probe": {}}
+        return _absent(self, self.possible_agents, truncated=True)
 
 
 def _ends_on_truncation(wrapper):
