@@ -11,14 +11,6 @@ os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
 STRICT = os.environ.get("FORMATION_ENV_STRICT") == "1"
 
 
-def pytest_report_header(config):
-    import gymnasium
-    import pettingzoo
-
-    strict = "skips fail (FORMATION_ENV_STRICT=1)" if STRICT else "skips allowed"
-    return f"formation-env: gymnasium {gymnasium.__version__}, pettingzoo {pettingzoo.__version__}; {strict}"
-
-
 def _fail_if_skipped(report):
     if STRICT and report.skipped and not hasattr(report, "wasxfail"):
         reason = report.longrepr[2] if isinstance(report.longrepr, tuple) else report.longrepr
