@@ -72,7 +72,7 @@ FIELD_DOCS = {
         "obstacle_radius": ("m", "obstacle radii drawn uniformly from [low, high]", ""),
         "corridor": ("m", "obstacle centres lie within this lateral distance of the main target's path", ""),
         "min_gap": ("m", "least surface gap between two obstacles", ""),
-        "final_clearance": ("m", "least surface gap between an obstacle and a robot on a node of the final formation (0: unchecked)", ""),
+        "final_clearance": ("m", "least surface gap between an obstacle and a robot on a node over the last 10 % of the episode (0: unchecked)", ""),
         "robot_radius": ("m", "radius of every robot", _KHEPERA),
         "min_separation": ("m", "least centre distance between robots at t = 0", "our choice, as in the bundled scenarios"),
     },

@@ -23,8 +23,8 @@ ANY_KINDS = ("line", "arc", "waypoints")  # what trajectory = "any" draws from
 class RandomScenario(ScenarioBase):
     """Procedural scenario: `num_robots` robots behind a structure of `shape`, `num_obstacles`
     obstacles within `corridor` (m) of the main target's path, at least `min_gap` (m) apart so
-    robots can pass, and `final_clearance` (m) clear of the formation's nodes at the episode's end
-    (fields: docs/scenarios.md). Impossible layouts are redrawn; after
+    robots can pass, and `final_clearance` (m) clear of the formation's nodes over the episode's
+    last 10 % (the window of the final error; fields: docs/scenarios.md). Impossible layouts are redrawn; after
     LAYOUT_TRIES failures the error says why."""
 
     name: str = "random"
@@ -140,7 +140,7 @@ class RandomScenario(ScenarioBase):
         centres (M, 2) m and radii (M,) m. They lie along the first 75 % of the path, so the
         last part of an episode measures holding the formation, not avoiding."""
         path = self._cached_path(trajectory)
-        final = self._final_nodes(path[-1])
+        final = np.concatenate([self._nodes_at(pose) for pose in path[-max(len(path) // 10, 1):]])
         centres, radii = np.zeros((self.num_obstacles, 2)), np.zeros(self.num_obstacles)
         for j in range(self.num_obstacles):
             for _ in range(LAYOUT_TRIES):
@@ -159,7 +159,7 @@ class RandomScenario(ScenarioBase):
                 raise ScenarioError(f"scenario {self.name!r}: cannot place {self.num_obstacles} obstacles with min_gap {self.min_gap} m")
         return centres, radii
 
-    def _final_nodes(self, pose):
+    def _nodes_at(self, pose):
         """Node positions (K, 2) m of the formation around the main target's pose (x, y, theta)."""
         d, phi = self._nodes
         return pose[:2] + d[:, None] * np.stack([np.cos(pose[2] + phi), np.sin(pose[2] + phi)], -1)
