@@ -482,7 +482,7 @@ def test_match_body_follows_identity_not_slot():
 
 def _past(**kw):
     """A `driver.Past` of a robot that has just appeared, with the given fields changed."""
-    fresh = dict(avoiding=False, body_xy=(0.0, 0.0), body_is_robot=False, r_i=0.0, s=0, repulsive=False,
+    fresh = dict(avoiding=False, body_xy=(0.0, 0.0), body_is_robot=False, s=0, repulsive=False,
                  hold_until=-math.inf, time=0.0, theta_s=0.0, node_index=-1.0, node_xy=(0.0, 0.0), shadowed=False)
     return Past(**{**fresh, **kw})
 
@@ -492,7 +492,7 @@ def _select(target, bodies, past=None, **kw):
     return select(tuple(map(float, target)), True, 0.065, bodies, -1, past or _past(), g)
 
 
-def test_selection_hierarchy_and_latching():
+def test_selection_hierarchy_and_algorithm2_direction():
     # obstacle on the way -> avoidance of it, attractive phase, CW since the robot is "above"
     bodies = [[0.5, -0.02], [0.5, 1.0]]
     sel = _select([1.0, 0.0], _bodies(bodies, [0.06, 0.06]))
@@ -503,22 +503,13 @@ def test_selection_hierarchy_and_latching():
     assert not sel.avoiding and sel.body == -1 and sel.s == 0 and sel.r_c == 0.0 and not sel.switched
     # the closest of two hindering obstacles wins
     assert _select([1.5, 0.0], _bodies([[1.0, 0.0], [0.4, 0.0]], [0.06, 0.06])).body == 1
-    # a latched direction survives the geometry flipping to the other side
-    past = _past(avoiding=True, body_xy=(0.5, 0.02), r_i=0.165, s=-1)
+    # Algorithm 2's direction every period, whatever the previous one was (0.3.0: no latch)
+    past = _past(avoiding=True, body_xy=(0.5, 0.02), s=-1)
     assert _select([1.0, 0.0], _bodies([[0.5, 0.02]], [0.06])).s == -1  # geometry alone: below -> CCW
-    assert _select([1.0, 0.0], _bodies([[0.5, -0.02]], [0.06]), past).s == -1  # 4 cm off: a nearby body
     same = _select([1.0, 0.0], _bodies([[0.5, 0.0]], [0.06]), past)
-    assert same.s == -1 and not same.switched  # 2 cm off: the same body, found again by its position
-    assert _select([1.0, 0.0], _bodies([[0.5, -0.02]], [0.06]), past, latch_direction=False).s == 1
-    # never across a change of body kind, never when the kept direction points the cycle behind the robot
-    near = _past(avoiding=True, body_xy=(0.2, 0.02), r_i=0.165, s=-1)
-    assert _select([1.0, 0.0], _bodies([[0.2, -0.02]], [0.06]), near).s == -1
-    assert _select([1.0, 0.0], _bodies([[0.2, -0.02]], [0.065], robot=[True]), near).s == 1
-    behind = _past(avoiding=True, body_xy=(0.05, -0.16), r_i=0.165, s=-1)  # CCW here: field along -x
+    assert same.s == 1 and not same.switched  # 2 cm off: the same body, found again by its position
+    behind = _past(avoiding=True, body_xy=(0.05, -0.16), s=-1)
     assert _select([1.0, 0.0], _bodies([[0.05, -0.16]], [0.06]), behind).s == 1
-    # the next body close to the last one keeps the direction; a far one picks its own
-    assert _select([1.0, 0.0], _bodies([[0.6, -0.02]], [0.06]), past).s == -1
-    assert _select([1.5, 0.0], _bodies([[1.2, -0.02]], [0.06]), past).s == 1
     # robots count only within R_I + robot_range
     assert not _select([1.0, 0.0], _bodies([[0.6, 0.0]], [0.065], robot=[True])).avoiding
     sel = _select([1.0, 0.0], _bodies([[0.25, 0.0]], [0.065], robot=[True]))
@@ -541,7 +532,7 @@ def test_chatter_guard_holds_the_obstacle_after_repeated_switches():
     sparse = np.array([1.0, -np.inf, -np.inf, -np.inf, -np.inf])
     assert record_switch(sparse, 1.2, params.chatter_window, params.chatter_hold, -np.inf) == -np.inf
     bodies = _bodies([[0.3, 0.0]], [0.06])
-    held = _past(avoiding=True, body_xy=(0.3, 0.0), s=1, r_i=0.165, time=1.2, hold_until=hold_until)
+    held = _past(avoiding=True, body_xy=(0.3, 0.0), s=1, time=1.2, hold_until=hold_until)
     clear = _select([0.0, 1.0], bodies, held)  # the target no longer needs avoidance, but the hold keeps it
     assert clear.avoiding and clear.held and not clear.switched
     assert not _select([0.0, 1.0], bodies, held, chatter_switches=0).avoiding
@@ -554,7 +545,7 @@ def test_params_validate():
     with pytest.raises(ValueError, match="sigma"):
         ReferenceParams(sigma=0.0)
     g = Gains.from_params(ReferenceParams.literal())
-    assert g.compensation == limit_cycle.OFF and not (g.shadow or g.latch or g.clusters or g.chatter_guard
+    assert g.compensation == limit_cycle.OFF and not (g.shadow or g.clusters or g.chatter_guard
                                                        or g.turn_before_go or g.ignore_behind or g.normalized)
     assert g.barrier == g.approach_gain == g.switch_margin == 0.0 and g.robot_range == math.inf
     assert Gains.from_params(ReferenceParams(robot_compensation="none")).compensation == limit_cycle.NONE

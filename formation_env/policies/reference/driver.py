@@ -5,7 +5,7 @@
 moves its memory into the new frame (`recall`), selects attraction or avoidance (`selection.select`,
 the paper's hierarchical selection block), computes the set-point of eq. (12) or (19), its rate
 omega_S and the law of eqs. (20)-(23) (`command`), then writes the memory (`remember`), diagnostics
-(`record`) and action (`unit_action`). The memory (latched body centre, node position, set-point
+(`record`) and action (`unit_action`). The memory (avoided body's centre, node position, set-point
 angle) moves into the new frame by the robot's own motion over dt, which the observation gives
 exactly (last commanded v and omega, integrated along the world's exact arc, `sim.jit.arc`).
 Shapes: B worlds, N robot slots, D observation columns, C switch times. Lengths in m, speeds in
@@ -65,7 +65,6 @@ class Memory(NamedTuple):
     body_xy: np.ndarray  # (B,N,2) m
     body_vel: np.ndarray  # (B,N,2) m/s
     body_is_robot: np.ndarray  # (B,N) bool
-    r_i: np.ndarray  # (B,N) m
     s: np.ndarray  # (B,N) int
     repulsive: np.ndarray  # (B,N) bool
     switch_times: np.ndarray  # (B,N,C) s the last C controller switches, newest first (-inf: none)
@@ -133,12 +132,11 @@ class Motion(NamedTuple):
 
 class Past(NamedTuple):
     """The previous period's memory of one robot in the current frame (`recall`): body_xy and
-    node_xy are where the latched body and the node should be now (m); the rest as in `Memory`."""
+    node_xy are where the avoided body and the node should be now (m); the rest as in `Memory`."""
 
     avoiding: bool
     body_xy: tuple
     body_is_robot: bool
-    r_i: float
     s: int
     repulsive: bool
     hold_until: float
@@ -212,24 +210,24 @@ def into_new_frame(point, motion):
 
 @jit
 def forget(memory, w, i):
-    """Memory of slot (w, i) as for a robot that has just appeared: attraction, nothing latched, no
+    """Memory of slot (w, i) as for a robot that has just appeared: attraction, no body avoided, no
     switches, no node seen before."""
     memory.avoiding[w, i], memory.body_is_robot[w, i], memory.repulsive[w, i] = False, False, False
     memory.body_xy[w, i], memory.body_vel[w, i], memory.node_xy[w, i], memory.node_vel[w, i] = 0.0, 0.0, 0.0, 0.0
-    memory.r_i[w, i], memory.s[w, i], memory.switch_times[w, i], memory.hold_until[w, i] = 0.0, 0, -np.inf, -np.inf
+    memory.s[w, i], memory.switch_times[w, i], memory.hold_until[w, i] = 0, -np.inf, -np.inf
     memory.time[w, i], memory.theta_s[w, i], memory.node_index[w, i] = 0.0, 0.0, -1.0
     memory.shadowed[w, i] = False
 
 
 @jit
 def recall(memory, w, i, motion, dt):
-    """The `Past` of slot (w, i): the latched body and the node moved on by their velocities over
+    """The `Past` of slot (w, i): the avoided body and the node moved on by their velocities over
     dt (s), then into the current frame by the robot's own motion."""
     b, bv, n, nv = memory.body_xy, memory.body_vel, memory.node_xy, memory.node_vel
     body_xy = into_new_frame((b[w, i, 0] + bv[w, i, 0] * dt, b[w, i, 1] + bv[w, i, 1] * dt), motion)
     node_xy = into_new_frame((n[w, i, 0] + nv[w, i, 0] * dt, n[w, i, 1] + nv[w, i, 1] * dt), motion)
     return Past(avoiding=memory.avoiding[w, i], body_xy=body_xy, body_is_robot=memory.body_is_robot[w, i],
-                r_i=memory.r_i[w, i], s=memory.s[w, i], repulsive=memory.repulsive[w, i],
+                s=memory.s[w, i], repulsive=memory.repulsive[w, i],
                 hold_until=memory.hold_until[w, i], time=memory.time[w, i], theta_s=memory.theta_s[w, i],
                 node_index=memory.node_index[w, i], node_xy=node_xy, shadowed=memory.shadowed[w, i])
 
@@ -244,7 +242,7 @@ def remember(memory, w, i, robot, sel, cmd, past, g):
     memory.present[w, i], memory.avoiding[w, i] = robot.present, sel.avoiding
     memory.body_xy[w, i, 0], memory.body_xy[w, i, 1] = sel.body_xy
     memory.body_vel[w, i, 0], memory.body_vel[w, i, 1] = sel.body_vel
-    memory.body_is_robot[w, i], memory.r_i[w, i], memory.s[w, i] = sel.body_is_robot, sel.r_i, sel.s
+    memory.body_is_robot[w, i], memory.s[w, i] = sel.body_is_robot, sel.s
     memory.repulsive[w, i], memory.hold_until[w, i], memory.time[w, i] = sel.repulsive, hold_until, past.time + g.dt
     memory.theta_s[w, i], memory.node_index[w, i] = cmd.theta_s, robot.node_index
     memory.node_xy[w, i, 0], memory.node_xy[w, i, 1] = robot.node

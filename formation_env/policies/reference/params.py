@@ -23,10 +23,8 @@ numbers except v_T = 4.2 cm/s). Defaults follow paper_spec.md section 9.
 | velocity_compensation | -         | True     | -     | X      | add the obstacle's velocity to the field             |
 | robot_compensation    | -         | approach | -     | X      | robots: their approach only ("full": all, "none")    |
 | shadow_target         | -         | True     | -     | X      | node inside an influence circle -> its rim           |
-| latch_direction       | -         | True     | -     | X      | keep s for the whole avoidance episode               |
 | switch_margin         | -         | 0.02     | m     | X      | the avoided body stays unless another is this closer |
 | ignore_behind         | -         | True     | -     | X      | a robot behind us on our way never hinders us        |
-| keep_direction_range  | -         | 2.0      | R_I   | X      | A -> B switch keeps s when |O_A O_B| < 2 R_I,A       |
 | cluster_obstacles     | -         | True     | -     | X      | merge obstacles the robot cannot pass between        |
 | pass_margin           | -         | 0.02     | m     | X      | least margin each side in a gap (< delta: narrowing) |
 | cluster_passes        | -         | 2        | 1     | X      | merge passes (clusters of clusters)                  |
@@ -37,7 +35,7 @@ numbers except v_T = 4.2 cm/s). Defaults follow paper_spec.md section 9.
 | speed_barrier         | alpha     | 4.0      | 1/s   | X      | approach rate <= alpha * gap (robots: half); 0 = off |
 | blocked_speed         | -         | 0.01     | m/s   | X      | a body holding v below this is the one avoided       |
 | barrier_margin        | -         | 0.005    | m     | X      | gap the speed barrier keeps free                     |
-| match_tolerance       | -         | 0.03     | m     | X      | identity match of a latched body between steps       |
+| match_tolerance       | -         | 0.03     | m     | X      | identity match of the avoided body between steps     |
 | node_jump             | -         | 0.01     | m     | X      | node moved more than predicted -> node switch        |
 
 `ReferenceParams.literal()` is the paper as written (the `reference_paper` policy): every [X] rule
@@ -76,10 +74,8 @@ class ReferenceParams:
     velocity_compensation: bool = True
     robot_compensation: str = "approach"
     shadow_target: bool = True
-    latch_direction: bool = True
     switch_margin: float = 0.02
     ignore_behind: bool = True
-    keep_direction_range: float = 2.0
     cluster_obstacles: bool = True
     pass_margin: float = 0.02
     cluster_passes: int = 2
@@ -117,13 +113,13 @@ class ReferenceParams:
         """The paper as written (Benzerrouk et al. 2010), the `reference_paper` policy: eqs. (17)-(18)
         in metres, Algorithm 2's direction and phase chosen afresh every period, the closest
         hindering body (obstacles, and every other robot at any range), eq. (12) with eq. (20a)'s
-        speed, eq. (20b). Every [X] rule is off: no clusters, shadow target, latch, chatter guard,
+        speed, eq. (20b). Every [X] rule is off: no clusters, shadow target, chatter guard,
         turn-before-go, speed barrier, velocity compensation or final-approach speed. Kept, because
         a simulation cannot run without them: the speed and wheel limits (saturation), angle
         wrapping, pure pursuit where eq. (12) has no solution, omega_S by finite difference
         (attraction) or along the field (avoidance), and dt."""
         paper = dict(normalized_cycle=False, robot_range=math.inf, velocity_compensation=False, shadow_target=False,
-                     latch_direction=False, cluster_obstacles=False, chatter_switches=0, turn_before_go=False,
+                     cluster_obstacles=False, chatter_switches=0, turn_before_go=False,
                      speed_barrier=0.0, blocked_speed=0.0, approach_gain=0.0, switch_margin=0.0, ignore_behind=False)
         paper["pass_margin"] = overrides.get("delta", cls.delta)  # no narrowing
         return cls(**{**paper, **overrides})
@@ -133,7 +129,7 @@ class ReferenceParams:
 _GAINS = [("dt", float), ("v_max", float), ("sigma", float), ("k1", float), ("delta", float), ("xi", float),
           ("mu", float), ("approach_gain", float), ("omega_max", float), ("v_wheel_max", float), ("wheel_base", float),
           ("normalized", bool), ("speed_to_obstacle", bool), ("avoid_robots", bool), ("robot_range", float),
-          ("compensation", int), ("shadow", bool), ("switch_margin", float), ("ignore_behind", bool), ("latch", bool), ("keep_range", float), ("clusters", bool), ("pass_margin", float),
+          ("compensation", int), ("shadow", bool), ("switch_margin", float), ("ignore_behind", bool), ("clusters", bool), ("pass_margin", float),
           ("passes", int), ("chatter_guard", bool), ("window", float), ("hold", float), ("turn_before_go", bool),
           ("barrier", float), ("barrier_margin", float), ("blocked_speed", float), ("match_tolerance", float), ("node_jump", float)]
 
@@ -153,7 +149,7 @@ class Gains(NamedTuple("Gains", _GAINS)):
         return cls(float(p.dt), float(p.v_max), float(p.sigma), float(p.k1), float(p.delta), float(p.xi),
                    float(p.mu), float(p.approach_gain), float(p.omega_max), float(p.v_wheel_max), float(p.wheel_base),
                    bool(p.normalized_cycle), bool(p.speed_to_obstacle), bool(p.avoid_robots), float(p.robot_range),
-                   int(mode), bool(p.shadow_target), float(p.switch_margin), bool(p.ignore_behind), bool(p.latch_direction), float(p.keep_direction_range),
+                   int(mode), bool(p.shadow_target), float(p.switch_margin), bool(p.ignore_behind),
                    bool(p.cluster_obstacles), float(p.pass_margin), int(p.cluster_passes), p.chatter_switches > 0, float(p.chatter_window),
                    float(p.chatter_hold), bool(p.turn_before_go), float(p.speed_barrier), float(p.barrier_margin), float(p.blocked_speed),
                    float(p.match_tolerance), float(p.node_jump))

@@ -17,7 +17,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ...sim.jit import jit
-from .limit_cycle import Cycle, avoidance_direction, cycle_field, cycle_radius, influence_radius, obstacle_frame
+from .limit_cycle import avoidance_direction, cycle_radius, influence_radius, obstacle_frame
 from .vectors import length
 
 
@@ -210,7 +210,7 @@ def closest_hindering(target, bodies, current, margin, ignore_behind):
 
 @jit
 def match_body(predicted, is_robot, bodies, tolerance):
-    """Slot of the considered body nearest to where the latched one should be now (predicted, m),
+    """Slot of the considered body nearest to where the avoided one should be now (predicted, m),
     -1 if no body of the same kind lies within tolerance (m) [X]. Observation slots are sorted by
     distance and change order as the robot moves, so identity is kept by position, not slot."""
     best, k = math.inf, -1
@@ -234,25 +234,6 @@ def record_switch(times, now, window, hold, hold_until):
 
 
 @jit
-def latched_direction(chosen, same, body_xy, is_robot, r_c, past, g):
-    """Direction s of the avoided body at body_xy (m), given Algorithm 2's choice `chosen` [P]: the
-    direction of the episode before is kept [X] while the same body is avoided (`same`) or the next
-    body is of the same kind and lies within keep_range R_I of the previous one, so that a robot
-    does not swap sides when y_o crosses 0 or between neighbouring obstacles. Never when the kept
-    direction's cycle (radius r_c m) points behind the robot while Algorithm 2's does not: a latch
-    that turns the set-point ~180 deg (seen on a switch from an obstacle to a robot) is no latch."""
-    if not g.latch or past.s == 0 or past.s == chosen:
-        return chosen
-    moved = length((body_xy[0] - past.body_xy[0], body_xy[1] - past.body_xy[1]))
-    if not (same or (past.avoiding and is_robot == past.body_is_robot and moved < g.keep_range * past.r_i)):
-        return chosen
-    rel = (-body_xy[0], -body_xy[1])
-    kept = cycle_field(rel, Cycle(float(past.s), r_c, g.mu, g.normalized))[0]  # x: along the heading
-    ahead = cycle_field(rel, Cycle(float(chosen), r_c, g.mu, g.normalized))[0]
-    return chosen if kept < 0.0 <= ahead else past.s
-
-
-@jit
 def select(target, has_node, r_robot, bodies, blocker, past, g):
     """One period of set-point selection for one robot: a `Selection`. target (m) the node, has_node
     (bool); r_robot (m) own radius; bodies (K,) `BODY` as observed (the clustering rewrites them);
@@ -266,7 +247,7 @@ def select(target, has_node, r_robot, bodies, blocker, past, g):
     the robot still through the speed barrier: that one is avoided;
     (6) [X] chatter guard: after more than `chatter_switches` switches within `chatter_window` s the
     current body is kept for `chatter_hold` s while it is still observed; (7) direction s of
-    Algorithm 2, [X] latched (`latched_direction`); (8) phase and R_c of Algorithm 2."""
+    Algorithm 2, chosen afresh every period [P]; (8) phase and R_c of Algorithm 2."""
     if g.clusters:
         cluster_obstacles(bodies, r_robot, g.pass_margin, g.passes)
     candidates(bodies, r_robot, g.delta, g.robot_range, g.avoid_robots)
@@ -289,7 +270,7 @@ def select(target, has_node, r_robot, bodies, blocker, past, g):
     x_o, y_o = obstacle_frame((-body_xy[0], -body_xy[1]), (target[0] - body_xy[0], target[1] - body_xy[1]))
     same = avoiding and k == matched
     r_c, repulsive = cycle_radius(r_i, x_o, g.xi)
-    s = latched_direction(avoidance_direction(y_o), same, body_xy, is_robot, r_c, past, g) if avoiding else 0
+    s = avoidance_direction(y_o) if avoiding else 0  # [P] Algorithm 2, every period
     switched = avoiding != past.avoiding or (avoiding and not same)
     return Selection(avoiding=avoiding, body=k, s=s, repulsive=repulsive and avoiding, r_c=r_c if avoiding else 0.0,
                      r_i=r_i, body_xy=body_xy, body_vel=body_vel, body_is_robot=is_robot, target=target,
