@@ -63,3 +63,14 @@ def test_clutter_rule_off_parks_robots(rule, seed):
     assert error < 0.02 and contacts == 0
     error, contacts = _clutter("line3", seed, **rule)
     assert error > 0.5 and contacts == 0
+
+
+def test_clusters_let_a_robot_past_a_pair_it_cannot_pass_between():
+    """An 8 cm gap, too narrow for the 13 cm robot, on R1's way (as in test_reference.py): one
+    circle round both, or R1 stays stuck at the pair for the rest of the episode."""
+    from formation_env.scenarios import ObstacleSpec
+
+    pair = (ObstacleSpec(0.45, 0.26, 0.06), ObstacleSpec(0.45, 0.46, 0.06), ObstacleSpec(0.45, -0.33, 0.06))
+    scenario = dataclasses.replace(get_scenario("paper_obstacles"), obstacles=pair, name="pair")
+    stuck = rollout(scenario, np.arange(4), cluster_obstacles=False)
+    assert np.nanmax(stuck["error"][-2]) > 1.0
