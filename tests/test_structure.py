@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from formation_env.scenarios import ScenarioError
 from formation_env.sim.structure import advance_target, node_offsets, node_states, shape_nodes
 
 
@@ -64,3 +65,21 @@ def test_triangle_grows_into_diamond_without_moving_nodes():
 def test_unknown_shape_names_value():
     with pytest.raises(ValueError, match="hexagram"):
         shape_nodes("hexagram", 3, 0.2)
+
+
+def test_structure_feedback_slows_the_main_target_by_the_formation_error():
+    """structure_feedback = k: the target runs at v_T / (1 + k e), e the mean distance error of the
+    robots with a node after the previous step (Ren & Beard 2004); k = 0 leaves it alone."""
+    import formation_env
+
+    still = lambda env: {a: np.array([-1.0, 0.0], np.float32) for a in env.agents}  # noqa: E731  v = 0
+    for k in (0.0, 5.0):
+        env = formation_env.parallel_env("paper_obstacles", structure_feedback=k)
+        env.reset(seed=0)
+        sim = env.sim
+        for _ in range(20):
+            x, e = sim.target[0, 0], sim.distance_error[0][sim.assigned[0] >= 0].mean()
+            env.step(still(env))
+            assert sim.target[0, 0] - x == pytest.approx(0.042 / (1.0 + k * e) * sim.dt, rel=1e-9)
+    with pytest.raises(ScenarioError, match="structure_feedback"):
+        formation_env.parallel_env("paper_obstacles", structure_feedback=-1.0)

@@ -50,6 +50,7 @@ FIELD_DOCS = {
         "arena": ("m", "walls (x_min, x_max, y_min, y_max); none = unbounded floor", ""),
         "assignment": ("", "robot-to-node assignment: priority (paper's Algorithm 1), optimal (minimum total distance) or fixed (robot i to node i)", "paper, Algorithm 1"),
         "hysteresis": ("m", "priority assignment: a robot's previous node counts as this much nearer (against swap chatter)", "our choice (not in the paper)"),
+        "structure_feedback": ("1/m", "formation feedback (Ren & Beard 2004): the main target runs at (v_T, omega_T) / (1 + k e), e the mean distance error of the robots with a node; 0: off, as in every bundled scenario and suite", "our option (not in the paper)"),
         "observed_obstacles": ("count", "nearest obstacles in each observation (zero-padded)", ""),
         "observed_robots": ("count", "nearest other robots in each observation (zero-padded)", ""),
         "min_separation": ("m", "least centre distance between robots drawn for t = 0 (never below the sum of their radii)", ""),

@@ -173,6 +173,7 @@ class ScenarioBase:
     observed_obstacles: int = 4
     observed_robots: int = 4
     min_separation: float = 0.0
+    structure_feedback: float = 0.0
     reward: RewardWeights = field(default_factory=RewardWeights)
 
     @property
@@ -190,6 +191,7 @@ class ScenarioBase:
         _require(self.omega_max > 0, f"{p}.omega_max", "must be > 0 rad/s", self.omega_max)
         _require(self.assignment in METHODS, f"{p}.assignment", f"must be one of {METHODS}", self.assignment)
         _require(self.hysteresis >= 0, f"{p}.hysteresis", "must be >= 0 m", self.hysteresis)
+        _require(self.structure_feedback >= 0, f"{p}.structure_feedback", "must be >= 0 (1/m)", self.structure_feedback)
         _require(self.observed_obstacles >= 0, f"{p}.observed_obstacles", "must be >= 0", self.observed_obstacles)
         _require(self.observed_robots >= 0, f"{p}.observed_robots", "must be >= 0", self.observed_robots)
         if self.arena is not None:

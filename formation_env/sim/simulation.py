@@ -47,6 +47,7 @@ class Simulation:
         self._no_world = np.zeros(num_worlds, bool)
         self._no_world.flags.writeable = False  # `truncated` and `done` while no world can have ended
         self._priority = scenario.assignment == "priority"  # the assignment the kernels run
+        self._feedback = float(scenario.structure_feedback)
         self.max_cycles = scenario.cycles
 
     @property
@@ -129,6 +130,7 @@ class Simulation:
         self.leave_step = self._to_steps(stack["leave_time"])
         self.priority = stack["priority"].astype(np.int64)
         self.target = stack["target"].copy()
+        self._nominal = self.target[:, 3:5].copy()  # (v m/s, omega rad/s) before any formation feedback
         self.waypoints = stack["waypoints"].copy()
         self.waypoint_index = np.zeros(b, np.int64)
         self.is_waypoints = stack["is_waypoints"].astype(bool)
@@ -162,6 +164,7 @@ class Simulation:
             self.leave_step[w] = self._to_steps(l.leave_time)
             self.priority[w] = l.priority
             self.target[w] = l.target
+            self._nominal[w] = l.target[3:5]
             self.waypoints[w] = l.waypoints
             self.waypoint_index[w] = 0
             self.is_waypoints[w] = l.is_waypoints
@@ -184,6 +187,8 @@ class Simulation:
         new state (B, N, obs_dim) float32, as `observations()` would give them."""
         self._quiet -= 1
         self._until_end -= 1
+        if self._feedback > 0.0:
+            self._slow_down()
         if self._follow:  # waypoint steering; the kernels move the other targets
             advance_target(self.target, self.waypoints, self.waypoint_index, self.is_waypoints, self.max_turn_rate,
                            self.dt, True)
@@ -231,6 +236,17 @@ class Simulation:
         self._set_ends()
         self._took(out)
         return out.obs if observe else None
+
+    def _slow_down(self):
+        """Formation feedback (Ren & Beard 2004), the scenario's `structure_feedback` k (1/m): the
+        main target runs at (v, omega) / (1 + k e), e (m) the mean distance error of the robots
+        with a node after the last step, so the structure waits for robots held up on the way.
+        Waypoint trajectories re-choose omega from their geometry: only v is scaled there."""
+        on = self.present & (self.assigned >= 0)
+        e = np.where(on, self.distance_error, 0.0).sum(-1) / np.maximum(on.sum(-1), 1)
+        scale = 1.0 / (1.0 + self._feedback * e)
+        self.target[:, 3] = self._nominal[:, 0] * scale
+        self.target[:, 4] = np.where(self.is_waypoints, self.target[:, 4], self._nominal[:, 1] * scale)
 
     def _kernel_args(self):
         """(episode, settings): the `Episode` and `Settings` as the kernels take them (`jit.plain`),
