@@ -114,9 +114,10 @@ def enclosing_circle(bodies, leader):
 
 @jit
 def cluster_obstacles(bodies, r_robot, delta, passes):
-    """Merge static obstacles whose circles of influence overlap into one enclosing circle [X], in
-    place; r_robot (m) own radius, delta (m) the safety margin. Between two such obstacles the robot
-    cannot pass with its full margin, and avoiding them one at a time switches between two limit
+    """Merge static obstacles the robot cannot pass between into one enclosing circle [X], in place:
+    those whose circles of radius R_O + r_robot + delta overlap; r_robot (m) own radius, delta (m)
+    the least margin a gap must leave on each side (`pass_margin`, narrower than the safety margin:
+    wider gaps are `narrow_passages`). Avoiding two such obstacles one at a time switches between two limit
     cycles (oscillations, dead ends: the "conflicting situations" of Adouane 2009, whose rules were
     not available). Each group becomes a virtual obstacle (`enclosing_circle`) in the slot of its
     lowest member, the others are masked out; `passes` repeat the merge, since a virtual obstacle
