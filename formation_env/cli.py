@@ -135,6 +135,8 @@ def _parser():
     ev.add_argument("--out", default=None, help="directory for episodes.csv and summary.json (a run there resumes)")
     ev.add_argument("--fresh", action="store_true", help="ignore and overwrite the episodes recorded in OUT")
     ev.add_argument("--workers", type=COUNT, default=1, help="processes running episodes")
+    ev.add_argument("--action-repeat", type=COUNT, default=1,
+                    help="engine steps of dt each decision is held for (>= 1; metrics still sample every engine step)")
     ev.add_argument("--backend", choices=["local", "ray"], default="local", help="ray: the ray extra")
     ev.add_argument("--plots", action="store_true", help="write PNG plots under OUT/plots (the plots extra)")
     ev.add_argument("--no-progress", action="store_true", help="no progress bar (there is none when stderr is not a terminal)")
@@ -180,7 +182,8 @@ def _evaluate(args, parser):
     if args.fresh and args.out is None:
         parser.error("--fresh needs --out")
     _, summary = evaluate(args.policy, args.suite, args.episodes, args.seed, args.out, args.workers,
-                          args.backend, progress=not args.no_progress, plots=args.plots, fresh=args.fresh)
+                          args.backend, progress=not args.no_progress, plots=args.plots, fresh=args.fresh,
+                          action_repeat=args.action_repeat)
     print(format_table(summary))
     if args.out:
         print(f"episodes: {Path(args.out) / 'episodes.csv'}  summary: {Path(args.out) / 'summary.json'}")

@@ -11,6 +11,7 @@ from ..sim.observations import observation_bounds, state_size, state_vector
 from ..scenarios import get_scenario
 from ..sim.simulation import Simulation
 from .checks import ROUNDING, action_bounds_mode, require_reset, unit_action
+from .decision import check_action_repeat, decide
 
 ENV_NAME = "formation_v0"
 
@@ -34,14 +35,24 @@ class FormationParallelEnv(ParallelEnv):
     {"robot", "obstacle", "wall"} contact events that started this step, "pose" (x, y, theta).
 
     Arguments: `scenario`, a bundled name, a TOML path or a Scenario; `render_mode`: None, "human"
-    or "rgb_array"; `max_cycles`; `action_bounds`, "clip" or "error"; any top-level scenario
-    field as a keyword override. `state()` and `render()` before `reset()` raise RuntimeError.
+    or "rgb_array"; `max_cycles` (engine steps of dt); `action_bounds`, "clip" or "error";
+    `action_repeat` (int >= 1, default 1): engine steps of dt each `step` applies its actions for,
+    so a policy decides every `control_period` = dt * action_repeat s; rewards are then summed over
+    those engine steps (per_second rewards stay per second of each engine step), "collisions" counts
+    the period's events, the period ends early where the episode ends, a robot that leaves inside
+    it reports its last observation and one that joins stands still until the period ends
+    (`envs/decision.py`); any top-level scenario field as a keyword override. `on_engine_step`, a
+    callable or None, is called after every engine step. `state()` and `render()` before `reset()`
+    raise RuntimeError.
     """
 
     metadata = {"name": ENV_NAME, "render_modes": ["human", "rgb_array"], "render_fps": 20, "is_parallelizable": True}
 
-    def __init__(self, scenario="paper_diamond", render_mode=None, max_cycles=None, action_bounds="clip", **overrides):
+    def __init__(self, scenario="paper_diamond", render_mode=None, max_cycles=None, action_bounds="clip", action_repeat=1,
+                 **overrides):
         self.action_bounds = action_bounds_mode(action_bounds)
+        self.action_repeat = check_action_repeat(action_repeat)
+        self.on_engine_step = None
         if max_cycles is not None:
             overrides["max_cycles"] = max_cycles
         if render_mode not in (None, *self.metadata["render_modes"]):
@@ -61,8 +72,13 @@ class FormationParallelEnv(ParallelEnv):
 
     @property
     def dt(self):
-        """Control period (s)."""
+        """Engine step (s)."""
         return self.sim.dt
+
+    @property
+    def control_period(self):
+        """Time (s) between decisions: dt * action_repeat."""
+        return self.sim.dt * self.action_repeat
 
     @property
     def max_cycles(self):
@@ -107,21 +123,20 @@ class FormationParallelEnv(ParallelEnv):
         """Apply {agent: action} for every agent in `agents`; returns the five PettingZoo dicts."""
         if not self.agents:
             raise RuntimeError("step() called with no agents: call reset() first (the episode is over)")
-        sim = self.sim
-        new_obs = sim.step(self._action_array(actions), observe=True)
+        step = decide(self.sim, self._action_array(actions), self.action_repeat, self.on_engine_step)
         was = self.agents
         # One tolist() per array, then plain Python lookups: cheaper than numpy scalar indexing.
-        gone = sim.terminated[0].tolist()
+        gone = step.terminated[0].tolist()
         slot = self._slot
-        trunc = bool(sim.truncated[0])
+        trunc = bool(step.truncated[0])
         self._sync_agents()
         reported = was + [a for a in self.agents if a not in was]  # leavers report once more
-        obs = self._observations(reported, new_obs)
-        rew = sim.reward[0].tolist()
+        obs = self._observations(reported, step.obs)
+        rew = step.reward[0].tolist()
         rewards = {a: rew[slot[a]] for a in reported}
         terminations = {a: a in was and gone[slot[a]] for a in reported}
         truncations = dict.fromkeys(reported, trunc)
-        infos = self._infos(reported)
+        infos = self._infos(reported, step.contacts)
         if trunc:
             self.agents = []
         if self.render_mode == "human":
@@ -169,12 +184,14 @@ class FormationParallelEnv(ParallelEnv):
         obs = (self.sim.observations() if obs is None else obs)[0]
         return {a: obs[self._slot[a]] for a in agents}
 
-    def _infos(self, agents):
+    def _infos(self, agents, contacts=None):
+        """{agent: info} of the state now; contacts (1, N, 3): the events to report, else the last step's."""
         sim = self.sim
         t = float(sim.step_count[0] * sim.dt)  # sim.time[0] without the (B,) array
         node = sim.assigned[0].tolist()
         err = sim.distance_error[0].tolist()
-        robot, obstacle, wall = (c[0].tolist() for c in (sim.contacts_robot, sim.contacts_obstacle, sim.contacts_wall))
+        c = sim.contacts if contacts is None else contacts
+        robot, obstacle, wall = (c[0, :, j].tolist() for j in range(3))
         pose = sim.world.pose[0].tolist()
         return {a: {"t": t, "node": node[i], "distance_error": err[i],
                     "collisions": {"robot": robot[i], "obstacle": obstacle[i], "wall": wall[i]},

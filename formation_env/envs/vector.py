@@ -14,6 +14,7 @@ from ..sim.observations import observation_bounds, state_vector
 from ..scenarios import get_scenario
 from ..sim.simulation import Simulation
 from .checks import ROUNDING, action_bounds_mode, require_reset, unit_action
+from .decision import check_action_repeat, decide
 
 
 @jit
@@ -43,10 +44,16 @@ class FormationVectorEnv:
     seeded with seed + w, as Gymnasium's vector envs do, so world 0 matches
     `parallel_env().reset(seed=seed)`. Every array returned is new at each step and never
     written by the env afterwards: a caller may keep it.
+
+    `action_repeat` (int >= 1, default 1): each `step` applies its actions for that many engine
+    steps of dt, as `parallel_env(action_repeat=...)` does (`envs/decision.py`): rewards and
+    info["collisions"] are sums over the world's engine steps, a world whose episode ends inside
+    the period ends there (its final observation is that step's) and is reset when the step returns.
     """
 
-    def __init__(self, scenario="random", num_worlds=8, seed=None, action_bounds="clip", **overrides):
+    def __init__(self, scenario="random", num_worlds=8, seed=None, action_bounds="clip", action_repeat=1, **overrides):
         self.action_bounds = action_bounds_mode(action_bounds)
+        self.action_repeat = check_action_repeat(action_repeat)
         self.scenario = get_scenario(scenario, **overrides)
         self.num_worlds = int(num_worlds)
         if self.num_worlds < 1:
@@ -62,8 +69,13 @@ class FormationVectorEnv:
 
     @property
     def dt(self):
-        """Control period (s)."""
+        """Engine step (s)."""
         return self.sim.dt
+
+    @property
+    def control_period(self):
+        """Time (s) between decisions: dt * action_repeat."""
+        return self.sim.dt * self.action_repeat
 
     def reset(self, seed=None):
         """Start every world; returns obs (B, N, obs_dim) and info {"active": (B, N)}."""
@@ -88,19 +100,19 @@ class FormationVectorEnv:
         top = action_bound(a, sim.present)
         if not (top <= 1.0 + ROUNDING or (self.action_bounds == "clip" and top < np.inf)):
             self._raise_for(a)
-        obs = sim.step(a if top <= 1.0 else np.clip(a, -1.0, 1.0), observe=True)
-        observed = sim.observed
-        rewards = sim.reward.astype(np.float32)
-        terminated = sim.terminated.copy()
-        done = sim.done.copy()
-        truncated = sim.truncated[:, None] & observed if sim.any_done else np.zeros(shape[:2], bool)
+        step = decide(sim, a if top <= 1.0 else np.clip(a, -1.0, 1.0), self.action_repeat)
+        obs, observed = step.obs, step.observed
+        rewards = step.reward.astype(np.float32)
+        terminated = step.terminated.copy()
+        done = step.done.copy()
+        truncated = step.truncated[:, None] & observed if step.any_done else np.zeros(shape[:2], bool)
         info = {  # each step makes its own distance errors and contacts; the next step reads `assigned`
             "done": done,
-            "distance_error": sim.distance_error,
-            "node": sim.assigned.copy(),
-            "collisions": sim.contacts,
+            "distance_error": step.distance_error,
+            "node": step.node.copy(),
+            "collisions": step.contacts,
         }
-        if sim.any_done:
+        if step.any_done:
             worlds = np.flatnonzero(done)
             info["final_observation"] = obs.copy()
             info["final_active"] = observed.copy()
@@ -125,6 +137,7 @@ class FormationVectorEnv:
         return state_vector(self.sim)
 
 
-def vector_env(scenario="random", num_worlds=8, seed=None, action_bounds="clip", **overrides):
-    """A `FormationVectorEnv` of `num_worlds` worlds of `scenario` (name, TOML path or object)."""
-    return FormationVectorEnv(scenario, num_worlds, seed, action_bounds, **overrides)
+def vector_env(scenario="random", num_worlds=8, seed=None, action_bounds="clip", action_repeat=1, **overrides):
+    """A `FormationVectorEnv` of `num_worlds` worlds of `scenario` (name, TOML path or object),
+    each step `action_repeat` engine steps of dt."""
+    return FormationVectorEnv(scenario, num_worlds, seed, action_bounds, action_repeat, **overrides)

@@ -17,7 +17,7 @@ import math
 import os
 import sys
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +25,7 @@ from tqdm import tqdm
 
 from .plots import CURVE_PERIOD, write_plots
 from .metrics import EpisodeRecorder, episode_metrics, formation_error
+from ..envs.decision import check_action_repeat
 from ..envs.parallel import FormationParallelEnv
 from ..scenarios.loader import tomllib
 
@@ -112,9 +113,11 @@ def run_episode(policy_name, entry, seed):
     policy.reset(seed=seed)
     rec = EpisodeRecorder(env)
     rec.record(_avoiding(policy, env))
+    # Metrics sample every engine step of dt, whatever the decision period: their meaning (SI
+    # time) must not depend on how often the policy decides.
+    env.on_engine_step = lambda: rec.record(_avoiding(policy, env))
     while env.agents:
         obs, *_ = env.step(policy.act(obs))
-        rec.record(_avoiding(policy, env))
     env.close()
     trace = rec.trace()
     row = {"policy": policy_name, "scenario": entry.label, "seed": seed, **episode_metrics(trace)}
@@ -168,13 +171,17 @@ def progress_bar(total, unit, enabled=True, **kwargs):
 
 
 def evaluate(policies, suite="paper", episodes=20, seed=0, out=None, workers=1, backend="local",
-             progress=True, plots=False, fresh=False):
+             progress=True, plots=False, fresh=False, action_repeat=1):
     """Score every policy on every entry of `suite` for seeds seed .. seed + episodes - 1; returns
-    (rows, summary). With `out`, writes there (plots/ too with `plots`), resuming a run unless `fresh`."""
+    (rows, summary). With `out`, writes there (plots/ too with `plots`), resuming a run unless `fresh`.
+    `action_repeat` (int >= 1): every env the harness makes holds each decision for that many engine
+    steps (`parallel_env(action_repeat=...)`); the metrics still sample every engine step."""
     check_policies(policies)
     if int(episodes) != episodes or episodes < 1 or int(seed) != seed or seed < 0:
         raise ValueError(f"episodes must be an integer >= 1 and seed >= 0, got episodes={episodes!r}, seed={seed!r}")
     _, entries = load_suite(suite)
+    if check_action_repeat(action_repeat) != 1:  # in the overrides, so the inputs fingerprint tells runs apart
+        entries = [replace(e, overrides={**e.overrides, "action_repeat": action_repeat}) for e in entries]
     jobs = [(p, e, seed + k) for p in policies for e in entries for k in range(episodes)]
     out = Path(out) if out is not None else None
     done, engine, inputs = {}, engine_fingerprint(), {}

@@ -30,17 +30,19 @@ from stable_baselines3.common.logger import configure
 from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
 from .arguments import add_train_arguments
+from ..envs.decision import check_action_repeat
 from ..envs.residual import ResidualVectorEnv
 from ..envs.sb3_vec import FormationSB3VecEnv, MaskAbsentSlots
 from ..envs.vector import FormationVectorEnv
 from ..evaluation.harness import _atomic_write, evaluate, progress_bar
 from ..evaluation.plots import pyplot, save_png
 from ..policies.sb3 import ALGORITHMS
-from ..scenarios import RewardWeights
+from ..scenarios import RewardWeights, get_scenario
 from ..scenarios.loader import tomllib
 
 TABLES = ("env", "algo", "train")
 POLICY_KEYS = ("net_arch", "log_std_init")  # [algo] keys that configure the network (policy_kwargs)
+OUR_KEYS = ("name", "horizon_s")  # [algo] keys that are not SB3 arguments
 EVAL_COLUMNS = ("timesteps", "wall_s", "score", "score_ci95", "formation_error_mean", "formation_error_final",
                 "collisions_robot", "collisions_obstacle", "success")
 
@@ -67,7 +69,27 @@ def load_config(path):
     for key in ("timesteps", "checkpoint_every"):
         if not isinstance(cfg["train"].get(key, 1), int) or cfg["train"].get(key, 1) < 1:
             raise ValueError(f"{path}: [train] {key} must be an integer >= 1, got {cfg['train'][key]!r}")
+    try:
+        check_action_repeat(cfg["env"].get("action_repeat", 1))
+    except ValueError as err:
+        raise ValueError(f"{path}: [env] {err}") from None
+    if "horizon_s" in cfg["algo"]:
+        cfg = {**cfg, "algo": {**cfg["algo"], "gamma": decision_gamma(cfg, path)}}
     return cfg
+
+
+def decision_gamma(cfg, path="config"):
+    """gamma per decision for [algo] horizon_s (s): exp(-dt * action_repeat / horizon_s), so that
+    rewards horizon_s seconds ahead weigh 1/e whatever the decision period; dt (s) is [env] dt or
+    the scenario's. A config that sets gamma itself keeps it (one decision = one discount step)."""
+    algo, env_cfg = cfg["algo"], cfg["env"]
+    horizon = algo["horizon_s"]
+    if "gamma" in algo:
+        raise ValueError(f"{path}: [algo] sets both gamma and horizon_s; give one (gamma = exp(-dt * action_repeat / horizon_s))")
+    if isinstance(horizon, bool) or not isinstance(horizon, (int, float)) or not horizon > 0:
+        raise ValueError(f"{path}: [algo] horizon_s must be a number > 0 s, got {horizon!r}")
+    dt = float(env_cfg["dt"]) if "dt" in env_cfg else get_scenario(env_cfg.get("scenario", "random")).dt
+    return math.exp(-dt * env_cfg.get("action_repeat", 1) / horizon)
 
 
 def make_env(env_cfg, seed, curriculum_obstacles=None, residual=None):
@@ -86,7 +108,7 @@ def make_env(env_cfg, seed, curriculum_obstacles=None, residual=None):
 def new_model(algo_cfg, venv, seed):
     """A fresh SB3 model of the [algo] table (name, SB3 arguments, network keys) on `venv`, CPU."""
     algo = getattr(stable_baselines3, algo_cfg["name"].upper())
-    kwargs = {k: v for k, v in algo_cfg.items() if k != "name" and k not in POLICY_KEYS}
+    kwargs = {k: v for k, v in algo_cfg.items() if k not in OUR_KEYS and k not in POLICY_KEYS}
     policy_kwargs = {"net_arch": [128, 128], **{k: v for k, v in algo_cfg.items() if k in POLICY_KEYS}}
     return algo("MlpPolicy", venv, seed=seed, device="cpu", policy_kwargs=policy_kwargs, verbose=0, **kwargs)
 
@@ -248,6 +270,7 @@ class _Evaluator(_Periodic):
     def __init__(self, out, meta, suite="standard", episodes=1, every=5_000_000, seed=1000):
         super().__init__(every)
         self.out, self.meta = Path(out), meta
+        self.action_repeat = meta["config"]["env"].get("action_repeat", 1)  # scored as it was trained
         self.suite, self.episodes, self.seed = suite, int(episodes), int(seed)
         self.rows, self.seconds, self.start = [], 0.0, time.time()
         if (self.out / "eval.csv").exists():  # a resumed run extends its curve
@@ -259,7 +282,8 @@ class _Evaluator(_Periodic):
         snap = self.out / "checkpoints" / f"eval_{timesteps}"
         _snapshot(self.model, self.meta, snap)
         name = f"sb3:{snap / 'model.zip'}"
-        _, summary = evaluate([name], suite=self.suite, episodes=self.episodes, seed=self.seed, progress=False)
+        _, summary = evaluate([name], suite=self.suite, episodes=self.episodes, seed=self.seed, progress=False,
+                              action_repeat=self.action_repeat)
         overall = summary[name]["all"]
         row = {"timesteps": timesteps, "wall_s": round(t0 - self.start, 1), "score": overall["score"]["mean"],
                "score_ci95": overall["score"]["ci95"], **{k: overall[k]["mean"] for k in EVAL_COLUMNS[4:]}}

@@ -22,7 +22,8 @@ class ReferencePolicy(BatchPolicy):
     env supplies possible_agents, action/observation spaces, `scenario` (dt, v_max, omega_max,
     allow_reverse) and `observation_layout`. `params` (ReferenceParams) or keyword overrides of
     its fields; v_max and omega_max default to the scenario's and cannot exceed them (the action
-    scaling saturates there); dt is always the scenario's.
+    scaling saturates there); dt is always the env's decision period, `env.control_period` (dt *
+    action_repeat s; the scenario's dt for an env without one).
 
     `memory` is a `driver.Memory` of arrays over (B worlds, N slots), None until the first call and
     after `reset`, updated in place by every call. After each call, `diagnostics_batch` holds arrays
@@ -39,9 +40,11 @@ class ReferencePolicy(BatchPolicy):
         self.layout = env.observation_layout
         self.allow_reverse = bool(sc.allow_reverse)
         self.v_limit, self.omega_limit = float(sc.v_max), float(sc.omega_max)
-        base = params or ReferenceParams(v_max=sc.v_max, omega_max=sc.omega_max, dt=sc.dt)
-        # dt is the env's control period, not a tuning knob: finite differences and ego-motion need it.
-        self.params = replace(base, **{**overrides, "dt": float(sc.dt)})
+        period = float(getattr(env, "control_period", sc.dt))
+        base = params or ReferenceParams(v_max=sc.v_max, omega_max=sc.omega_max, dt=period)
+        # dt is the time between the policy's calls, not a tuning knob: finite differences and
+        # ego-motion span one decision, however many engine steps it holds.
+        self.params = replace(base, **{**overrides, "dt": period})
         p = self.params
         if p.v_max > self.v_limit or p.omega_max > self.omega_limit:
             raise ValueError(f"ReferenceParams v_max={p.v_max}, omega_max={p.omega_max} exceed the scenario's "
