@@ -1,5 +1,6 @@
 """stable-baselines3 `VecEnv` over the vector env: every robot slot of every world is one
-sub-environment (parameter sharing), B * N of them. Needs the `rl` extra.
+sub-environment (parameter sharing), B * N of them. Needs the `rl` extra. The vector env's
+arguments build it, `action_repeat` (engine steps per decision) included.
 Absent slots (a robot not yet joined, or departed) cannot leave SB3's fixed-size batch: they are
 served as one-step episodes with an all-zero observation and reward 0, `infos[i]["active"]`
 saying which transitions were real. The value net learns V = 0 on the all-zero observation,
