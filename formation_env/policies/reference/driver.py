@@ -365,8 +365,9 @@ def act(obs, memory, g, col, limits, actions, diag):
             motion = ego_motion(robot.v, robot.omega, g.dt)
             past = recall(memory, w, i, motion, g.dt)
             barrier, blocker = barrier_speed(bodies, robot.radius, g.barrier, g.barrier_margin)  # before clustering
-            wanted = attraction_speed(length(robot.node), robot.v_t, g)
-            blocker = blocker if barrier < g.blocked_speed < wanted else -1  # held still while it has far to go
+            # held still while it has far to go (the attraction speed only for the few held still)
+            held = barrier < g.blocked_speed and g.blocked_speed < attraction_speed(length(robot.node), robot.v_t, g)
+            blocker = blocker if held else -1
             sel = select(robot.node, robot.has_node, robot.radius, bodies, blocker, past, g)
             cmd = command(robot, sel, past, motion, fresh, barrier, g)
             remember(memory, w, i, robot, sel, cmd, past, g)

@@ -74,9 +74,11 @@ def group_obstacles(bodies, r_robot, delta):
     for a in range(k):
         for b in range(a + 1, k):
             p, q = bodies[a], bodies[b]
-            static = p.mask and q.mask and not (p.robot or q.robot)
+            if not (p.mask and q.mask) or p.robot or q.robot:
+                continue
+            dx, dy = q.x - p.x, q.y - p.y
             reach = influence_radius(p.radius, r_robot, delta) + influence_radius(q.radius, r_robot, delta)
-            if static and length((q.x - p.x, q.y - p.y)) < reach:  # their circles of influence overlap
+            if dx * dx + dy * dy < reach * reach:  # their circles of influence overlap
                 linked = True
                 lo, hi = min(p.group, q.group), max(p.group, q.group)
                 for j in range(k):  # a group's label stays its lowest member
@@ -159,8 +161,9 @@ def narrow_passages(bodies, r_robot, delta):
         for b in range(a + 1, len(bodies)):
             p, q = bodies[a], bodies[b]
             if p.considered and q.considered and not (p.robot or q.robot):
-                half = 0.5 * (length((q.x - p.x, q.y - p.y)) - p.radius - q.radius)
-                if half < r_robot + delta:
+                dx, dy, reach = q.x - p.x, q.y - p.y, p.radius + q.radius + 2.0 * (r_robot + delta)
+                if dx * dx + dy * dy < reach * reach:  # the square root only for the few close pairs
+                    half = 0.5 * (length((dx, dy)) - p.radius - q.radius)
                     p.r_i = min(p.r_i, p.radius + half)
                     q.r_i = min(q.r_i, q.radius + half)
 
