@@ -124,7 +124,7 @@ def _parser():
     rep.add_argument("--seeds", type=COUNT, default=20, help="seeds 0 .. SEEDS-1 of each experiment")
     rep.add_argument("--out", default=None, help="write criteria.json and the paper figures (PNG + CSV) here")
     rep.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
-                     help="ReferenceParams override, e.g. paper_strict=True (repeatable)")
+                     help="ReferenceParams override, e.g. switch_margin=0 (repeatable)")
     command("scenarios", _scenarios, "list bundled scenarios")
     command("suites", _suites, "list evaluation suites and their scenarios")
     ev = command("evaluate", _evaluate, "score policies on a suite and print the comparison table")
