@@ -54,3 +54,19 @@ def test_zero_weights_leave_the_reward_unchanged():
     a, _ = _step(_env(base))
     b, _ = _step(_env(off))
     assert a == b
+
+
+def test_approach_bonus_has_the_scores_mean_error_scale():
+    w = RewardWeights(distance=0.0, collision=0.0, contact=0.0, approach=1.5)
+    rewards, infos = _step(_env(w))
+    for a in rewards:
+        e = infos[a]["distance_error"]
+        assert e > 0.01  # off the node, where the scale shows
+        assert rewards[a] == pytest.approx(1.5 * np.exp(-e / 0.1))
+
+
+def test_approach_weight_defaults_to_off():
+    assert RewardWeights().approach == 0.0
+    a, _ = _step(_env(RewardWeights()))
+    b, _ = _step(_env(RewardWeights(approach=0.0)))
+    assert a == b

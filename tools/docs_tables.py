@@ -88,6 +88,8 @@ FIELD_DOCS = {
                       "our choice, for RL (CrowdNav's discomfort distance)"),
         "proximity_margin": ("m", "surface gap from which the proximity penalty starts", "our choice"),
         "per_second": ("", "multiply the reward by dt, so a return integrates over time", ""),
+        "approach": ("1", "weight of the bonus exp(-e_i / 0.1 m), peaked on the node (0: off)",
+                     "the score's mean-error scale (docs/scoring.md)"),
     },
     "RobotSpec": {
         "x": ("m", "start (or join) x: a number, or [low, high] drawn uniformly", ""),

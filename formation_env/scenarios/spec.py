@@ -141,8 +141,9 @@ class StructureSpec:
 class RewardWeights:
     """Per-robot reward weights (docs/rewards.md): r = -distance * e - collision * events
     - contact * [touching] - turning * |omega| / omega_max + precision * exp(-e / precision_scale)
-    - proximity * max(0, 1 - gap / proximity_margin), then times dt if `per_second`. gap (m) is
-    the robot's smallest surface gap to another robot, an obstacle or a wall."""
+    - proximity * max(0, 1 - gap / proximity_margin) + approach * exp(-e / 0.1 m), then times dt
+    if `per_second`. gap (m) is the robot's smallest surface gap to another robot, an obstacle or
+    a wall; 0.1 m is the score's mean-error scale (docs/scoring.md). `SCORE_ALIGNED` is a preset."""
 
     distance: float = 1.0
     collision: float = 5.0
@@ -153,6 +154,17 @@ class RewardWeights:
     proximity: float = 0.0
     proximity_margin: float = 0.05
     per_second: bool = False
+    approach: float = 0.0
+
+
+# A reward aligned with the score (docs/rewards.md, "Score-aligned weights"): the two bonuses mirror
+# the score's mean-error (0.1 m) and final-error (0.02 m) terms with equal weight, as the score
+# averages them; one contact event (500 per robot with dt = 0.05 s) costs more than the bonuses and
+# the proximity penalty can change a return by in any episode of up to 3333 steps (166 s at
+# dt = 0.05 s), so no collision pays, as none does in the score. No distance term: the score has
+# none, and it would make that bound depend on how far a robot can stray.
+SCORE_ALIGNED = RewardWeights(distance=0.0, collision=10_000.0, contact=10.0, precision=1.0, precision_scale=0.02,
+                              approach=1.0, proximity=1.0, proximity_margin=0.05, per_second=True)
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -5,9 +5,10 @@ r_i = -w_distance * e_i                      e_i: distance to the assigned node 
       - w_contact * [i touches a robot, an obstacle or a wall]
       - w_turning * |omega_i| / omega_max
       + w_precision * exp(-e_i / precision_scale)   (a bonus peaked on the node, for RL)
+      + w_approach * exp(-e_i / APPROACH_SCALE)     (the same bonus at the score's 0.1 m scale)
       - w_proximity * max(0, 1 - g_i / proximity_margin)   g_i: smallest surface gap (m)
 multiplied by dt when `per_second` (a return then integrates over time). Robots without a node
-get neither the distance nor the precision term; robots not observed this step get 0.
+get neither the distance nor the precision and approach terms; robots not observed this step get 0.
 """
 
 from __future__ import annotations
@@ -20,13 +21,18 @@ import numpy as np
 from .jit import jit
 from .world import gaps
 
+# The length scale of the score's mean-error term (docs/scoring.md): the approach bonus mirrors it
+# so that a return rewards what the score rewards, where the precision bonus mirrors the final one.
+APPROACH_SCALE = 0.1  # m
+
 
 @functools.lru_cache(maxsize=64)
 def reward_weights(w):
     """The weights of RewardWeights w as the kernels take them: (distance, collision, contact,
-    turning, precision, proximity, precision_scale m, proximity_margin m) float64, read-only."""
+    turning, precision, proximity, precision_scale m, proximity_margin m, approach) float64,
+    read-only."""
     out = np.array([w.distance, w.collision, w.contact, w.turning, w.precision, w.proximity, w.precision_scale,
-                    w.proximity_margin], float)
+                    w.proximity_margin, w.approach], float)
     out.flags.writeable = False
     return out
 
@@ -48,6 +54,8 @@ def reward_world(out, w, error, assigned, counts, touching, controls, settings, 
             r -= k[3] * abs(controls[b, i, 1]) / settings.omega_max
         if k[4] and assigned[b, i] >= 0:
             r += k[4] * math.exp(-error[b, i] / k[6])
+        if k[8] and assigned[b, i] >= 0:
+            r += k[8] * math.exp(-error[b, i] / APPROACH_SCALE)
         if k[5] and w.active[b, i]:
             robot, obstacle, wall = gaps(w, b, i)
             nearest = min(robot, min(obstacle, wall))
