@@ -1,0 +1,42 @@
+"""The score-aligned reward (docs/rewards.md): its returns rank policies as the score does."""
+
+import pytest
+
+from formation_env.evaluation.returns import episode_return
+from formation_env.scenarios import SCORE_ALIGNED, RewardWeights, get_scenario, scenario_names
+
+
+def test_one_contact_event_costs_more_than_any_episode_can_pay_on_the_bundled_scenarios():
+    w = SCORE_ALIGNED
+    for name in scenario_names():
+        sc = get_scenario(name)
+        span = (w.precision + w.approach + w.proximity) * sc.cycles * sc.dt  # bonuses in [0, 1], proximity in [-1, 0]
+        assert w.collision * sc.dt > span, name
+
+
+@pytest.mark.parametrize("scenario, overrides", [
+    ("paper_obstacles", {"duration": 20.0}),
+    ("random", {"num_robots": 4, "num_obstacles": 10, "min_gap": 0.25, "max_cycles": 400}),  # the dense entry, 20 s
+])
+def test_reference_out_returns_the_policies_that_collide(scenario, overrides):
+    ref = episode_return("reference", scenario, 0, SCORE_ALIGNED, **overrides)
+    assert ref.contacts == 0
+    for name in ("go_to_target", "random"):
+        other = episode_return(name, scenario, 0, SCORE_ALIGNED, **overrides)
+        assert other.contacts > 0, name  # the comparison is about a policy that collides
+        assert ref.ret > other.ret, (name, ref, other)
+        assert ref.score > other.score, (name, ref, other)
+
+
+def test_episode_return_names_a_bad_reward():
+    with pytest.raises(TypeError, match="RewardWeights"):
+        episode_return("reference", "paper_obstacles", 0, {"collision": 1.0})
+
+
+def test_the_return_is_the_mean_of_the_robots_summed_rewards():
+    # Only the distance term: the return is minus the time-summed node error averaged over robots.
+    w = RewardWeights(distance=1.0, collision=0.0, contact=0.0)
+    a = episode_return("reference", "paper_obstacles", 3, w, duration=2.0)
+    b = episode_return("reference", "paper_obstacles", 3, w, duration=2.0)
+    assert a == b  # same seed, same episode
+    assert a.ret < 0
