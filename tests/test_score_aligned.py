@@ -40,3 +40,10 @@ def test_the_return_is_the_mean_of_the_robots_summed_rewards():
     b = episode_return("reference", "paper_obstacles", 3, w, duration=2.0)
     assert a == b  # same seed, same episode
     assert a.ret < 0
+
+
+def test_the_shipped_config_trains_on_score_aligned():
+    from formation_env.training.train import load_config
+
+    cfg = load_config("baselines/configs/score_aligned.toml")
+    assert RewardWeights(**cfg["env"]["reward"]) == SCORE_ALIGNED
