@@ -14,6 +14,7 @@ plus an `all` row per policy), both atomically. A progress bar is drawn when std
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import importlib.util
 import io
@@ -66,19 +67,17 @@ def _job(job):
 
 
 def run(jobs, workers):
-    """The rows of `jobs` (policy, SuiteEntry, seed, RewardWeights), in job order."""
+    """The rows of `jobs` (policy, SuiteEntry, seed, RewardWeights), in job order. Progress: a bar
+    on a terminal, one line per episode on stderr otherwise (a log still shows how far it got)."""
     bar = progress_bar(len(jobs), "episode")
     rows = []
-    with bar:
-        if workers <= 1:
-            for job in jobs:
-                rows.append(_job(job))
-                bar.update()
-        else:
-            with ProcessPoolExecutor(workers) as pool:
-                for row in pool.map(_job, jobs):
-                    rows.append(row)
-                    bar.update()
+    with bar, ProcessPoolExecutor(workers) if workers > 1 else contextlib.nullcontext() as pool:
+        for row in (pool.map(_job, jobs) if pool else map(_job, jobs)):
+            rows.append(row)
+            bar.update()
+            if bar.disable:
+                print(f"[{len(rows)}/{len(jobs)}] {row['policy']} {row['scenario']} seed {row['seed']}: return "
+                      f"{row['return']:.1f}, {row['contacts']} contact events", file=sys.stderr, flush=True)
     return rows
 
 
