@@ -33,13 +33,16 @@ def test_episode_return_names_a_bad_reward():
         episode_return("reference", "paper_obstacles", 0, {"collision": 1.0})
 
 
-def test_the_return_is_the_mean_of_the_robots_summed_rewards():
-    # Only the distance term: the return is minus the time-summed node error averaged over robots.
+def test_same_seed_same_return_and_the_weights_reach_the_env():
+    # Only the distance term: the robots start off their nodes, so the return is negative.
     w = RewardWeights(distance=1.0, collision=0.0, contact=0.0)
     a = episode_return("reference", "paper_obstacles", 3, w, duration=2.0)
     b = episode_return("reference", "paper_obstacles", 3, w, duration=2.0)
-    assert a == b  # same seed, same episode
+    assert a == b
     assert a.ret < 0
+    off = episode_return("reference", "paper_obstacles", 3, RewardWeights(distance=0.0, collision=0.0, contact=0.0),
+                         duration=2.0)
+    assert off.ret == 0.0 and off.score == a.score  # the weights change the return, never the episode
 
 
 def test_the_shipped_config_trains_on_score_aligned():
