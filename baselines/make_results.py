@@ -13,13 +13,13 @@ markdown table of every policy on every scenario written between the markers
 from __future__ import annotations
 
 import argparse
-import os
 import re
 import sys
 import time
 from pathlib import Path
 
 from formation_env.evaluation import evaluate
+from formation_env.evaluation.harness import atomic_write
 
 COLUMNS = [("score", "score", 1.0, "{:.1f}"), ("success", "success %", 100.0, "{:.0f}"),
            ("formation_error_mean", "e mean (cm)", 100.0, "{:.1f}"),
@@ -70,9 +70,7 @@ def insert(path, suite, table):
         text = re.sub(re.escape(begin) + ".*?" + re.escape(end), lambda _: block, text, flags=re.S)
     else:
         text = text.rstrip() + "\n\n" + block + "\n"
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    atomic_write(path, text)
 
 
 def main(argv=None):

@@ -18,12 +18,11 @@ import contextlib
 import csv
 import importlib.util
 import io
-import os
 import sys
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-from formation_env.evaluation.harness import load_suite, progress_bar
+from formation_env.evaluation.harness import atomic_write, load_suite, progress_bar
 from formation_env.evaluation.returns import episode_return
 from formation_env.scenarios import SCORE_ALIGNED, RewardWeights
 from formation_env.scenarios.loader import tomllib
@@ -92,13 +91,6 @@ def markdown(rows, policies, labels, command):
             lines.append(f"| {label} | {p} | {n} | {sum(r['return'] for r in sel) / n:.1f} | "
                          f"{sum(r['contacts'] for r in sel) / n:.2f} | {sum(r['score'] for r in sel) / n:.1f} |")
     return "\n".join(lines) + "\n"
-
-
-def atomic_write(path, text):
-    """Write text to path through a temporary file, so a reader never sees half a file."""
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
 
 
 def main(argv=None):

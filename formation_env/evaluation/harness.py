@@ -209,8 +209,8 @@ def evaluate(policies, suite="paper", episodes=20, seed=0, out=None, workers=1, 
     rows = [done[(p, e.label, s)] for p, e, s in jobs]
     summary = summarize(rows)
     if out is not None:
-        _atomic_write(out / "episodes.csv", rows_to_csv(rows))
-        _atomic_write(out / "summary.json", json.dumps(_jsonable(summary), indent=2, sort_keys=True) + "\n")
+        atomic_write(out / "episodes.csv", rows_to_csv(rows))
+        atomic_write(out / "summary.json", json.dumps(_jsonable(summary), indent=2, sort_keys=True) + "\n")
         if plots:
             write_plots(rows, summary, out / "plots")
     return rows, summary
@@ -341,7 +341,8 @@ def _load_partial(path, engine, inputs):
     return rows, stale - rows.keys()
 
 
-def _atomic_write(path, text):
+def atomic_write(path, text):
+    """Write text to path (a Path) through a temporary file, so a reader never sees half a file."""
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(text)
     os.replace(tmp, path)

@@ -13,7 +13,7 @@ import numpy as np
 import formation_env
 from formation_env.policies import ReferencePolicy
 
-from .harness import _atomic_write, progress_bar
+from .harness import atomic_write, progress_bar
 
 TOL = 0.02  # m: "reached" (paper_spec section 11)
 
@@ -165,4 +165,4 @@ def format_check(rows):
 def write_check(rows, out):
     """out/criteria.json (the table), written atomically."""
     Path(out).mkdir(parents=True, exist_ok=True)
-    _atomic_write(Path(out) / "criteria.json", json.dumps(rows, indent=2) + "\n")
+    atomic_write(Path(out) / "criteria.json", json.dumps(rows, indent=2) + "\n")

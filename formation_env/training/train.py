@@ -34,7 +34,7 @@ from ..envs.decision import check_action_repeat
 from ..envs.residual import ResidualVectorEnv
 from ..envs.sb3_vec import FormationSB3VecEnv, MaskAbsentSlots
 from ..envs.vector import FormationVectorEnv
-from ..evaluation.harness import _atomic_write, evaluate, progress_bar
+from ..evaluation.harness import atomic_write, evaluate, progress_bar
 from ..evaluation.plots import pyplot, save_png
 from ..policies.sb3 import ALGORITHMS
 from ..scenarios import RewardWeights, get_scenario
@@ -292,7 +292,7 @@ class _Evaluator(_Periodic):
         writer = csv.DictWriter(buf, EVAL_COLUMNS)
         writer.writeheader()
         writer.writerows(self.rows)
-        _atomic_write(self.out / "eval.csv", buf.getvalue())
+        atomic_write(self.out / "eval.csv", buf.getvalue())
         earlier = [float(r["score"]) for r in self.rows[:-1]]
         if row["score"] is not None and (not earlier or row["score"] > max(earlier)):
             _replace_dir(snap, self.out / "best")  # the best score so far on the evaluation seeds
@@ -322,7 +322,7 @@ def _replace_dir(src, dest):
 
 
 def _write_meta(out, meta):
-    _atomic_write(Path(out) / "config.json", json.dumps(meta, indent=2) + "\n")
+    atomic_write(Path(out) / "config.json", json.dumps(meta, indent=2) + "\n")
 
 
 def _curve(out):
