@@ -103,11 +103,13 @@ def check_policies(names):
             raise ValueError(f"policy {name!r} needs stable-baselines3: pip install 'formation-env[rl]'")
 
 
-def run_episode(policy_name, entry, seed):
-    """Run one episode of `entry` with policy `policy_name`; returns its metrics row."""
+def play_episode(policy_name, scenario, seed, **overrides):
+    """Run one episode of `scenario` (name, path or Scenario, with `overrides`) with policy
+    `policy_name`, env and policy `reset(seed)`; returns (env, its `EpisodeTrace`, {agent: summed
+    reward})."""
     from ..policies import make_policy  # loads the policies' kernels: only when a job runs
 
-    env = FormationParallelEnv(entry.scenario, **entry.overrides)
+    env = FormationParallelEnv(scenario, **overrides)
     policy = make_policy(policy_name, env)
     obs, _ = env.reset(seed=seed)
     policy.reset(seed=seed)
@@ -116,10 +118,18 @@ def run_episode(policy_name, entry, seed):
     # Metrics sample every engine step of dt, whatever the decision period: their meaning (SI
     # time) must not depend on how often the policy decides.
     env.on_engine_step = lambda: rec.record(_avoiding(policy, env))
+    totals = dict.fromkeys(env.possible_agents, 0.0)
     while env.agents:
-        obs, *_ = env.step(policy.act(obs))
+        obs, rewards, *_ = env.step(policy.act(obs))
+        for agent, r in rewards.items():
+            totals[agent] += float(r)
     env.close()
-    trace = rec.trace()
+    return env, rec.trace(), totals
+
+
+def run_episode(policy_name, entry, seed):
+    """Run one episode of `entry` with policy `policy_name`; returns its metrics row."""
+    env, trace, _ = play_episode(policy_name, entry.scenario, seed, **entry.overrides)
     row = {"policy": policy_name, "scenario": entry.label, "seed": seed, **episode_metrics(trace)}
     # e(t) every CURVE_PERIOD s for the plots (kept in episodes.jsonl, not in the CSV)
     every = max(1, int(round(CURVE_PERIOD / env.dt)))

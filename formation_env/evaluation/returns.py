@@ -8,8 +8,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .metrics import EpisodeRecorder, episode_metrics
-from ..envs.parallel import FormationParallelEnv
+from .harness import play_episode
+from .metrics import episode_metrics
 from ..scenarios import RewardWeights
 
 
@@ -27,24 +27,10 @@ class EpisodeReturn:
 def episode_return(policy_name, scenario, seed, reward, **overrides):
     """Run one episode of `scenario` (name, path or Scenario, with `overrides`) with policy
     `policy_name` (`formation_env.policies.make_policy`) under RewardWeights `reward`, seeded as
-    the harness seeds it (env and policy `reset(seed)`); returns an `EpisodeReturn`."""
-    from ..policies import make_policy  # the policies' kernels load only when an episode runs
-
+    the harness seeds it (`harness.play_episode`); returns an `EpisodeReturn`."""
     if not isinstance(reward, RewardWeights):
         raise TypeError(f"reward must be a RewardWeights, got {type(reward).__name__}: {reward!r}")
-    env = FormationParallelEnv(scenario, reward=reward, **overrides)
-    policy = make_policy(policy_name, env)
-    obs, _ = env.reset(seed=seed)
-    policy.reset(seed=seed)
-    rec = EpisodeRecorder(env)
-    rec.record(None)
-    env.on_engine_step = lambda: rec.record(None)
-    totals = dict.fromkeys(env.possible_agents, 0.0)
-    while env.agents:
-        obs, rewards, *_ = env.step(policy.act(obs))
-        for agent, r in rewards.items():
-            totals[agent] += float(r)
-    env.close()
-    m = episode_metrics(rec.trace())
+    _, trace, totals = play_episode(policy_name, scenario, seed, reward=reward, **overrides)
+    m = episode_metrics(trace)
     contacts = int(m["collisions_robot"] + m["collisions_obstacle"] + m["collisions_wall"])
     return EpisodeReturn(sum(totals.values()) / len(totals), contacts, float(m["score"]))
