@@ -11,60 +11,135 @@ from __future__ import annotations
 
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
+from gymnasium import spaces
 from stable_baselines3.common.vec_env import VecEnv
 
+from ..policies.features import feature_size
+from ..policies.features import features as encode
 from .vector import FormationVectorEnv
 
 
 class FormationSB3VecEnv(VecEnv):
-    """SB3 view of a `FormationVectorEnv` (or of the arguments that build one)."""
+    """SB3 view of one or several `FormationVectorEnv`s (or of the arguments that build one):
+    sub-envs are every robot slot of every world, env after env, so a list of vector envs of
+    different scenarios (robot counts, obstacle densities, shapes) trains one network on their
+    mixture; their observations must have one size.
 
-    def __init__(self, venv=None, **vector_env_kwargs):
-        self.venv = venv if venv is not None else FormationVectorEnv(**vector_env_kwargs)
-        self.num_worlds, self.num_slots = self.venv.num_worlds, self.venv.num_slots
+    `features=True` serves `policies.features` (fixed scales, in [-1, 1]) instead of the raw
+    observation. `stagger=True` ends each world's first episode early, after a uniform number of
+    decisions drawn from the reset seed, so that later episodes start out of phase and each
+    rollout sees every phase of an episode (the cut is a truncation, as a time limit is)."""
+
+    def __init__(self, venv=None, features=False, stagger=False, **vector_env_kwargs):
+        venvs = list(venv) if isinstance(venv, (list, tuple)) else [venv]
+        self.venvs = [v if v is not None else FormationVectorEnv(**vector_env_kwargs) for v in venvs]
+        self.venv = self.venvs[0]
+        self.features, self.stagger = bool(features), bool(stagger)
+        if self.stagger and not all(isinstance(v, FormationVectorEnv) for v in self.venvs):
+            raise ValueError("stagger needs plain FormationVectorEnvs (a residual env's base would miss the restart)")
+        sizes = {v.single_observation_space.shape for v in self.venvs}
+        if len(sizes) != 1:
+            raise ValueError(f"mixed vector envs must share one observation size, got {sorted(sizes)}")
+        self._bounds = np.cumsum([0] + [v.num_worlds * v.num_slots for v in self.venvs])
         self.render_mode = None
-        super().__init__(self.num_worlds * self.num_slots, self.venv.single_observation_space,
-                         self.venv.single_action_space)
-        self._actions = None
+        space = self.venv.single_observation_space
+        if self.features:
+            extra = space.shape[0] - self.venv.observation_layout.size
+            space = spaces.Box(-1.0, 1.0, (feature_size(self.venv.observation_layout) + extra,), np.float32)
+        super().__init__(int(self._bounds[-1]), space, self.venv.single_action_space)
+        self._actions, self._cuts = None, None
+
+    @property
+    def num_worlds(self):
+        """Worlds in all (a single vector env's num_worlds)."""
+        return sum(v.num_worlds for v in self.venvs)
+
+    @property
+    def num_slots(self):
+        """Robot slots per world of a single vector env."""
+        return self.venv.num_slots
+
+    def _encode(self, venv, obs):
+        """obs (B, N, d) of `venv` as the flat (B*N, d') rows the network reads."""
+        if self.features:
+            s = venv.scenario
+            obs = encode(obs, venv.observation_layout, s.v_max, s.omega_max)
+        return obs.reshape(-1, obs.shape[-1])
 
     def reset(self):
-        """Reset every world (seeded by `seed()` if called); returns obs (B*N, obs_dim)."""
-        obs, info = self.venv.reset(seed=self._seeds[0])
+        """Reset every world (seeded by `seed()` if called: env k's world w gets seed + worlds
+        before env k + w); returns obs (num_envs, obs_dim)."""
+        seed, first, rows, active = self._seeds[0], 0, [], []
+        for venv in self.venvs:
+            obs, info = venv.reset(seed=None if seed is None else seed + first)
+            first += venv.num_worlds
+            rows.append(self._encode(venv, obs))
+            active.append(info["active"].reshape(-1))
         self._reset_seeds()
-        self.reset_infos = [{"active": bool(a)} for a in info["active"].reshape(-1)]
-        return obs.reshape(self.num_envs, -1)
+        self._cuts = self._draw_cuts(seed)
+        self.reset_infos = [{"active": bool(a)} for a in np.concatenate(active)]
+        return np.concatenate(rows)
+
+    def _draw_cuts(self, seed):
+        """Per env, the engine step (B,) at which each world's first episode is cut, or None."""
+        if not self.stagger:
+            return [None] * len(self.venvs)
+        rng = np.random.default_rng(None if seed is None else [seed, 1])  # apart from the worlds' own streams
+        return [rng.integers(1, venv.sim.max_cycles + 1, venv.num_worlds) for venv in self.venvs]
 
     def step_async(self, actions):
-        self._actions = np.asarray(actions, np.float32).reshape(self.num_worlds, self.num_slots, 2)
+        self._actions = np.asarray(actions, np.float32)
 
     def step_wait(self):
-        real = self.venv.sim.present.copy()  # a transition is real when the robot was there to act
-        obs, rew, term, trunc, info = self.venv.step(np.clip(self._actions, -1.0, 1.0))
-        world_done = info["done"][:, None]
-        dones = (world_done | term | ~real).reshape(-1)
-        terminal = np.where(world_done[..., None], info.get("final_observation", obs), obs).reshape(self.num_envs, -1)
+        parts = [self._step_one(k, venv, self._actions[lo:hi])
+                 for k, (venv, lo, hi) in enumerate(zip(self.venvs, self._bounds[:-1], self._bounds[1:]))]
+        obs, rew, dones, infos = zip(*parts)
+        return np.concatenate(obs), np.concatenate(rew), np.concatenate(dones), [i for part in infos for i in part]
+
+    def _step_one(self, k, venv, actions):
+        """Step vector env k with its (B*N, 2) actions; its rows of SB3's four outputs."""
+        real = venv.sim.present.copy()  # a transition is real when the robot was there to act
+        obs, rew, term, trunc, info = venv.step(np.clip(actions.reshape(venv.num_worlds, venv.num_slots, 2), -1.0, 1.0))
+        world_done, final = info["done"], info.get("final_observation", obs)
+        if self._cuts[k] is not None:
+            cut = ~world_done & (venv.sim.step_count >= self._cuts[k])
+            if cut.any():  # a staggered first episode ends here: truncated, restarted at once
+                worlds = np.flatnonzero(cut)
+                final = final.copy()
+                final[worlds] = obs[worlds]
+                trunc = trunc | (cut[:, None] & real)
+                world_done = world_done | cut
+                obs[worlds] = venv.restart(worlds)
+            self._cuts[k] = np.where(world_done, np.iinfo(np.int64).max, self._cuts[k])
+        dones = (world_done[:, None] | term | ~real).reshape(-1)
+        terminal = self._encode(venv, np.where(world_done[:, None, None], final, obs))
         flat_real, flat_trunc = real.reshape(-1), (trunc & ~term).reshape(-1)
         infos = [{"active": bool(a)} for a in flat_real]
         for i in np.flatnonzero(dones):
             infos[i].update({"terminal_observation": terminal[i], "TimeLimit.truncated": bool(flat_trunc[i])})
-        return obs.reshape(self.num_envs, -1), np.where(real, rew, 0.0).reshape(-1).astype(np.float32), dones, infos
+        return self._encode(venv, obs), np.where(real, rew, 0.0).reshape(-1).astype(np.float32), dones, infos
 
     def close(self):
         """Nothing to release."""
 
+    def _owner(self, index):
+        """The vector env that serves sub-env `index`."""
+        return self.venvs[int(np.searchsorted(self._bounds, index, side="right")) - 1]
+
     def get_attr(self, attr_name, indices=None):
-        """The attribute of the underlying vector env, once per selected sub-env."""
-        return [getattr(self, attr_name) if attr_name == "render_mode" else getattr(self.venv, attr_name)
-                for _ in self._get_indices(indices)]
+        """The attribute of the vector env that serves each selected sub-env."""
+        return [getattr(self, attr_name) if attr_name == "render_mode" else getattr(self._owner(i), attr_name)
+                for i in self._get_indices(indices)]
 
     def set_attr(self, attr_name, value, indices=None):
-        """Sub-envs share one simulation: setting an attribute sets it for all of them."""
-        setattr(self.venv, attr_name, value)
+        """Sub-envs share their simulations: setting an attribute sets it on every vector env."""
+        for venv in self.venvs:
+            setattr(venv, attr_name, value)
 
     def env_method(self, method_name, *method_args, indices=None, **method_kwargs):
-        """Call a vector-env method once (sub-envs share it); the result is repeated per index."""
-        result = getattr(self.venv, method_name)(*method_args, **method_kwargs)
-        return [result for _ in self._get_indices(indices)]
+        """Call a vector-env method once per vector env; each sub-env gets its env's result."""
+        results = [getattr(v, method_name)(*method_args, **method_kwargs) for v in self.venvs]
+        return [results[self.venvs.index(self._owner(i))] for i in self._get_indices(indices)]
 
     def env_is_wrapped(self, wrapper_class, indices=None):
         """Sub-envs are never gymnasium-wrapped."""

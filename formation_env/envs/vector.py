@@ -116,10 +116,17 @@ class FormationVectorEnv:
             worlds = np.flatnonzero(done)
             info["final_observation"] = obs.copy()
             info["final_active"] = observed.copy()
-            sim.reset([self.scenario.sample(self._rngs[w]) for w in worlds], worlds)
-            obs[worlds] = sim.observations()[worlds]
+            obs[worlds] = self.restart(worlds)
         info["active"] = sim.present.copy()
         return obs, rewards, terminated, truncated, info
+
+    def restart(self, worlds):
+        """Start the next episode of `worlds` (indices) now, each from its own generator, as an
+        ended episode's world is restarted; returns their first observations (len, N, obs_dim)."""
+        require_reset(self.sim, "restart()")
+        worlds = np.asarray(worlds, int)
+        self.sim.reset([self.scenario.sample(self._rngs[w]) for w in worlds], worlds)
+        return self.sim.observations()[worlds]
 
     def _raise_for(self, actions):
         """The error of the first present slot whose action is not finite, else (in "error"

@@ -1,6 +1,7 @@
 """A trained stable-baselines3 model as a Policy: `make_policy("sb3:path/to/model.zip", env)`.
-Observations are normalized with the checkpoint's `vecnormalize.pkl` as during training; a model
-trained with residual actions (`config.json` has a `residual` table) acts through the same base
+Observations reach the network as in training: as features (policies.features) when the
+config's [env] says `features = true`, else normalized with the checkpoint's `vecnormalize.pkl`
+(its observation statistics, if it kept any); a model trained with residual actions (`config.json` has a `residual` table) acts through the same base
 policy and scale (formation_env.policies.residual). Needs the `rl` extra.
 """
 
@@ -15,6 +16,7 @@ import stable_baselines3
 
 from .residual import BASE_FIELDS, DEFAULT_BASE, DEFAULT_SCALE, apply_residual, with_base
 from .base import BatchPolicy
+from .features import feature_size, features
 
 ALGORITHMS = ("PPO", "SAC")
 
@@ -37,7 +39,12 @@ class SB3Policy(BatchPolicy):
             self.base = make_base(residual.get("base", DEFAULT_BASE), env)
             self.scale = float(residual.get("scale", DEFAULT_SCALE))
         extra = len(BASE_FIELDS) if self.base is not None else 0
-        expected, given = self.model.observation_space.shape, (self.obs_dim + extra,)
+        self.features = bool(config.get("config", {}).get("env", {}).get("features", False))
+        if self.features:
+            sc = env.scenario
+            self._encode = lambda x: features(x, env.observation_layout, sc.v_max, sc.omega_max)  # noqa: E731
+        size = feature_size(env.observation_layout) if self.features else self.obs_dim
+        expected, given = self.model.observation_space.shape, (size + extra,)
         if expected != given:
             raise ValueError(f"checkpoint {path} expects observations of shape {expected}, the env gives {given}: "
                              "the scenario's observed_obstacles / observed_robots must match training")
@@ -59,6 +66,8 @@ class SB3Policy(BatchPolicy):
         obs = np.asarray(obs)
         base = self.base.act_batch(obs) if self.base is not None else None
         full = with_base(obs, base) if base is not None else obs
+        if self.features:
+            full = self._encode(full)
         b, n, d = full.shape
         x = full.reshape(b * n, d).astype(np.float32)
         if self.obs_rms is not None:

@@ -30,6 +30,7 @@ from stable_baselines3.common.logger import configure
 from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
 from .arguments import add_train_arguments
+from .imitation import check_imitation, imitate
 from ..envs.decision import check_action_repeat
 from ..envs.residual import ResidualVectorEnv
 from ..envs.sb3_vec import FormationSB3VecEnv, MaskAbsentSlots
@@ -67,8 +68,13 @@ def load_config(path):
     if name not in ALGORITHMS:
         raise ValueError(f"{path}: [algo] name must be one of {ALGORITHMS}, got {cfg['algo'].get('name')!r}")
     for key in ("timesteps", "checkpoint_every"):
-        if not isinstance(cfg["train"].get(key, 1), int) or cfg["train"].get(key, 1) < 1:
-            raise ValueError(f"{path}: [train] {key} must be an integer >= 1, got {cfg['train'][key]!r}")
+        low = 0 if key == "timesteps" and "imitate" in cfg else 1  # imitation alone trains no PPO step
+        if not isinstance(cfg["train"].get(key, 1), int) or cfg["train"].get(key, 1) < low:
+            raise ValueError(f"{path}: [train] {key} must be an integer >= {low}, got {cfg['train'][key]!r}")
+    if "imitate" in cfg:
+        if name != "PPO" or "residual" in cfg:
+            raise ValueError(f"{path}: [imitate] warm-starts a PPO actor that acts alone: not with {name} or [residual]")
+        cfg = {**cfg, "imitate": check_imitation(cfg["imitate"], path)}
     try:
         check_action_repeat(cfg["env"].get("action_repeat", 1))
     except ValueError as err:
@@ -92,17 +98,30 @@ def decision_gamma(cfg, path="config"):
     return math.exp(-dt * env_cfg.get("action_repeat", 1) / horizon)
 
 
+ADAPTER_KEYS = ("features", "stagger")  # [env] keys of the SB3 adapter (FormationSB3VecEnv), not of the scenario
+
+
+def vector_envs(env_cfg, seed, curriculum_obstacles=None, residual=None):
+    """The vector envs of the [env] table: one, or one per [[env.mix]] entry (each a table of
+    [env] keys: scenario, num_worlds, overrides, over the [env] keys it does not set); with
+    `residual` {base, scale} their actions correct that base's."""
+    common = {k: v for k, v in env_cfg.items() if k not in ADAPTER_KEYS and k != "mix"}
+    venvs = []
+    for entry in env_cfg.get("mix") or [{}]:
+        kwargs = {**common, **entry}
+        if "reward" in kwargs:  # a [env.reward] table of RewardWeights fields
+            kwargs["reward"] = RewardWeights(**kwargs["reward"])
+        if curriculum_obstacles is not None:
+            kwargs["num_obstacles"] = curriculum_obstacles
+        venv = FormationVectorEnv(seed=seed, **kwargs)
+        venvs.append(ResidualVectorEnv(venv, **residual) if residual else venv)
+    return venvs
+
+
 def make_env(env_cfg, seed, curriculum_obstacles=None, residual=None):
-    """The SB3 VecEnv (VecMonitor) of the [env] worlds; with `residual` {base, scale} actions correct that base's."""
-    kwargs = dict(env_cfg)
-    if "reward" in kwargs:  # a [env.reward] table of RewardWeights fields
-        kwargs["reward"] = RewardWeights(**kwargs["reward"])
-    if curriculum_obstacles is not None:
-        kwargs["num_obstacles"] = curriculum_obstacles
-    venv = FormationVectorEnv(seed=seed, **kwargs)
-    if residual:
-        venv = ResidualVectorEnv(venv, **residual)
-    return VecMonitor(FormationSB3VecEnv(venv))
+    """The SB3 VecEnv (VecMonitor) of the [env] worlds (`vector_envs`), trained as one."""
+    venvs = vector_envs(env_cfg, seed, curriculum_obstacles, residual)
+    return VecMonitor(FormationSB3VecEnv(venvs, **{k: env_cfg[k] for k in ADAPTER_KEYS if k in env_cfg}))
 
 
 def new_model(algo_cfg, venv, seed):
@@ -142,7 +161,9 @@ def _setup(cfg, out, seed, obstacles, resume):
     if resume and (out / "vecnormalize.pkl").exists():
         venv = VecNormalize.load(str(out / "vecnormalize.pkl"), raw)
     else:
-        venv = VecNormalize(raw, norm_obs=True, norm_reward=True, clip_obs=10.0, gamma=cfg["algo"].get("gamma", 0.99))
+        # features are at fixed scales already; a running normalizer would only add the spikes they remove
+        venv = VecNormalize(raw, norm_obs=not cfg["env"].get("features", False), norm_reward=True, clip_obs=10.0,
+                            gamma=cfg["algo"].get("gamma", 0.99))
     if resume and (out / "model.zip").exists():
         model = getattr(stable_baselines3, cfg["algo"]["name"].upper()).load(str(out / "model.zip"), env=venv, device="cpu")
     else:
@@ -160,7 +181,7 @@ def train(config, out, seed=None, timesteps=None, resume=False, progress=True, c
     cfg = load_config(config)
     run = cfg["train"]
     seed = int(run.get("seed", 0)) if seed is None else seed
-    requested = timesteps or run.get("timesteps")
+    requested = run.get("timesteps") if timesteps is None else timesteps
     if requested is None:
         raise ValueError("no training budget: pass timesteps or set [train] timesteps")
     out = Path(out)
@@ -187,6 +208,13 @@ def train(config, out, seed=None, timesteps=None, resume=False, progress=True, c
     callbacks = [c for c in callbacks if c is not None]
     start, current = time.time(), 0
     with bar:
+        if "imitate" in cfg and model.num_timesteps == 0 and not meta.get("imitation"):
+            meta["imitation"] = imitate(model, vector_envs(cfg["env"], seed), cfg["imitate"], seed,
+                                        cfg["env"].get("features", False), bar)
+            _write_meta(out, meta)
+            if evaluator is not None:
+                evaluator.init_callback(model)
+                evaluator.run(0)  # the warm-started actor's score opens the curve
         for k, obstacles in enumerate(stages):
             # A resumed run picks the curriculum up where it stopped, towards the same total budget.
             todo = math.ceil(max(ends[k] - model.num_timesteps, 0) / unit) * unit
@@ -203,7 +231,7 @@ def train(config, out, seed=None, timesteps=None, resume=False, progress=True, c
     meta.update(timesteps=trained, total_timesteps=model.num_timesteps, train_seconds=elapsed, eval_seconds=eval_seconds,
                 env_steps_per_second=trained / max(elapsed - eval_seconds, 1e-9))
     _snapshot(model, meta, out)
-    if evaluator is not None:
+    if evaluator is not None and (not evaluator.rows or int(evaluator.rows[-1]["timesteps"]) != model.num_timesteps):
         evaluator.run(model.num_timesteps)  # the final policy's score closes the curve
     _curve(out)
     return meta
