@@ -28,7 +28,7 @@ def blocks(name, lang):
 # --- generated sections -------------------------------------------------------------------
 
 EXPECTED_SECTIONS = {
-    "observations.md": ["observations", "state"],
+    "observations.md": ["observations", "features", "state"],
     "units.md": ["units"],
     "scenarios.md": ["bundled", "scenario_fields", "random", "errors"],
 }

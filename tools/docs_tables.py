@@ -268,6 +268,17 @@ def observation_table(obstacles=4, robots=4):
     return _table(["index", "name", "unit", "frame", "low", "high", "description"], rows)
 
 
+def feature_table():
+    """The network features (policies.features): the head, then one neighbour slot's block."""
+    from formation_env.policies.features import HEAD_FEATURES, NEIGHBOUR_FEATURES
+
+    rows = [[k, f"`{name}`", "head", formula] for k, (name, formula) in enumerate(HEAD_FEATURES)]
+    start = len(HEAD_FEATURES)
+    rows += [[f"{start}+8s+{k}", f"`{{obstacle,robot}}S_{name}`", "slot s", formula]
+             for k, (name, formula) in enumerate(NEIGHBOUR_FEATURES)]
+    return _table(["index", "name", "part", "formula"], rows)
+
+
 # (block, repeat, fields (name, unit)) of `state_vector`, in order; all world frame.
 STATE_BLOCKS = (
     ("robot slot", "N", (("present", "1"), ("x", "m"), ("y", "m"), ("cos theta", "1"), ("sin theta", "1"),
@@ -396,6 +407,7 @@ def errors_section():
 SECTIONS = {
     "observations": observation_table,
     "state": state_table,
+    "features": feature_table,
     "units": units_tables,
     "scenario_fields": scenario_field_tables,
     "random": random_table,

@@ -16,11 +16,13 @@ import time
 import numpy as np
 import torch
 
+from stable_baselines3.common.callbacks import BaseCallback
+
 from ..policies.features import features
 from ..policies.registry import make_policy
 
 DEFAULTS = {"teacher": "reference", "rounds": 3, "decisions": 600, "epochs": 8, "batch_size": 4096,
-            "learning_rate": 1e-3, "log_std": None}
+            "learning_rate": 1e-3, "log_std": None, "critic_warmup": 0}
 
 
 def check_imitation(table, path="config"):
@@ -29,6 +31,8 @@ def check_imitation(table, path="config"):
     if unknown:
         raise ValueError(f"{path}: unknown [imitate] key(s) {unknown}; valid: {sorted(DEFAULTS)}")
     cfg = {**DEFAULTS, **table}
+    if isinstance(cfg["critic_warmup"], bool) or not isinstance(cfg["critic_warmup"], int) or cfg["critic_warmup"] < 0:
+        raise ValueError(f"{path}: [imitate] critic_warmup must be an integer >= 0 (rollouts), got {cfg['critic_warmup']!r}")
     for key in ("rounds", "decisions", "epochs", "batch_size"):
         if isinstance(cfg[key], bool) or not isinstance(cfg[key], int) or cfg[key] < 1:
             raise ValueError(f"{path}: [imitate] {key} must be an integer >= 1, got {cfg[key]!r}")
@@ -86,7 +90,7 @@ def _fit(model, x, y, cfg, rng):
             optimizer.zero_grad()
             loss.backward()
             optimizer.step()
-            loss_sum += float(loss) * len(idx)
+            loss_sum += loss.item() * len(idx)
     return loss_sum / len(x)
 
 
@@ -115,3 +119,33 @@ def imitate(model, venvs, cfg, seed, use_features, bar=None):
         with torch.no_grad():
             model.policy.log_std.fill_(float(cfg["log_std"]))
     return stats
+
+
+class CriticWarmup(BaseCallback):
+    """The first `rollouts` PPO updates after imitation train the value net only: the cloned
+    actor is frozen (no gradient, so the optimizer leaves it) until the critic has learned the
+    returns of the policy it judges, whose advantages would otherwise be noise that undoes the
+    clone."""
+
+    def __init__(self, rollouts):
+        super().__init__()
+        self.left = int(rollouts)
+
+    def _actor(self):
+        policy = self.model.policy
+        return [*policy.mlp_extractor.policy_net.parameters(), *policy.action_net.parameters(), policy.log_std]
+
+    def _on_training_start(self):
+        for p in self._actor():
+            p.requires_grad_(self.left == 0)
+
+    def _on_rollout_end(self):
+        self.left = max(self.left - 1, 0)  # this rollout's update is the last frozen one when left reaches 0
+
+    def _on_rollout_start(self):
+        if self.left == 0:
+            for p in self._actor():
+                p.requires_grad_(True)
+
+    def _on_step(self):
+        return True

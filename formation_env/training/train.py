@@ -30,7 +30,7 @@ from stable_baselines3.common.logger import configure
 from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
 from .arguments import add_train_arguments
-from .imitation import check_imitation, imitate
+from .imitation import CriticWarmup, check_imitation, imitate
 from ..envs.decision import check_action_repeat
 from ..envs.residual import ResidualVectorEnv
 from ..envs.sb3_vec import FormationSB3VecEnv, MaskAbsentSlots
@@ -90,12 +90,13 @@ def decision_gamma(cfg, path="config"):
     the scenario's. A config that sets gamma itself keeps it (one decision = one discount step)."""
     algo, env_cfg = cfg["algo"], cfg["env"]
     horizon = algo["horizon_s"]
-    if "gamma" in algo:
-        raise ValueError(f"{path}: [algo] sets both gamma and horizon_s; give one (gamma = exp(-dt * action_repeat / horizon_s))")
     if isinstance(horizon, bool) or not isinstance(horizon, (int, float)) or not horizon > 0:
         raise ValueError(f"{path}: [algo] horizon_s must be a number > 0 s, got {horizon!r}")
     dt = float(env_cfg["dt"]) if "dt" in env_cfg else get_scenario(env_cfg.get("scenario", "random")).dt
-    return math.exp(-dt * env_cfg.get("action_repeat", 1) / horizon)
+    gamma = math.exp(-dt * env_cfg.get("action_repeat", 1) / horizon)
+    if algo.get("gamma", gamma) != gamma:  # a loaded config holds the gamma it implies: loading it again is fine
+        raise ValueError(f"{path}: [algo] sets both gamma and horizon_s; give one (gamma = exp(-dt * action_repeat / horizon_s))")
+    return gamma
 
 
 ADAPTER_KEYS = ("features", "stagger")  # [env] keys of the SB3 adapter (FormationSB3VecEnv), not of the scenario
@@ -205,6 +206,8 @@ def train(config, out, seed=None, timesteps=None, resume=False, progress=True, c
     bar = progress_bar(max(ends[-1] - start_steps, 0), "transition", progress, unit_scale=True)
     callbacks = [_Checkpoints(out, meta, every), MaskAbsentSlots() if algo_name == "PPO" else None,  # absent robot
                  evaluator, _Progress(bar, evaluator)]  # slots stay out of the PPO update
+    if "imitate" in cfg and model.num_timesteps == 0:
+        callbacks.append(CriticWarmup(cfg["imitate"]["critic_warmup"]))
     callbacks = [c for c in callbacks if c is not None]
     start, current = time.time(), 0
     with bar:
