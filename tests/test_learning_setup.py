@@ -179,3 +179,39 @@ def test_learning_curve_averages_seeds_with_a_ci(tmp_path):
     assert curves_main([*(str(tmp_path / f"seed{k}") for k in range(3)), "--out", str(tmp_path / "c"), "--reference", "78.6"]) == 0
     assert (tmp_path / "c" / "learning_curve.png").stat().st_size > 0
     assert list(csv.DictReader((tmp_path / "c" / "learning_curve.csv").open()))[1]["score_run2"] == "18.0"
+
+
+def test_central_critic_rows_carry_the_world_state_the_actor_never_reads(tmp_path):
+    import torch
+    from stable_baselines3 import PPO
+
+    venvs = [FormationVectorEnv(num_worlds=2, num_robots=n, num_obstacles=m, max_cycles=10) for n, m in ((3, 0), (4, 2))]
+    env = FormationSB3VecEnv(venvs, features=True, central_critic=True)
+    env.seed(0)
+    rows = env.reset()
+    assert env.local_size == 78 and rows.shape == (2 * 3 + 2 * 4, 78 + 7 * 4 + 5 * 4 + 6 + 6 * 2 + 1)
+    padded = venvs[0].state()  # the 3-robot worlds' state, padded to 4 robots, 4 nodes, 2 obstacles
+    np.testing.assert_array_equal(rows[:3, 78:], np.repeat(padded[:1], 3, 0))
+    for _ in range(10):
+        env.step_async(np.zeros((env.num_envs, 2), np.float32))
+        rows, _, dones, infos = env.step_wait()
+    assert dones.all() and rows[0, -1] == 0.0  # a new episode: progress 0 in the state
+    assert infos[0]["terminal_observation"][-1] == 1.0  # the ended episode's own last state
+
+    cfg = _scratch_tiny(tmp_path)
+    cfg["env"]["central_critic"] = True
+    cfg["train"]["timesteps"] = 1
+    del cfg["eval"]
+    train(cfg, tmp_path / "mappo", progress=False)
+    model = PPO.load(tmp_path / "mappo" / "model.zip")
+    x = np.random.default_rng(0).uniform(-1, 1, (5, model.observation_space.shape[0])).astype(np.float32)
+    y = x.copy()
+    y[:, 78:] = 0.0
+    np.testing.assert_array_equal(model.predict(x, deterministic=True)[0], model.predict(y, deterministic=True)[0])
+    assert not np.allclose(model.policy.predict_values(torch.as_tensor(x)).detach().numpy(),
+                           model.policy.predict_values(torch.as_tensor(y)).detach().numpy())
+    policy = make_policy(f"sb3:{tmp_path / 'mappo' / 'model.zip'}", formation_env.parallel_env("paper_diamond"))
+    obs, _ = policy._env.reset(seed=0)
+    assert set(policy.act(obs)) == set(obs)
+    with pytest.raises(ValueError, match="central_critic is an actor-critic for PPO, not for SAC"):
+        load_config({**cfg, "algo": {**cfg["algo"], "name": "SAC"}})

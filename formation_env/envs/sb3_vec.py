@@ -15,6 +15,7 @@ from gymnasium import spaces
 from stable_baselines3.common.vec_env import VecEnv
 
 from ..policies.features import feature_size
+from ..sim.observations import state_size
 from ..policies.features import features as encode
 from .vector import FormationVectorEnv
 
@@ -26,11 +27,13 @@ class FormationSB3VecEnv(VecEnv):
     mixture; their observations must have one size.
 
     `features=True` serves `policies.features` (fixed scales, in [-1, 1]) instead of the raw
-    observation. `stagger=True` ends each world's first episode early, after a uniform number of
+    observation. `central_critic=True` appends the world's `state()` to each row (padded to the
+    largest scenario's robots, obstacles and nodes: `policies.central_critic` reads it in the
+    critic only); `local_size` is the length of the rows' observation part. `stagger=True` ends each world's first episode early, after a uniform number of
     decisions drawn from the reset seed, so that later episodes start out of phase and each
     rollout sees every phase of an episode (the cut is a truncation, as a time limit is)."""
 
-    def __init__(self, venv=None, features=False, stagger=False, **vector_env_kwargs):
+    def __init__(self, venv=None, features=False, stagger=False, central_critic=False, **vector_env_kwargs):
         venvs = list(venv) if isinstance(venv, (list, tuple)) else [venv]
         self.venvs = [v if v is not None else FormationVectorEnv(**vector_env_kwargs) for v in venvs]
         self.venv = self.venvs[0]
@@ -46,6 +49,13 @@ class FormationSB3VecEnv(VecEnv):
         if self.features:
             extra = space.shape[0] - self.venv.observation_layout.size
             space = spaces.Box(-1.0, 1.0, (feature_size(self.venv.observation_layout) + extra,), np.float32)
+        self.local_size, self.central = space.shape[0], bool(central_critic)
+        if self.central:
+            pad = tuple(max(v.scenario.dims()[j] for v in self.venvs) for j in range(3))
+            for v in self.venvs:
+                v.state_pad, v.keep_final_state = pad, True
+            wide = np.full(state_size(pad), np.inf, np.float32)
+            space = spaces.Box(np.concatenate([space.low, -wide]), np.concatenate([space.high, wide]), dtype=np.float32)
         super().__init__(int(self._bounds[-1]), space, self.venv.single_action_space)
         self._actions, self._cuts = None, None
 
@@ -59,11 +69,16 @@ class FormationSB3VecEnv(VecEnv):
         """Robot slots per world of a single vector env."""
         return self.venv.num_slots
 
-    def _encode(self, venv, obs):
-        """obs (B, N, d) of `venv` as the flat (B*N, d') rows the network reads."""
+    def _encode(self, venv, obs, state=None):
+        """obs (B, N, d) of `venv` as the flat (B*N, d') rows the network reads; `state` (B, S):
+        the worlds' states for central-critic rows (default: `venv.state()` now)."""
         if self.features:
             s = venv.scenario
             obs = encode(obs, venv.observation_layout, s.v_max, s.omega_max)
+        if self.central:
+            state = venv.state() if state is None else state
+            present = obs.any(-1, keepdims=True)  # absent slots stay all-zero rows
+            obs = np.concatenate([obs, np.where(present, state[:, None, :], 0.0)], -1).astype(np.float32)
         return obs.reshape(-1, obs.shape[-1])
 
     def reset(self):
@@ -101,23 +116,30 @@ class FormationSB3VecEnv(VecEnv):
         real = venv.sim.present.copy()  # a transition is real when the robot was there to act
         obs, rew, term, trunc, info = venv.step(np.clip(actions.reshape(venv.num_worlds, venv.num_slots, 2), -1.0, 1.0))
         world_done, final = info["done"], info.get("final_observation", obs)
+        final_state = info.get("final_state")
         if self._cuts[k] is not None:
             cut = ~world_done & (venv.sim.step_count >= self._cuts[k])
             if cut.any():  # a staggered first episode ends here: truncated, restarted at once
                 worlds = np.flatnonzero(cut)
                 final = final.copy()
                 final[worlds] = obs[worlds]
+                if self.central:  # their last state, before the restart
+                    current = venv.state()
+                    final_state = current if final_state is None else np.where(cut[:, None], current, final_state)
                 trunc = trunc | (cut[:, None] & real)
                 world_done = world_done | cut
                 obs[worlds] = venv.restart(worlds)
             self._cuts[k] = np.where(world_done, np.iinfo(np.int64).max, self._cuts[k])
         dones = (world_done[:, None] | term | ~real).reshape(-1)
-        terminal = self._encode(venv, np.where(world_done[:, None, None], final, obs))
+        now = venv.state() if self.central else None
+        ended = final_state if final_state is not None else now
+        terminal = self._encode(venv, np.where(world_done[:, None, None], final, obs),
+                                None if now is None else np.where(world_done[:, None], ended, now))
         flat_real, flat_trunc = real.reshape(-1), (trunc & ~term).reshape(-1)
         infos = [{"active": bool(a)} for a in flat_real]
         for i in np.flatnonzero(dones):
             infos[i].update({"terminal_observation": terminal[i], "TimeLimit.truncated": bool(flat_trunc[i])})
-        return self._encode(venv, obs), np.where(real, rew, 0.0).reshape(-1).astype(np.float32), dones, infos
+        return self._encode(venv, obs, now), np.where(real, rew, 0.0).reshape(-1).astype(np.float32), dones, infos
 
     def close(self):
         """Nothing to release."""

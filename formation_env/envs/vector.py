@@ -49,6 +49,10 @@ class FormationVectorEnv:
     steps of dt, as `parallel_env(action_repeat=...)` does (`envs/decision.py`): rewards and
     info["collisions"] are sums over the world's engine steps, a world whose episode ends inside
     the period ends there (its final observation is that step's) and is reset when the step returns.
+
+    Centralized critics: `state()` is every world's global state; with `keep_final_state` set,
+    info["final_state"] holds it as it was before ended worlds were reset, and `state_pad`
+    (N, M, K) pads it so that worlds of several scenarios share one layout.
     """
 
     def __init__(self, scenario="random", num_worlds=8, seed=None, action_bounds="clip", action_repeat=1, **overrides):
@@ -66,6 +70,9 @@ class FormationVectorEnv:
         self.single_action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
         self._seed = seed
         self._rngs = None
+        # For centralized critics: the (N, M, K) the state is padded to (worlds of several
+        # scenarios in one layout), and whether a step's info keeps an ended world's last state.
+        self.state_pad, self.keep_final_state = None, False
 
     @property
     def dt(self):
@@ -116,6 +123,8 @@ class FormationVectorEnv:
             worlds = np.flatnonzero(done)
             info["final_observation"] = obs.copy()
             info["final_active"] = observed.copy()
+            if self.keep_final_state:
+                info["final_state"] = state_vector(sim, self.state_pad)
             obs[worlds] = self.restart(worlds)
         info["active"] = sim.present.copy()
         return obs, rewards, terminated, truncated, info
@@ -141,7 +150,7 @@ class FormationVectorEnv:
     def state(self):
         """Global state (B, S) float32 of every world, world frame (see `state_vector`)."""
         require_reset(self.sim, "state()")
-        return state_vector(self.sim)
+        return state_vector(self.sim, self.state_pad)
 
 
 def vector_env(scenario="random", num_worlds=8, seed=None, action_bounds="clip", action_repeat=1, **overrides):

@@ -45,6 +45,9 @@ class SB3Policy(BatchPolicy):
             self._encode = lambda x: features(x, env.observation_layout, sc.v_max, sc.omega_max)  # noqa: E731
         size = feature_size(env.observation_layout) if self.features else self.obs_dim
         expected, given = self.model.observation_space.shape, (size + extra,)
+        # a central critic's rows end in the world state, which its actor never reads: zeros stand in
+        self.state_pad = expected[0] - given[0] if config.get("config", {}).get("env", {}).get("central_critic") else 0
+        given = (given[0] + self.state_pad,)
         if expected != given:
             raise ValueError(f"checkpoint {path} expects observations of shape {expected}, the env gives {given}: "
                              "the scenario's observed_obstacles / observed_robots must match training")
@@ -68,6 +71,8 @@ class SB3Policy(BatchPolicy):
         full = with_base(obs, base) if base is not None else obs
         if self.features:
             full = self._encode(full)
+        if self.state_pad:
+            full = np.concatenate([full, np.zeros((*full.shape[:2], self.state_pad), full.dtype)], -1)
         b, n, d = full.shape
         x = full.reshape(b * n, d).astype(np.float32)
         if self.obs_rms is not None:

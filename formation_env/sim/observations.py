@@ -235,10 +235,12 @@ def observation_bounds(layout, scenario):
     return tuple(np.array([value(row[k]) for row in rows], np.float32) for k in (0, 1))
 
 
-def state_vector(sim):
+def state_vector(sim, pad=None):
     """Global state (B, S) float32 for centralized critics, world frame: per robot slot
     (present, x, y, cos theta, sin theta, v, omega), per node (exists, x, y, vx, vy), main target
-    (x, y, cos theta, sin theta, v, omega), per obstacle (exists, x, y, radius, vx, vy), progress."""
+    (x, y, cos theta, sin theta, v, omega), per obstacle (exists, x, y, radius, vx, vy), progress.
+    `pad` (N, M, K) >= the scenario's: zero slots appended to each block, so that worlds of several
+    scenarios share one layout (S = `state_size(pad)`)."""
     wd = sim.world
     b = wd.active.shape[0]
     th = wd.pose[..., 2]
@@ -249,6 +251,10 @@ def state_vector(sim):
     target = np.stack([t[:, 0], t[:, 1], np.cos(t[:, 2]), np.sin(t[:, 2]), t[:, 3], t[:, 4]], -1)
     obst = np.concatenate([wd.obstacle_mask[..., None], wd.obstacle_pos, wd.obstacle_radius[..., None],
                            wd.obstacle_vel], -1) * wd.obstacle_mask[..., None]
+    if pad is not None:
+        n, m, k = pad
+        robots, obst, nodes = (np.pad(x, ((0, 0), (0, size - x.shape[1]), (0, 0)))
+                               for x, size in ((robots, n), (obst, m), (nodes, k)))
     progress = np.minimum(sim.step_count / sim.max_cycles, 1.0)[:, None]
     parts = [robots.reshape(b, -1), nodes.reshape(b, -1), target, obst.reshape(b, -1), progress]
     return np.concatenate(parts, -1).astype(np.float32)

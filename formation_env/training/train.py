@@ -37,6 +37,7 @@ from ..envs.sb3_vec import FormationSB3VecEnv, MaskAbsentSlots
 from ..envs.vector import FormationVectorEnv
 from ..evaluation.harness import atomic_write, evaluate, progress_bar
 from ..evaluation.plots import pyplot, save_png
+from ..policies.central_critic import CentralCriticPolicy
 from ..policies.sb3 import ALGORITHMS
 from ..scenarios import RewardWeights, get_scenario
 from ..scenarios.loader import tomllib
@@ -71,6 +72,8 @@ def load_config(path):
         low = 0 if key == "timesteps" and "imitate" in cfg else 1  # imitation alone trains no PPO step
         if not isinstance(cfg["train"].get(key, 1), int) or cfg["train"].get(key, 1) < low:
             raise ValueError(f"{path}: [train] {key} must be an integer >= {low}, got {cfg['train'][key]!r}")
+    if cfg["env"].get("central_critic") and name != "PPO":
+        raise ValueError(f"{path}: [env] central_critic is an actor-critic for PPO, not for {name}")
     if "imitate" in cfg:
         if name != "PPO" or "residual" in cfg:
             raise ValueError(f"{path}: [imitate] warm-starts a PPO actor that acts alone: not with {name} or [residual]")
@@ -99,7 +102,7 @@ def decision_gamma(cfg, path="config"):
     return gamma
 
 
-ADAPTER_KEYS = ("features", "stagger")  # [env] keys of the SB3 adapter (FormationSB3VecEnv), not of the scenario
+ADAPTER_KEYS = ("features", "stagger", "central_critic")  # [env] keys of the SB3 adapter (FormationSB3VecEnv), not of the scenario
 
 
 def vector_envs(env_cfg, seed, curriculum_obstacles=None, residual=None):
@@ -125,12 +128,16 @@ def make_env(env_cfg, seed, curriculum_obstacles=None, residual=None):
     return VecMonitor(FormationSB3VecEnv(venvs, **{k: env_cfg[k] for k in ADAPTER_KEYS if k in env_cfg}))
 
 
-def new_model(algo_cfg, venv, seed):
-    """A fresh SB3 model of the [algo] table (name, SB3 arguments, network keys) on `venv`, CPU."""
+def new_model(algo_cfg, venv, seed, local_size=None):
+    """A fresh SB3 model of the [algo] table (name, SB3 arguments, network keys) on `venv`, CPU;
+    with `local_size` (central-critic rows: observation, then state) a `CentralCriticPolicy`."""
     algo = getattr(stable_baselines3, algo_cfg["name"].upper())
     kwargs = {k: v for k, v in algo_cfg.items() if k not in OUR_KEYS and k not in POLICY_KEYS}
     policy_kwargs = {"net_arch": [128, 128], **{k: v for k, v in algo_cfg.items() if k in POLICY_KEYS}}
-    return algo("MlpPolicy", venv, seed=seed, device="cpu", policy_kwargs=policy_kwargs, verbose=0, **kwargs)
+    policy = "MlpPolicy"
+    if local_size is not None:
+        policy, policy_kwargs["local_dim"] = CentralCriticPolicy, local_size
+    return algo(policy, venv, seed=seed, device="cpu", policy_kwargs=policy_kwargs, verbose=0, **kwargs)
 
 
 def rollout_size(model):
@@ -168,7 +175,7 @@ def _setup(cfg, out, seed, obstacles, resume):
     if resume and (out / "model.zip").exists():
         model = getattr(stable_baselines3, cfg["algo"]["name"].upper()).load(str(out / "model.zip"), env=venv, device="cpu")
     else:
-        model = new_model(cfg["algo"], venv, seed)
+        model = new_model(cfg["algo"], venv, seed, raw.venv.local_size if raw.venv.central else None)
     tensorboard = importlib.util.find_spec("tensorboard") is not None
     model.set_logger(configure(str(out), ["csv", "tensorboard"] if tensorboard else ["csv"]))
     return venv, model
