@@ -14,6 +14,7 @@ import formation_env  # noqa: E402
 from formation_env.envs.sb3_vec import FormationSB3VecEnv  # noqa: E402
 from formation_env.envs.vector import FormationVectorEnv  # noqa: E402
 from formation_env.policies import make_policy  # noqa: E402
+from formation_env.evaluation.harness import decision_period, evaluate  # noqa: E402
 from formation_env.training.curves import learning_curve, main as curves_main  # noqa: E402
 from formation_env.training.train import load_config, train  # noqa: E402
 
@@ -93,8 +94,15 @@ def test_scratch_config_trains_and_its_checkpoint_acts_on_features(tmp_path):
     assert meta["timesteps"] >= 300
     assert len(json.loads((tmp_path / "run" / "config.json").read_text())["config"]["env"]["mix"]) == 3
     env = formation_env.parallel_env("paper_diamond")
-    policy = make_policy(f"sb3:{tmp_path / 'run' / 'model.zip'}", env)
+    name = f"sb3:{tmp_path / 'run' / 'model.zip'}"
+    policy = make_policy(name, env)
     assert policy.features and policy.obs_rms is None  # fixed scales: no running statistics
+    # scored at its own decision period (4 engine steps) in any run, beside every-step policies
+    assert decision_period(name) == decision_period(name, 4) == 4 and decision_period("reference") == 1
+    with pytest.raises(ValueError, match="trained with action_repeat 4: it is scored at that period, not at action_repeat 2"):
+        decision_period(name, 2)
+    rows, _ = evaluate([name, "go_to_target"], suite="paper", episodes=1, progress=False)
+    assert len(rows) == 4
     obs, _ = env.reset(seed=1)
     for _ in range(5):
         actions = policy.act(obs)

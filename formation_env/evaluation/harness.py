@@ -103,6 +103,23 @@ def check_policies(names):
             raise ValueError(f"policy {name!r} needs stable-baselines3: pip install 'formation-env[rl]'")
 
 
+def decision_period(policy, action_repeat=1):
+    """Engine steps per decision `policy` is scored with: a checkpoint trained with `[env]
+    action_repeat = k` (its config.json) is scored as trained, at k; any other policy at
+    `action_repeat`. Asking another repeat than 1 or k of such a checkpoint is an error."""
+    from ..policies.registry import SB3_PREFIX
+
+    sidecar = Path(policy[len(SB3_PREFIX):]).parent / "config.json" if policy.startswith(SB3_PREFIX) else None
+    trained = json.loads(sidecar.read_text()).get("config", {}).get("env", {}).get("action_repeat", 1) \
+        if sidecar is not None and sidecar.is_file() else 1
+    if trained == 1:
+        return action_repeat
+    if action_repeat not in (1, trained):
+        raise ValueError(f"policy {policy!r} was trained with action_repeat {trained}: it is scored at that period, "
+                         f"not at action_repeat {action_repeat}")
+    return trained
+
+
 def play_episode(policy_name, scenario, seed, **overrides):
     """Run one episode of `scenario` (name, path or Scenario, with `overrides`) with policy
     `policy_name`, env and policy `reset(seed)`; returns (env, its `EpisodeTrace`, {agent: summed
@@ -185,19 +202,22 @@ def evaluate(policies, suite="paper", episodes=20, seed=0, out=None, workers=1, 
     """Score every policy on every entry of `suite` for seeds seed .. seed + episodes - 1; returns
     (rows, summary). With `out`, writes there (plots/ too with `plots`), resuming a run unless `fresh`.
     `action_repeat` (int >= 1): every env the harness makes holds each decision for that many engine
-    steps (`parallel_env(action_repeat=...)`); the metrics still sample every engine step."""
+    steps (`parallel_env(action_repeat=...)`), except for checkpoints trained with a period of their
+    own (`decision_period`); the metrics still sample every engine step."""
     check_policies(policies)
     if int(episodes) != episodes or episodes < 1 or int(seed) != seed or seed < 0:
         raise ValueError(f"episodes must be an integer >= 1 and seed >= 0, got episodes={episodes!r}, seed={seed!r}")
     _, entries = load_suite(suite)
-    if check_action_repeat(action_repeat) != 1:  # in the overrides, so the inputs fingerprint tells runs apart
-        entries = [replace(e, overrides={**e.overrides, "action_repeat": action_repeat}) for e in entries]
-    jobs = [(p, e, seed + k) for p in policies for e in entries for k in range(episodes)]
+    check_action_repeat(action_repeat)
+    # a repeat is in the overrides, so that the inputs fingerprint tells runs apart
+    by_policy = {p: [e if n == 1 else replace(e, overrides={**e.overrides, "action_repeat": n}) for e in entries]
+                 for p in policies for n in [decision_period(p, action_repeat)]}
+    jobs = [(p, e, seed + k) for p in policies for e in by_policy[p] for k in range(episodes)]
     out = Path(out) if out is not None else None
     done, engine, inputs = {}, engine_fingerprint(), {}
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
-        inputs = {(p, e.label): inputs_fingerprint(p, e) for p in policies for e in entries}
+        inputs = {(p, e.label): inputs_fingerprint(p, e) for p in policies for e in by_policy[p]}
         if not fresh:
             done, others = _load_partial(out / "episodes.jsonl", engine, inputs)
             stale = sum((p, e.label, k) in others for p, e, k in jobs)

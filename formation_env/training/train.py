@@ -308,7 +308,6 @@ class _Evaluator(_Periodic):
     def __init__(self, out, meta, suite="standard", episodes=1, every=5_000_000, seed=1000):
         super().__init__(every)
         self.out, self.meta = Path(out), meta
-        self.action_repeat = meta["config"]["env"].get("action_repeat", 1)  # scored as it was trained
         self.suite, self.episodes, self.seed = suite, int(episodes), int(seed)
         self.rows, self.seconds, self.start = [], 0.0, time.time()
         if (self.out / "eval.csv").exists():  # a resumed run extends its curve
@@ -320,8 +319,8 @@ class _Evaluator(_Periodic):
         snap = self.out / "checkpoints" / f"eval_{timesteps}"
         _snapshot(self.model, self.meta, snap)
         name = f"sb3:{snap / 'model.zip'}"
-        _, summary = evaluate([name], suite=self.suite, episodes=self.episodes, seed=self.seed, progress=False,
-                              action_repeat=self.action_repeat)
+        # scored at its training decision period (harness.decision_period reads it from config.json)
+        _, summary = evaluate([name], suite=self.suite, episodes=self.episodes, seed=self.seed, progress=False)
         overall = summary[name]["all"]
         row = {"timesteps": timesteps, "wall_s": round(t0 - self.start, 1), "score": overall["score"]["mean"],
                "score_ci95": overall["score"]["ci95"], **{k: overall[k]["mean"] for k in EVAL_COLUMNS[4:]}}
