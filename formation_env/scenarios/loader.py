@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 from .procedural import RandomScenario
-from .spec import (FormationSpec, ObstacleSpec, Reshape, RewardWeights, RobotSpec, Scenario, ScenarioError,
+from .spec import (FormationSpec, LidarSpec, ObstacleSpec, Reshape, RewardWeights, RobotSpec, Scenario, ScenarioError,
                    StructureSpec, TrajectorySpec)
 
 if sys.version_info >= (3, 11):
@@ -16,7 +16,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
-_NESTED = {c.__name__: c for c in (FormationSpec, ObstacleSpec, Reshape, RewardWeights, RobotSpec,
+_NESTED = {c.__name__: c for c in (FormationSpec, LidarSpec, ObstacleSpec, Reshape, RewardWeights, RobotSpec,
                                    StructureSpec, TrajectorySpec)}
 _PLAIN = {"int": (int, "an integer"), "bool": (bool, "true or false"), "str": (str, "a string")}  # TOML type, words
 

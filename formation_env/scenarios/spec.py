@@ -167,6 +167,17 @@ SCORE_ALIGNED = RewardWeights(distance=0.0, collision=10_000.0, contact=10.0, pr
                               approach=1.0, proximity=1.0, proximity_margin=0.05, per_second=True)
 
 
+@dataclass(frozen=True)
+class LidarSpec:
+    """A planar lidar on every robot (docs/sensing.md): `beams` rays over `fov` (rad, in
+    (0, 2 pi]) centred on the heading, cast from the robot centre, each reading the distance (m)
+    to the first circle or wall it meets, `range` (m) when nothing is nearer."""
+
+    beams: int
+    range: float
+    fov: float = 2.0 * math.pi
+
+
 @dataclass(frozen=True, kw_only=True)
 class ScenarioBase:
     """Fields every scenario shares: timing, robot limits, assignment, observation sizes."""
@@ -184,6 +195,9 @@ class ScenarioBase:
     hysteresis: float = 0.05
     observed_obstacles: int = 4
     observed_robots: int = 4
+    sensing_range: float = math.inf
+    lidar: LidarSpec | None = None
+    observe_walls: bool = False
     min_separation: float = 0.0
     structure_feedback: float = 0.0
     reward: RewardWeights = field(default_factory=RewardWeights)
@@ -209,6 +223,20 @@ class ScenarioBase:
         if self.arena is not None:
             _require(len(self.arena) == 4 and self.arena[0] < self.arena[1] and self.arena[2] < self.arena[3],
                      f"{p}.arena", "must be (x_min, x_max, y_min, y_max) with min < max", self.arena)
+        self._validate_sensing()
+
+    def _validate_sensing(self):
+        p = "scenario"
+        _require(self.sensing_range > 0, f"{p}.sensing_range", "must be > 0 m (or inf)", self.sensing_range)
+        _require(not self.observe_walls or self.arena is not None, f"{p}.observe_walls", "needs an arena (walls to observe)",
+                 self.observe_walls)
+        if self.lidar is not None:
+            lid, lp = self.lidar, f"{p}.lidar"
+            _require(isinstance(lid, LidarSpec), lp, "must be a table {beams, range, fov}", lid)
+            _require(isinstance(lid.beams, int) and not isinstance(lid.beams, bool) and lid.beams >= 1, f"{lp}.beams",
+                     "must be an int >= 1", lid.beams)
+            _require(0 < lid.range < math.inf, f"{lp}.range", "must be > 0 m and finite", lid.range)
+            _require(0 < lid.fov <= 2.0 * math.pi, f"{lp}.fov", "must be in (0, 2 pi] rad", lid.fov)
 
     def with_overrides(self, **overrides):
         """A copy with top-level fields replaced; an unknown key lists the valid ones."""

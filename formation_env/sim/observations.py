@@ -13,6 +13,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .jit import jit
+from .world import nearest_wall
 
 # (name, unit, description) of the fixed head of the vector.
 HEAD = (
@@ -52,26 +53,54 @@ NEIGHBOUR_BOUNDS = {
     "mask": (0.0, 1.0), "x": (-np.inf, np.inf), "y": (-np.inf, np.inf), "radius": (0.0, np.inf),
     "vx": ("-v_body", "v_body"), "vy": ("-v_body", "v_body"),
 }
+# Sensing fields after the robot blocks (docs/sensing.md), only with their scenario option set,
+# so the vector of a scenario without them is what it was before they existed.
+LIDAR = ("lidar", "m", "range reading of beam k: distance from the robot centre to the first circle or wall along it, "
+         "lidar.range if none is nearer")
+WALL = (
+    ("wall_distance", "m", "surface gap to the nearest arena wall, floored at 0"),
+    ("wall_cos", "1", "direction to the nearest wall (perpendicular to it), robot frame: cos"),
+    ("wall_sin", "1", "direction to the nearest wall, robot frame: sin"),
+)
+SENSING_BOUNDS = {"lidar": (0.0, "lidar_range"), "wall_distance": (0.0, "half_arena"), "wall_cos": (-1.0, 1.0),
+                  "wall_sin": (-1.0, 1.0)}
 LIMITS = {
     "v_max": "the scenario's v_max (m/s)",
     "omega_max": "the scenario's omega_max (rad/s)",
     "K-1": "the last node index (K node slots)",
     "v_body": "max(v_max, the fastest obstacle's speed) (m/s)",
+    "lidar_range": "the scenario's lidar.range (m)",
+    "half_arena": "half the arena's shorter side (m)",
 }
 
 
 @dataclass(frozen=True)
 class ObservationLayout:
     """Sizes of the per-robot observation: the head, then `obstacles` nearest obstacles and
-    `robots` nearest other robots, each nearest-first by surface gap."""
+    `robots` nearest other robots, each nearest-first by surface gap, those with a surface gap
+    above `sensing_range` (m) left empty; then `beams` lidar readings (range `lidar_range` m over
+    `lidar_fov` rad) and, if `walls`, the nearest wall (docs/sensing.md)."""
 
     obstacles: int
     robots: int
+    sensing_range: float = math.inf
+    beams: int = 0
+    lidar_range: float = math.inf
+    lidar_fov: float = 2.0 * math.pi
+    walls: bool = False
+
+    @classmethod
+    def of(cls, scenario):
+        """The layout of a scenario's observation options."""
+        lidar = scenario.lidar
+        extra = {} if lidar is None else {"beams": lidar.beams, "lidar_range": lidar.range, "lidar_fov": lidar.fov}
+        return cls(scenario.observed_obstacles, scenario.observed_robots, scenario.sensing_range,
+                   walls=scenario.observe_walls, **extra)
 
     @property
     def size(self):
         """Length of one robot's observation vector."""
-        return len(HEAD) + len(NEIGHBOUR) * (self.obstacles + self.robots)
+        return self.wall_slice.stop
 
     @property
     def obstacle_slice(self):
@@ -85,18 +114,41 @@ class ObservationLayout:
         start = self.obstacle_slice.stop
         return slice(start, start + len(NEIGHBOUR) * self.robots)
 
+    @property
+    def lidar_slice(self):
+        """Slice of the `beams` lidar readings (m), beam 0 first (empty without a lidar)."""
+        start = self.robot_slice.stop
+        return slice(start, start + self.beams)
+
+    @property
+    def wall_slice(self):
+        """Slice of the WALL fields (empty unless `walls`)."""
+        start = self.lidar_slice.stop
+        return slice(start, start + len(WALL) * self.walls)
+
+    def beam_angles(self):
+        """(beams,) float64 rad: each beam's direction relative to the heading. A full circle
+        (fov = 2 pi): 2 pi k / beams; else fov (k / (beams - 1) - 1/2), from -fov/2 to +fov/2
+        inclusive (one beam: straight ahead)."""
+        k = np.arange(self.beams, dtype=float)
+        if self.lidar_fov >= 2.0 * math.pi:
+            return 2.0 * math.pi * k / self.beams
+        return self.lidar_fov * (k / (self.beams - 1) - 0.5) if self.beams > 1 else np.zeros(self.beams)
+
     def fields(self):
         """[(index, name, unit, description)] for every entry of the vector."""
         rows = [(name, unit, desc) for name, unit, desc in HEAD]
         for kind, count in (("obstacle", self.obstacles), ("robot", self.robots)):
             for k in range(count):
                 rows += [(f"{kind}{k}_{name}", unit, desc) for name, unit, desc in NEIGHBOUR]
+        rows += [(f"{LIDAR[0]}{k}", *LIDAR[1:]) for k in range(self.beams)] + list(WALL) * self.walls
         return [(i, *row) for i, row in enumerate(rows)]
 
     def field_bounds(self):
         """[(low, high)] for every entry of the vector: numbers or `LIMITS` names."""
-        return [HEAD_BOUNDS[name] for name, _, _ in HEAD] + [
-            NEIGHBOUR_BOUNDS[name] for name, _, _ in NEIGHBOUR] * (self.obstacles + self.robots)
+        return ([HEAD_BOUNDS[name] for name, _, _ in HEAD]
+                + [NEIGHBOUR_BOUNDS[name] for name, _, _ in NEIGHBOUR] * (self.obstacles + self.robots)
+                + [SENSING_BOUNDS["lidar"]] * self.beams + [SENSING_BOUNDS[name] for name, _, _ in WALL] * self.walls)
 
     def index(self, name):
         """Position of the head field `name` in the vector."""
@@ -104,17 +156,28 @@ class ObservationLayout:
 
     def slots(self):
         """The `Slots` the observation kernel takes."""
-        return Slots(self.obstacles, self.obstacle_slice.start, self.robots, self.robot_slice.start)
+        a = self.beam_angles()
+        return Slots(self.obstacles, self.obstacle_slice.start, self.robots, self.robot_slice.start,
+                     float(self.sensing_range), self.lidar_slice.start, float(self.lidar_range),
+                     np.stack([np.cos(a), np.sin(a)]), self.walls, self.wall_slice.start)
 
 
 class Slots(NamedTuple):
     """Neighbour slots of each kind (0: that kind is not observed) and where their blocks
-    start in the vector."""
+    start in the vector; reach (m): the sensing range; where the lidar readings start, their
+    range (m) and beam (2, beams) the cos and sin of each beam's angle to the heading; walls
+    (the wall fields are observed) and where they start."""
 
     obstacles: int
     obstacle_start: int
     robots: int
     robot_start: int
+    reach: float
+    lidar_start: int
+    lidar_range: float
+    beam: np.ndarray
+    walls: bool
+    wall_start: int
 
 
 @jit
@@ -157,41 +220,100 @@ def _head(row, w, nodes, node, progress, b, i, c, s):
 
 @jit
 def _obstacles(row, w, slots, gap, b, i, c, s):
-    """The slots.obstacles nearest obstacles of robot i of world b, by surface gap, into row."""
+    """The slots.obstacles nearest obstacles of robot i of world b, by surface gap, into row;
+    those beyond slots.reach m are left out. gap: scratch (M,)."""
     x, y, r = w.pose[b, i, 0], w.pose[b, i, 1], w.radius[b, i]
     m = w.obstacle_radius.shape[1]
     for j in range(m):
         ox, oy = x - w.obstacle_pos[b, j, 0], y - w.obstacle_pos[b, j, 1]
-        gap[j] = math.sqrt(ox * ox + oy * oy) - (r + w.obstacle_radius[b, j]) if w.obstacle_mask[b, j] else np.inf
+        g = math.sqrt(ox * ox + oy * oy) - (r + w.obstacle_radius[b, j])
+        gap[j] = g if w.obstacle_mask[b, j] and g <= slots.reach else np.inf  # out of range: as padding
     for j in range(m):  # each body straight into its slot, if it has one
         slot = _rank(gap, j)
         if slot < slots.obstacles:
-            _block(row, slots.obstacle_start + 6 * slot, w.obstacle_mask[b, j], w.obstacle_pos[b, j, 0] - x,
+            _block(row, slots.obstacle_start + 6 * slot, gap[j] < np.inf, w.obstacle_pos[b, j, 0] - x,
                    w.obstacle_pos[b, j, 1] - y, w.obstacle_radius[b, j], w.obstacle_vel[b, j, 0],
                    w.obstacle_vel[b, j, 1], c, s)
 
 
 @jit
 def _robots(row, w, slots, gap, trig, b, i):
-    """The slots.robots nearest other active robots of robot i of world b into row; trig
-    (2, N): cos and sin of every robot's heading."""
+    """The slots.robots nearest other active robots of robot i of world b within slots.reach m
+    into row; trig (2, N): cos and sin of every robot's heading."""
     x, y, r = w.pose[b, i, 0], w.pose[b, i, 1], w.radius[b, i]
     n = w.active.shape[1]
     for j in range(n):
         ox, oy = x - w.pose[b, j, 0], y - w.pose[b, j, 1]
-        gap[j] = math.sqrt(ox * ox + oy * oy) - (r + w.radius[b, j]) if j != i and w.active[b, j] else np.inf
+        g = math.sqrt(ox * ox + oy * oy) - (r + w.radius[b, j])
+        gap[j] = g if j != i and w.active[b, j] and g <= slots.reach else np.inf
     for j in range(n):
         slot = _rank(gap, j)
         if slot < slots.robots:
             v = w.velocity[b, j, 0]
-            _block(row, slots.robot_start + 6 * slot, j != i and w.active[b, j], w.pose[b, j, 0] - x,
+            _block(row, slots.robot_start + 6 * slot, gap[j] < np.inf, w.pose[b, j, 0] - x,
                    w.pose[b, j, 1] - y, w.radius[b, j], v * trig[0, j], v * trig[1, j], trig[0, i], trig[1, i])
+
+
+@jit
+def _ray_circle(x, y, ux, uy, cx, cy, r):
+    """Distance (m) from (x, y) along the unit direction (ux, uy) to the circle of centre
+    (cx, cy) and radius r: 0 from inside it, inf if the ray misses it (a tangent ray hits)."""
+    fx, fy = cx - x, cy - y
+    f2, r2 = fx * fx + fy * fy, r * r
+    if f2 <= r2:
+        return 0.0
+    along, across = fx * ux + fy * uy, fx * uy - fy * ux
+    if along <= 0.0 or across * across > r2:
+        return np.inf
+    # the nearer root of t^2 - 2 along t + f2 - r2, in the form that does not cancel
+    return (f2 - r2) / (along + math.sqrt(r2 - across * across))
+
+
+@jit
+def _ray_box(x, y, ux, uy, arena):
+    """Distance (m) from (x, y) inside arena (x_min, x_max, y_min, y_max) along the unit
+    direction (ux, uy) to its boundary: the first side the ray crosses."""
+    t = np.inf
+    if ux != 0.0:
+        t = ((arena[1] if ux > 0.0 else arena[0]) - x) / ux
+    if uy != 0.0:
+        t = min(t, ((arena[3] if uy > 0.0 else arena[2]) - y) / uy)
+    return max(t, 0.0)
+
+
+@jit
+def _lidar(row, w, slots, b, i, c, s):
+    """The lidar readings (m) of robot i of world b, heading (c, s), into row: per beam of
+    slots.beam the distance from its centre to the nearest obstacle, other active robot or
+    wall along it, at most slots.lidar_range."""
+    x, y = w.pose[b, i, 0], w.pose[b, i, 1]
+    for k in range(slots.beam.shape[1]):
+        ux, uy = c * slots.beam[0, k] - s * slots.beam[1, k], s * slots.beam[0, k] + c * slots.beam[1, k]
+        t = _ray_box(x, y, ux, uy, w.arena[b]) if w.walls else np.inf
+        for j in range(w.obstacle_radius.shape[1]):
+            if w.obstacle_mask[b, j]:
+                t = min(t, _ray_circle(x, y, ux, uy, w.obstacle_pos[b, j, 0], w.obstacle_pos[b, j, 1],
+                                       w.obstacle_radius[b, j]))
+        for j in range(w.active.shape[1]):
+            if j != i and w.active[b, j]:
+                t = min(t, _ray_circle(x, y, ux, uy, w.pose[b, j, 0], w.pose[b, j, 1], w.radius[b, j]))
+        row[slots.lidar_start + k] = min(t, slots.lidar_range)
+
+
+@jit
+def _walls(row, w, slots, b, i, c, s):
+    """The WALL fields of robot i of world b, heading (c, s), into row: the surface gap (m) to
+    the nearest wall, floored at 0, and the direction to it in the robot frame."""
+    gap, nx, ny = nearest_wall(w, b, i, w.pose[b, i, 0], w.pose[b, i, 1])
+    at = slots.wall_start
+    row[at], row[at + 1], row[at + 2] = max(gap, 0.0), nx * c + ny * s, ny * c - nx * s
 
 
 @jit
 def observe_worlds(out, w, nodes, assigned, progress, slots, observed, first, stop):
     """Observations of worlds first..stop-1 into out (B, N, size) float32 (any contents): per
-    robot the head, then its nearest obstacles and robots (`Slots`), all in its own frame; zero
+    robot the head, its nearest obstacles and robots (`Slots`), then its lidar readings and
+    nearest wall if the slots have them, all in its own frame; zero
     rows where observed (B, N) is False. w: `WorldState`; nodes: `Nodes`; assigned (B, N) node
     or -1; progress (B,) in [0, 1]. Values are computed in float64, rounded once into out."""
     n, m = w.active.shape[1], w.obstacle_radius.shape[1]
@@ -216,6 +338,10 @@ def observe_worlds(out, w, nodes, assigned, progress, slots, observed, first, st
                 _obstacles(row, w, slots, gap_o, b, i, trig[0, i], trig[1, i])
             if kr:
                 _robots(row, w, slots, gap_r, trig, b, i)
+            if slots.beam.shape[1]:
+                _lidar(row, w, slots, b, i, trig[0, i], trig[1, i])
+            if slots.walls:
+                _walls(row, w, slots, b, i, trig[0, i], trig[1, i])
 
 
 def observation_bounds(layout, scenario):
@@ -223,8 +349,10 @@ def observation_bounds(layout, scenario):
     `field_bounds` with the scenario's limits put in."""
     # explicit scenarios list their obstacles; the random scenario's stand still
     fastest = max((math.hypot(o.vx, o.vy) for o in getattr(scenario, "obstacles", ())), default=0.0)
+    arena = scenario.arena or (-np.inf, np.inf, -np.inf, np.inf)
     limits = {"v_max": scenario.v_max, "omega_max": scenario.omega_max, "K-1": scenario.dims()[2] - 1,
-              "v_body": max(scenario.v_max, fastest)}
+              "v_body": max(scenario.v_max, fastest), "lidar_range": layout.lidar_range,
+              "half_arena": 0.5 * min(arena[1] - arena[0], arena[3] - arena[2])}
 
     def value(bound):
         if not isinstance(bound, str):

@@ -38,7 +38,7 @@ class Simulation:
         self.num_worlds = num_worlds
         self.dims = scenario.dims()
         self.dt = float(scenario.dt)
-        self.layout = ObservationLayout(scenario.observed_obstacles, scenario.observed_robots)
+        self.layout = ObservationLayout.of(scenario)
         self._obs_size = self.layout.size
         self.world = None
         self._all_worlds = np.arange(num_worlds)

@@ -39,9 +39,9 @@ def wrap_angle(a):
 
 class WorldState(NamedTuple):
     """What the world kernels read and write: the `World`'s arrays (shapes there), the wall
-    bounds of each robot's centre lo, hi (B, N, 2) m = arena +- radius, and the resolution
-    settings: walls (an arena exists), passes (projection passes), tol (m, overlap allowance),
-    gap (m, contact distance)."""
+    bounds of each robot's centre lo, hi (B, N, 2) m = arena +- radius, the arena (B, 4) m
+    itself, and the resolution settings: walls (an arena exists), passes (projection passes),
+    tol (m, overlap allowance), gap (m, contact distance)."""
 
     pose: np.ndarray
     velocity: np.ndarray
@@ -54,6 +54,7 @@ class WorldState(NamedTuple):
     obstacle_mask: np.ndarray
     lo: np.ndarray
     hi: np.ndarray
+    arena: np.ndarray
     walls: bool
     passes: int
     tol: float
@@ -112,9 +113,24 @@ def _near(d2, reach):
 
 
 @jit
+def nearest_wall(w, b, i, x, y):
+    """(gap m, nx, ny): surface gap of robot i of world b centred at (x, y) to the nearest arena
+    wall (< 0: past it; +inf without an arena) and the unit normal (nx, ny) pointing to that wall,
+    world frame. Ties go to the first of x_min, x_max, y_min, y_max."""
+    gap, nx, ny = x - w.lo[b, i, 0], -1.0, 0.0
+    if w.hi[b, i, 0] - x < gap:
+        gap, nx, ny = w.hi[b, i, 0] - x, 1.0, 0.0
+    if y - w.lo[b, i, 1] < gap:
+        gap, nx, ny = y - w.lo[b, i, 1], 0.0, -1.0
+    if w.hi[b, i, 1] - y < gap:
+        gap, nx, ny = w.hi[b, i, 1] - y, 0.0, 1.0
+    return gap, nx, ny
+
+
+@jit
 def _wall_depth(w, b, i, x, y):
     """How deep (m) robot i of world b centred at (x, y) reaches past the arena (< 0: inside)."""
-    return max(max(w.lo[b, i, 0] - x, x - w.hi[b, i, 0]), max(w.lo[b, i, 1] - y, y - w.hi[b, i, 1]))
+    return -nearest_wall(w, b, i, x, y)[0]  # exact: a - b is -(b - a) in IEEE arithmetic
 
 
 @jit
@@ -405,7 +421,7 @@ class World:
             self._moving = bool(self.obstacle_vel.any())
             self._state = WorldState(self.pose, self.velocity, self.t, self.radius, self.active, self.obstacle_pos,
                                      self.obstacle_vel, self.obstacle_radius, self.obstacle_mask, lo, hi,
-                                     bool(np.isfinite(self.arena).any()), PROJECTION_PASSES, OVERLAP_TOL, CONTACT_GAP)
+                                     np.ascontiguousarray(self.arena, float), bool(np.isfinite(self.arena).any()), PROJECTION_PASSES, OVERLAP_TOL, CONTACT_GAP)
         return self._state
 
     def kernel_args(self):
