@@ -31,6 +31,7 @@ EXPECTED_SECTIONS = {
     "observations.md": ["observations", "features", "state"],
     "units.md": ["units"],
     "scenarios.md": ["bundled", "scenario_fields", "random", "errors"],
+    "sensing.md": ["sensing"],
 }
 
 
@@ -90,7 +91,7 @@ def test_docs_tables_check_mode_reports_up_to_date(capsys):
 # --- examples -----------------------------------------------------------------------------
 
 PYTHON_BLOCKS = [(name, i, body) for name in ("getting_started.md", "observations.md", "rewards.md",
-                                              "scenarios.md", "architecture.md")
+                                              "scenarios.md", "architecture.md", "sensing.md")
                  for i, body in enumerate(blocks(name, "python"))]
 
 
@@ -115,7 +116,7 @@ def test_python_block_runs(name, index, body, docs_sandbox):
     exec(compile(body, f"docs/{name} block {index}", "exec"), {"__name__": "__main__"})
 
 
-TOML_BLOCKS = [(name, i, body) for name in ("scenarios.md", "rewards.md") for i, body in enumerate(blocks(name, "toml"))]
+TOML_BLOCKS = [(name, i, body) for name in ("scenarios.md", "rewards.md", "sensing.md") for i, body in enumerate(blocks(name, "toml"))]
 
 
 @pytest.mark.parametrize("name,index,body", TOML_BLOCKS, ids=[f"{n}-{i}" for n, i, _ in TOML_BLOCKS])

@@ -53,6 +53,9 @@ FIELD_DOCS = {
         "structure_feedback": ("1/m", "formation feedback (Ren & Beard 2004): the main target runs at (v_T, omega_T) / (1 + k e), e the mean distance error of the robots with a node; 0: off, as in every bundled scenario and suite", "our option (not in the paper)"),
         "observed_obstacles": ("count", "nearest obstacles in each observation (zero-padded)", ""),
         "observed_robots": ("count", "nearest other robots in each observation (zero-padded)", ""),
+        "sensing_range": ("m", "obstacles and robots whose surface gap exceeds this are not observed: their slots read as padding (docs/sensing.md); inf: all are", ""),
+        "lidar": ("", "a lidar on every robot: table `lidar = { beams, range, fov }`, see LidarSpec; none: no lidar fields", ""),
+        "observe_walls": ("", "add the gap and direction to the nearest arena wall to each observation (needs an arena)", ""),
         "min_separation": ("m", "least centre distance between robots drawn for t = 0 (never below the sum of their radii)", ""),
         "reward": ("", "reward weights: table `[reward]`, see RewardWeights", ""),
     },
@@ -125,6 +128,11 @@ FIELD_DOCS = {
         "spacing": ("m", "distance between neighbouring nodes (side of the square)", ""),
         "num_nodes": ("count", "nodes of line, column, wedge, polygon, circle (required for those)", ""),
         "nodes": ("m, rad", "custom nodes [[D, Phi], ...] instead of a shape; Phi from the main target's heading", "paper, (D_i, Phi_i)"),
+    },
+    "LidarSpec": {
+        "beams": ("count", "rays, evenly spread over fov centred on the heading (angles: docs/sensing.md)", ""),
+        "range": ("m", "maximum reading: what a ray that meets nothing nearer reads", ""),
+        "fov": ("rad", "field of view in (0, 2π]; 2π: a full circle", ""),
     },
     "Reshape": {
         "time": ("s", "when the structure takes the new formation", ""),
@@ -210,11 +218,11 @@ def toml_type(annotation):
 
 
 def _classes():
-    from formation_env.scenarios import (FormationSpec, ObstacleSpec, RandomScenario, Reshape, RewardWeights, RobotSpec,
-                            Scenario, ScenarioBase, StructureSpec, TrajectorySpec)
+    from formation_env.scenarios import (FormationSpec, LidarSpec, ObstacleSpec, RandomScenario, Reshape, RewardWeights,
+                                         RobotSpec, Scenario, ScenarioBase, StructureSpec, TrajectorySpec)
 
     return {c.__name__: c for c in (ScenarioBase, Scenario, RandomScenario, RewardWeights, RobotSpec,
-                                     ObstacleSpec, StructureSpec, TrajectorySpec, FormationSpec, Reshape)}
+                                     ObstacleSpec, StructureSpec, TrajectorySpec, FormationSpec, Reshape, LidarSpec)}
 
 
 def _own_fields(cls):
@@ -252,30 +260,43 @@ def undocumented_fields():
 
 # --- sections -----------------------------------------------------------------------------
 
-_FRAME = {"x": "robot", "y": "robot", "vx": "robot", "vy": "robot", "cos": "relative", "sin": "relative"}
+_FRAME = {"x": "robot", "y": "robot", "vx": "robot", "vy": "robot", "cos": "relative", "sin": "relative",
+          "wall_cos": "robot", "wall_sin": "robot"}
 
 
-def observation_table(obstacles=4, robots=4):
-    """The per-robot observation, field by field, from `ObservationLayout.fields()`."""
+def observation_table(obstacles=4, robots=4, beams=0, walls=False, first=0):
+    """The per-robot observation, field by field, from `ObservationLayout.fields()`, from entry
+    `first` on."""
     from formation_env.sim.observations import ObservationLayout
 
-    layout = ObservationLayout(obstacles=obstacles, robots=robots)
+    layout = ObservationLayout(obstacles=obstacles, robots=robots, beams=beams, walls=walls)
     rows = []
-    for (index, name, unit, desc), bounds in zip(layout.fields(), layout.field_bounds()):
-        frame = _FRAME.get(name.rsplit("_", 1)[-1], "-")
+    for (index, name, unit, desc), bounds in list(zip(layout.fields(), layout.field_bounds()))[first:]:
+        frame = _FRAME.get(name) or _FRAME.get(name.rsplit("_", 1)[-1], "-")
         low, high = (b if isinstance(b, str) else f"{b:g}" for b in bounds)
         rows.append([index, f"`{name}`", unit, frame, low, high, desc])
     return _table(["index", "name", "unit", "frame", "low", "high", "description"], rows)
 
 
+def sensing_table():
+    """The sensing fields after the slots (4 obstacle and 4 robot slots, 3 lidar beams, walls)."""
+    from formation_env.sim.observations import ObservationLayout
+
+    return observation_table(4, 4, beams=3, walls=True, first=ObservationLayout(4, 4).size)
+
+
 def feature_table():
-    """The network features (policies.features): the head, then one neighbour slot's block."""
-    from formation_env.policies.features import HEAD_FEATURES, NEIGHBOUR_FEATURES
+    """The network features (policies.features): the head, one neighbour slot's block, then the
+    sensing features where the layout has them."""
+    from formation_env.policies.features import HEAD_FEATURES, LIDAR_FEATURE, NEIGHBOUR_FEATURES, WALL_FEATURES
 
     rows = [[k, f"`{name}`", "head", formula] for k, (name, formula) in enumerate(HEAD_FEATURES)]
     start = len(HEAD_FEATURES)
     rows += [[f"{start}+8s+{k}", f"`{{obstacle,robot}}S_{name}`", "slot s", formula]
              for k, (name, formula) in enumerate(NEIGHBOUR_FEATURES)]
+    end = f"{start}+8S"  # S: the slots, obstacles and robots
+    rows += [[f"{end}+k", f"`{LIDAR_FEATURE[0]}k`", "lidar beam k (if set)", LIDAR_FEATURE[1]]]
+    rows += [[f"{end}+B+{k}", f"`{name}`", "nearest wall (if set)", formula] for k, (name, formula) in enumerate(WALL_FEATURES)]
     return _table(["index", "name", "part", "formula"], rows)
 
 
@@ -342,6 +363,7 @@ def scenario_field_tables():
                         ("TrajectorySpec", "`[structure.trajectory]`"),
                         ("FormationSpec", "`[structure.formation]` (and `formation` of a reshape)"),
                         ("Reshape", "`[[structure.reshapes]]`"),
+                        ("LidarSpec", "`lidar = { ... }` (top level, optional)"),
                         ("RewardWeights", "`[reward]`")):
         parts.append(f"#### {title}\n\n" + field_table(name))
     return "\n".join(parts)
@@ -380,6 +402,10 @@ ERROR_CASES = (
     ("nodes closer than two robot radii", '[[robots]]\nx = 0.0\ny = 0.0\n\n[structure]\nformation = { shape = "line", spacing = 0.1, num_nodes = 3 }\n', "load"),
     ("nodes faster than 0.8 v_max", '[[robots]]\nx = 0.0\ny = 0.0\n\n[structure]\ntrajectory = { kind = "line", speed = 0.2 }\n', "load"),
     ("waypoints without points", '[[robots]]\nx = 0.0\ny = 0.0\n\n[structure]\ntrajectory = { kind = "waypoints" }\n', "load"),
+    ("sensing range not positive", "sensing_range = -1.0\n\n[[robots]]\nx = 0.0\ny = 0.0\n", "load"),
+    ("lidar with no beams", "lidar = { beams = 0, range = 1.0 }\n\n[[robots]]\nx = 0.0\ny = 0.0\n", "load"),
+    ("lidar field of view above 2 pi", "lidar = { beams = 8, range = 1.0, fov = 7.0 }\n\n[[robots]]\nx = 0.0\ny = 0.0\n", "load"),
+    ("unknown lidar key", "lidar = { beams = 8, range = 1.0, noise = 0.01 }\n\n[[robots]]\nx = 0.0\ny = 0.0\n", "load"),
     ("no free start point (raised by reset)", "[[robots]]\nx = [0.0, 0.05]\ny = 0.0\n\n[[obstacles]]\nx = 0.0\ny = 0.0\nradius = 0.2\n", "sample"),
 )
 
@@ -406,6 +432,7 @@ def errors_section():
 
 SECTIONS = {
     "observations": observation_table,
+    "sensing": sensing_table,
     "state": state_table,
     "features": feature_table,
     "units": units_tables,

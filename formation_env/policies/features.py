@@ -48,13 +48,20 @@ NEIGHBOUR_FEATURES = (
     ("vx", "tanh(vx / v_max), robot frame"),
     ("vy", "tanh(vy / v_max)"),
 )
+# After the slots, only where the layout has them (docs/sensing.md): each lidar beam, then the wall.
+LIDAR_FEATURE = ("lidar", "reading / lidar.range, in [0, 1]")
+WALL_FEATURES = (
+    *((f"wall_near_{round(s * 100)}cm", f"exp(-d / {s} m), d: surface gap to the nearest wall") for s in GAP_SCALES),
+    ("wall_cos", "direction to the nearest wall, robot frame"),
+    ("wall_sin", "direction to the nearest wall, robot frame"),
+)
 _RAW = {name: k for k, (name, _, _) in enumerate(HEAD)}
 _RAW_BLOCK = {name: k for k, (name, _, _) in enumerate(NEIGHBOUR)}
 
 
 def feature_size(layout):
     """Length of one robot's feature vector for an `ObservationLayout`."""
-    return len(HEAD_FEATURES) + len(NEIGHBOUR_FEATURES) * (layout.obstacles + layout.robots)
+    return len(feature_names(layout))
 
 
 def feature_names(layout):
@@ -62,7 +69,7 @@ def feature_names(layout):
     rows = list(HEAD_FEATURES)
     for kind, count in (("obstacle", layout.obstacles), ("robot", layout.robots)):
         rows += [(f"{kind}{k}_{name}", formula) for k in range(count) for name, formula in NEIGHBOUR_FEATURES]
-    return rows
+    return rows + [(f"{LIDAR_FEATURE[0]}{k}", LIDAR_FEATURE[1]) for k in range(layout.beams)] + list(WALL_FEATURES) * layout.walls
 
 
 def _unit(x, y):
@@ -75,7 +82,8 @@ def _unit(x, y):
 def features(obs, layout, v_max, omega_max):
     """Features (..., feature_size(layout) + extra) float32 of observations (..., layout.size +
     extra) (any leading shape): the observation's entries in [-1, 1], then its `extra` trailing
-    columns as they are (a residual env's base action, already unit). v_max (m/s) and omega_max
+    columns as they are (a residual env's base action, already unit). Lidar readings and the
+    nearest wall, where the layout has them, come after the slots (`LIDAR_FEATURE`, `WALL_FEATURES`). v_max (m/s) and omega_max
     (rad/s) are the scenario's. An all-zero observation (an absent slot) gives all-zero features."""
     obs = np.asarray(obs, np.float64)
     if obs.shape[-1] < layout.size:
@@ -87,7 +95,7 @@ def features(obs, layout, v_max, omega_max):
     head = [h("speed") / v_max, h("turn_rate") / omega_max, np.tanh(h("radius") / RADIUS_SCALE), has, cos_b, sin_b,
             *(has * np.exp(-d / s) for s in NODE_SCALES), h("node_cos"), h("node_sin"),
             np.clip(h("node_vx") / v_max, -1, 1), np.clip(h("node_vy") / v_max, -1, 1)]
-    blocks = obs[..., len(HEAD):].reshape(*obs.shape[:-1], layout.obstacles + layout.robots, len(NEIGHBOUR))
+    blocks = obs[..., layout.obstacle_slice.start:layout.robot_slice.stop].reshape(*obs.shape[:-1], layout.obstacles + layout.robots, len(NEIGHBOUR))
     b = lambda name: blocks[..., _RAW_BLOCK[name]]  # noqa: E731
     mask, radius = b("mask"), b("radius")
     cos_n, sin_n, dist = _unit(b("x"), b("y"))
@@ -95,5 +103,17 @@ def features(obs, layout, v_max, omega_max):
     near = [mask * np.exp(-gap / s) for s in GAP_SCALES]
     per_slot = np.stack([mask, cos_n, sin_n, *near, np.tanh(radius / RADIUS_SCALE), np.tanh(b("vx") / v_max),
                          np.tanh(b("vy") / v_max)], -1)
-    out = np.concatenate([np.stack(head, -1), per_slot.reshape(*obs.shape[:-1], -1), extra], -1)
+    out = np.concatenate([np.stack(head, -1), per_slot.reshape(*obs.shape[:-1], -1), _sensing(obs, layout), extra], -1)
     return out.astype(np.float32)
+
+
+def _sensing(obs, layout):
+    """The LIDAR_FEATURE and WALL_FEATURES columns (..., beams + 4 walls) of observations (...,
+    layout.size)."""
+    lidar = np.clip(obs[..., layout.lidar_slice] / layout.lidar_range, 0.0, 1.0)
+    wall = obs[..., layout.wall_slice]
+    if not layout.walls:
+        return lidar
+    here = obs[..., _RAW["radius"], None] > 0  # an absent slot's zeros must not read "at a wall"
+    near = [here * np.exp(-wall[..., :1] / s) for s in GAP_SCALES]
+    return np.concatenate([lidar, *near, wall[..., 1:]], -1)
