@@ -263,3 +263,19 @@ def test_the_toml_table_loads_and_rejects_unknown_keys():
         scenario_from_dict({**base, "lidar": {"beams": 6, "range": 2.0, "noise": 0.1}})
     with pytest.raises(ScenarioError, match="scenario.lidar.beams must be an integer"):
         scenario_from_dict({**base, "lidar": {"beams": 6.0, "range": 2.0}})
+
+
+@pytest.mark.parametrize("policy", ["reference", "potential_field", "go_to_target"])
+def test_the_controllers_drive_as_before_with_the_sensing_fields_appended(policy):
+    """The readers of the head and the slots read them where they were: with lidar and wall fields
+    appended, the episode under each controller is the one without them."""
+    from formation_env.policies import make_policy
+
+    runs = []
+    for extra in ({}, {"lidar": SENSING["lidar"], "observe_walls": True}):
+        venv = formation_env.vector_env("corridor", num_worlds=2, seed=4, arena=ARENA, **extra)
+        act, (obs, _) = make_policy(policy, venv), venv.reset()
+        for _ in range(60):
+            obs, *_ = venv.step(act.act_batch(obs))
+        runs.append(venv.sim.world.pose.copy())
+    np.testing.assert_array_equal(*runs)
