@@ -14,9 +14,8 @@ from stable_baselines3.common.callbacks import BaseCallback
 from gymnasium import spaces
 from stable_baselines3.common.vec_env import VecEnv
 
-from ..policies.features import feature_size
+from ..policies.features import env_features, feature_size
 from ..sim.observations import state_size
-from ..policies.features import features as encode
 from .vector import FormationVectorEnv
 
 
@@ -73,8 +72,7 @@ class FormationSB3VecEnv(VecEnv):
         """obs (B, N, d) of `venv` as the flat (B*N, d') rows the network reads; `state` (B, S):
         the worlds' states for central-critic rows (default: `venv.state()` now)."""
         if self.features:
-            s = venv.scenario
-            obs = encode(obs, venv.observation_layout, s.v_max, s.omega_max)
+            obs = env_features(venv, obs)
         if self.central:
             state = venv.state() if state is None else state
             present = obs.any(-1, keepdims=True)  # absent slots stay all-zero rows

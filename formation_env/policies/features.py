@@ -117,3 +117,9 @@ def _sensing(obs, layout):
     here = obs[..., _RAW["radius"], None] > 0  # an absent slot's zeros must not read "at a wall"
     near = [here * np.exp(-wall[..., :1] / s) for s in GAP_SCALES]
     return np.concatenate([lidar, *near, wall[..., 1:]], -1)
+
+
+def env_features(env, obs):
+    """`features` of observations (..., obs_dim) of `env` (any env with `observation_layout`
+    and `scenario`), at its scenario's v_max and omega_max."""
+    return features(obs, env.observation_layout, env.scenario.v_max, env.scenario.omega_max)

@@ -16,7 +16,7 @@ import stable_baselines3
 
 from .residual import BASE_FIELDS, DEFAULT_BASE, DEFAULT_SCALE, apply_residual, with_base
 from .base import BatchPolicy
-from .features import feature_size, features
+from .features import env_features, feature_size
 
 ALGORITHMS = ("PPO", "SAC")
 
@@ -40,9 +40,6 @@ class SB3Policy(BatchPolicy):
             self.scale = float(residual.get("scale", DEFAULT_SCALE))
         extra = len(BASE_FIELDS) if self.base is not None else 0
         self.features = bool(config.get("config", {}).get("env", {}).get("features", False))
-        if self.features:
-            sc = env.scenario
-            self._encode = lambda x: features(x, env.observation_layout, sc.v_max, sc.omega_max)  # noqa: E731
         size = feature_size(env.observation_layout) if self.features else self.obs_dim
         expected, given = self.model.observation_space.shape, (size + extra,)
         # a central critic's rows end in the world state, which its actor never reads: zeros stand in
@@ -70,7 +67,7 @@ class SB3Policy(BatchPolicy):
         base = self.base.act_batch(obs) if self.base is not None else None
         full = with_base(obs, base) if base is not None else obs
         if self.features:
-            full = self._encode(full)
+            full = env_features(self._env, full)
         if self.state_pad:
             full = np.concatenate([full, np.zeros((*full.shape[:2], self.state_pad), full.dtype)], -1)
         b, n, d = full.shape

@@ -18,7 +18,7 @@ import torch
 
 from stable_baselines3.common.callbacks import BaseCallback
 
-from ..policies.features import features
+from ..policies.features import env_features
 from ..policies.registry import make_policy
 
 DEFAULTS = {"teacher": "reference", "rounds": 3, "decisions": 600, "epochs": 8, "batch_size": 4096,
@@ -44,8 +44,7 @@ def check_imitation(table, path="config"):
 def _student_input(venv, obs, use_features):
     """The network's rows (B*N, d) for raw observations (B, N, obs_dim) of `venv`."""
     if use_features:
-        sc = venv.scenario
-        obs = features(obs, venv.observation_layout, sc.v_max, sc.omega_max)
+        obs = env_features(venv, obs)
     return np.asarray(obs, np.float32).reshape(-1, obs.shape[-1])
 
 
