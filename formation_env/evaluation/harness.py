@@ -55,18 +55,28 @@ def suite_names():
     return sorted(p.stem for p in SUITES.glob("*.toml"))
 
 
-def load_suite(name):
-    """(description, [SuiteEntry]) of a bundled suite name or a suite TOML path."""
+def suite_path(name):
+    """The TOML file of a bundled suite name or a suite TOML path; a ValueError names an unknown one."""
     path = Path(name) if str(name).endswith(".toml") else SUITES / f"{name}.toml"
     if not path.is_file():
         raise ValueError(f"unknown suite {name!r}; bundled: {', '.join(suite_names())} (or a .toml path)")
+    return path
+
+
+def load_suite(name):
+    """(description, [SuiteEntry]) of a bundled suite name or a suite TOML path. A suite with
+    `[[conditions]]` (label, overrides) holds every entry under every condition, labelled
+    "entry/condition", the condition's overrides over the entry's."""
+    path = suite_path(name)
     try:
         data = tomllib.loads(path.read_text())
         entries = [SuiteEntry(e["label"], e["scenario"], dict(e.get("overrides", {}))) for e in data["entries"]]
+        entries = [SuiteEntry(f"{e.label}/{c['label']}", e.scenario, {**e.overrides, **c.get("overrides", {})})
+                   for c in data["conditions"] for e in entries] if "conditions" in data else entries
     except tomllib.TOMLDecodeError as err:
         raise ValueError(f"suite {path}: not valid TOML: {err}") from None
     except (KeyError, TypeError, AttributeError, ValueError) as err:
-        raise ValueError(f"suite {path}: needs [[entries]] tables with label, scenario and overrides ({err!r})") from None
+        raise ValueError(f"suite {path}: needs [[entries]] tables with label, scenario and overrides, and [[conditions]] ones (if any) with label and overrides ({err!r})") from None
     labels = [e.label for e in entries]
     if len(set(labels)) < len(labels):
         raise ValueError(f"suite {path}: entry labels must differ, got {labels}")
