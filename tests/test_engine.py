@@ -12,6 +12,7 @@ import formation_env
 from formation_env.sim import observations, rewards, simulation, step, structure, world
 from formation_env.sim.simulation import Simulation
 from formation_env.sim.structure import Nodes
+from formation_env.sim.uncertainty import exact
 
 CASES = [("paper_diamond", {}, 900), ("breakdown", {}, 700),
          ("random", {"num_robots": 6, "num_obstacles": 8, "arena": (-1.3, 4.0, -1.5, 1.5)}, 300),
@@ -75,7 +76,7 @@ def test_observation_kernel_writes_every_entry():
     out = np.full((4, 3, sim.layout.size), np.nan, np.float32)
     nodes = Nodes(sim.node_pos, sim.node_vel, sim.node_dir)
     observations.observe_worlds(out, sim.world.kernel_state(), nodes, sim.assigned, np.zeros(4), sim.layout.slots(),
-                                sim.observed, 0, 4)
+                                sim.observed, 0, 4, exact(4))
     assert np.isfinite(out).all()
     np.testing.assert_array_equal(out, sim.observations())
 

@@ -13,6 +13,7 @@ from formation_env.policies.features import feature_size, features
 from formation_env.scenarios import LidarSpec, ScenarioError, scenario_from_dict
 from formation_env.sim.observations import ObservationLayout, observe_worlds
 from formation_env.sim.structure import Nodes
+from formation_env.sim.uncertainty import exact
 from formation_env.sim.world import World
 
 R = 0.065  # m, robot radius
@@ -36,7 +37,7 @@ def observe(layout, robots, obstacles=(), arena=None, active=None):
     nodes = Nodes(np.zeros((1, 1, 2)), np.zeros((1, 1, 2)), np.zeros((1, 1, 2)))
     out = np.full((1, n, layout.size), np.nan)  # float64: the kernel's values before rounding
     observe_worlds(out, world.kernel_state(), nodes, np.full((1, n), -1), np.zeros(1), layout.slots(),
-                   np.ones((1, n), bool), 0, 1)
+                   np.ones((1, n), bool), 0, 1, exact(1))
     return out[0]
 
 
@@ -259,8 +260,8 @@ def test_the_toml_table_loads_and_rejects_unknown_keys():
     sc = scenario_from_dict({**base, "lidar": {"beams": 6, "range": 2.0}, "sensing_range": "inf"})
     assert sc.lidar == LidarSpec(6, 2.0, TAU) and sc.sensing_range == math.inf
     assert ObservationLayout.of(sc).size == 12 + 48 + 6 + 3
-    with pytest.raises(ScenarioError, match=r"scenario.lidar: unknown field\(s\) \['noise'\]"):
-        scenario_from_dict({**base, "lidar": {"beams": 6, "range": 2.0, "noise": 0.1}})
+    with pytest.raises(ScenarioError, match=r"scenario.lidar: unknown field\(s\) \['rate'\]"):
+        scenario_from_dict({**base, "lidar": {"beams": 6, "range": 2.0, "rate": 10.0}})
     with pytest.raises(ScenarioError, match="scenario.lidar.beams must be an integer"):
         scenario_from_dict({**base, "lidar": {"beams": 6.0, "range": 2.0}})
 

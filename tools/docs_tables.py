@@ -405,7 +405,9 @@ ERROR_CASES = (
     ("sensing range not positive", "sensing_range = -1.0\n\n[[robots]]\nx = 0.0\ny = 0.0\n", "load"),
     ("lidar with no beams", "lidar = { beams = 0, range = 1.0 }\n\n[[robots]]\nx = 0.0\ny = 0.0\n", "load"),
     ("lidar field of view above 2 pi", "lidar = { beams = 8, range = 1.0, fov = 7.0 }\n\n[[robots]]\nx = 0.0\ny = 0.0\n", "load"),
-    ("unknown lidar key", "lidar = { beams = 8, range = 1.0, noise = 0.01 }\n\n[[robots]]\nx = 0.0\ny = 0.0\n", "load"),
+    ("unknown lidar key", "lidar = { beams = 8, range = 1.0, rate = 10.0 }\n\n[[robots]]\nx = 0.0\ny = 0.0\n", "load"),
+    ("negative noise", "pose_noise = { position = -0.01 }\n\n[[robots]]\nx = 0.0\ny = 0.0\n", "load"),
+    ("observation delay not an integer", "observation_delay = 1.5\n\n[[robots]]\nx = 0.0\ny = 0.0\n", "load"),
     ("no free start point (raised by reset)", "[[robots]]\nx = [0.0, 0.05]\ny = 0.0\n\n[[obstacles]]\nx = 0.0\ny = 0.0\nradius = 0.2\n", "sample"),
 )
 

@@ -113,7 +113,7 @@ class FormationParallelEnv(ParallelEnv):
             # that joins later must sample reproducibly too.
             for i, a in enumerate(self.possible_agents):
                 self._act_spaces[a].seed(seed + 1000 + i)
-        self.sim.reset([self.scenario.sample(self._rng)])
+        self.sim.reset([self.scenario.sample(self._rng)], generators=[self._rng])
         self._sync_agents()
         if self._renderer is not None:
             self._renderer.reset()

@@ -90,7 +90,7 @@ class FormationVectorEnv:
         if seed is None:
             seed = int(np.random.SeedSequence().entropy % 2**31)
         self._rngs = [np.random.default_rng(seed + w) for w in range(self.num_worlds)]
-        self.sim.reset([self.scenario.sample(r) for r in self._rngs])
+        self.sim.reset([self.scenario.sample(r) for r in self._rngs], generators=self._rngs)
         return self.sim.observations(), {"active": self.sim.present.copy()}
 
     def step(self, actions):
@@ -134,7 +134,7 @@ class FormationVectorEnv:
         ended episode's world is restarted; returns their first observations (len, N, obs_dim)."""
         require_reset(self.sim, "restart()")
         worlds = np.asarray(worlds, int)
-        self.sim.reset([self.scenario.sample(self._rngs[w]) for w in worlds], worlds)
+        self.sim.reset([self.scenario.sample(self._rngs[w]) for w in worlds], worlds, [self._rngs[w] for w in worlds])
         return self.sim.observations()[worlds]
 
     def _raise_for(self, actions):

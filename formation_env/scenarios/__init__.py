@@ -6,8 +6,8 @@ from pathlib import Path
 
 from .loader import from_dict, load_scenario, scenario_from_dict
 from .procedural import RandomScenario
-from .spec import (SCORE_ALIGNED, FormationSpec, LidarSpec, ObstacleSpec, Reshape, RewardWeights, RobotSpec, Scenario, ScenarioBase,
-                   ScenarioError, StructureSpec, TrajectorySpec)
+from .spec import (SCORE_ALIGNED, ActuationNoiseSpec, FormationSpec, LidarSpec, ObstacleSpec, PoseNoiseSpec, Reshape,
+                   RewardWeights, RobotSpec, Scenario, ScenarioBase, ScenarioError, StructureSpec, TrajectorySpec)
 
 DATA = Path(__file__).parent / "data"
 _REGISTRY: dict = {}
@@ -42,7 +42,7 @@ def get_scenario(scenario="paper_diamond", **overrides):
 
 
 __all__ = [
-    "FormationSpec", "LidarSpec", "ObstacleSpec", "RandomScenario", "Reshape", "RewardWeights", "RobotSpec", "SCORE_ALIGNED", "Scenario",
+    "ActuationNoiseSpec", "FormationSpec", "LidarSpec", "PoseNoiseSpec", "ObstacleSpec", "RandomScenario", "Reshape", "RewardWeights", "RobotSpec", "SCORE_ALIGNED", "Scenario",
     "ScenarioBase", "ScenarioError", "StructureSpec", "TrajectorySpec", "from_dict", "get_scenario",
     "load_scenario", "register_scenario", "scenario_from_dict", "scenario_names",
 ]

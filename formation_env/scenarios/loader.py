@@ -8,16 +8,16 @@ import sys
 from pathlib import Path
 
 from .procedural import RandomScenario
-from .spec import (FormationSpec, LidarSpec, ObstacleSpec, Reshape, RewardWeights, RobotSpec, Scenario, ScenarioError,
-                   StructureSpec, TrajectorySpec)
+from .spec import (ActuationNoiseSpec, FormationSpec, LidarSpec, ObstacleSpec, PoseNoiseSpec, Reshape, RewardWeights,
+                   RobotSpec, Scenario, ScenarioError, StructureSpec, TrajectorySpec)
 
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
-_NESTED = {c.__name__: c for c in (FormationSpec, LidarSpec, ObstacleSpec, Reshape, RewardWeights, RobotSpec,
-                                   StructureSpec, TrajectorySpec)}
+_NESTED = {c.__name__: c for c in (ActuationNoiseSpec, FormationSpec, LidarSpec, ObstacleSpec, PoseNoiseSpec, Reshape,
+                                   RewardWeights, RobotSpec, StructureSpec, TrajectorySpec)}
 _PLAIN = {"int": (int, "an integer"), "bool": (bool, "true or false"), "str": (str, "a string")}  # TOML type, words
 
 

@@ -171,11 +171,53 @@ SCORE_ALIGNED = RewardWeights(distance=0.0, collision=10_000.0, contact=10.0, pr
 class LidarSpec:
     """A planar lidar on every robot (docs/sensing.md): `beams` rays over `fov` (rad, in
     (0, 2 pi]) centred on the heading, cast from the robot centre, each reading the distance (m)
-    to the first circle or wall it meets, `range` (m) when nothing is nearer."""
+    to the first circle or wall it meets, `range` (m) when nothing is nearer; `noise` (m): the
+    standard deviation of the Gaussian error on each reading that meets something (0: exact)."""
 
     beams: int
     range: float
     fov: float = 2.0 * math.pi
+    noise: float = 0.0
+
+
+@dataclass(frozen=True)
+class PoseNoiseSpec:
+    """Gaussian localization error of every robot's belief of its own pose (docs/sensing.md):
+    standard deviations `position` (m, each axis) and `heading` (rad), drawn anew each step."""
+
+    position: float = 0.0
+    heading: float = 0.0
+
+
+@dataclass(frozen=True)
+class ActuationNoiseSpec:
+    """Gaussian error added to the commanded controls before physics (docs/sensing.md):
+    standard deviations `v` (m/s) and `omega` (rad/s), drawn anew each step."""
+
+    v: float = 0.0
+    omega: float = 0.0
+
+
+def _table_of(value, cls, path, shorthand=None):
+    """`value` as a `cls` (a frozen dataclass of numbers): one already, a dict of its fields or,
+    with `shorthand` (a field name), a number for that field alone; None stays None."""
+    if value is None or isinstance(value, cls):
+        return value
+    if shorthand and isinstance(value, (int, float)) and not isinstance(value, bool):
+        return cls(**{shorthand: float(value)})
+    names = sorted(f.name for f in fields(cls))
+    if not isinstance(value, dict):
+        raise ScenarioError(f"{path} must be a table {{{', '.join(names)}}}" + (" or a number" if shorthand else "")
+                            + f", got {value!r}")
+    unknown = sorted(set(value) - set(names))
+    _require(not unknown, path, f"has unknown field(s) {unknown}; valid: {names}", value)
+    return cls(**value)
+
+
+def _std(value, path, unit):
+    """A standard deviation: a finite number >= 0 (ScenarioError naming `path` otherwise)."""
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and 0.0 <= value < math.inf
+    _require(ok, path, f"must be a finite number >= 0 {unit}", value)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -198,6 +240,11 @@ class ScenarioBase:
     sensing_range: float = math.inf
     lidar: LidarSpec | None = None
     observe_walls: bool = False
+    pose_noise: PoseNoiseSpec | float | None = None
+    observation_noise: float = 0.0
+    actuation_noise: ActuationNoiseSpec | None = None
+    observation_delay: int = 0
+    comm_range: float = math.inf
     min_separation: float = 0.0
     structure_feedback: float = 0.0
     reward: RewardWeights = field(default_factory=RewardWeights)
@@ -237,6 +284,27 @@ class ScenarioBase:
                      "must be an int >= 1", lid.beams)
             _require(0 < lid.range < math.inf, f"{lp}.range", "must be > 0 m and finite", lid.range)
             _require(0 < lid.fov <= 2.0 * math.pi, f"{lp}.fov", "must be in (0, 2 pi] rad", lid.fov)
+            _std(lid.noise, f"{lp}.noise", "m")
+        self._validate_uncertainty()
+
+    def _validate_uncertainty(self):
+        """Noise, delay and communication range (docs/sensing.md); a number or a dict given for
+        pose_noise or actuation_noise (as overrides give them) becomes its table."""
+        p = "scenario"
+        pose = _table_of(self.pose_noise, PoseNoiseSpec, f"{p}.pose_noise", shorthand="position")
+        act = _table_of(self.actuation_noise, ActuationNoiseSpec, f"{p}.actuation_noise")
+        object.__setattr__(self, "pose_noise", pose)
+        object.__setattr__(self, "actuation_noise", act)
+        for table, name, units in ((pose, "pose_noise", {"position": "m", "heading": "rad"}),
+                                   (act, "actuation_noise", {"v": "m/s", "omega": "rad/s"})):
+            for key, unit in units.items():
+                if table is not None:
+                    _std(getattr(table, key), f"{p}.{name}.{key}", unit)
+        _std(self.observation_noise, f"{p}.observation_noise", "m")
+        delay = self.observation_delay
+        _require(isinstance(delay, int) and not isinstance(delay, bool) and delay >= 0, f"{p}.observation_delay",
+                 "must be an int >= 0 (steps)", delay)
+        _require(self.comm_range > 0, f"{p}.comm_range", "must be > 0 m (or inf)", self.comm_range)
 
     def with_overrides(self, **overrides):
         """A copy with top-level fields replaced; an unknown key lists the valid ones."""

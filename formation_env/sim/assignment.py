@@ -18,13 +18,16 @@ _BRUTE_FORCE_MAX = 6  # up to 6! = 720 permutations the optimal matching is one 
 
 
 @jit
-def serial_dictatorship(dist, node_mask, present, priority, previous, hysteresis, out, order, taken):
+def serial_dictatorship(dist, node_mask, present, priority, previous, hysteresis, out, order, taken, heard, known):
     """The paper's Algorithm 1 in one world, into out (N,) int64 (-1: no node): present robots,
     best priority (lowest value) first, take their nearest free node, ties to the lower node
     index; a robot's previous node counts `hysteresis` m nearer (against swap chatter between
     equidistant nodes). dist (N, K) m robot to node; node_mask (K,), present (N,) bool;
     priority, previous (N,) int (priorities distinct among present robots); order (N,) int64
-    and taken (K,) bool are scratch."""
+    and taken (K,) bool are scratch. With a communication range, heard (N, N) bool (robot i
+    hears robot j now) and known (N, N) int64 (the node i last heard j choose, updated here):
+    a node is free for robot i unless it is the choice i heard last from a robot before it
+    (docs/sensing.md); both (0, 0): every robot hears every other."""
     n, k = present.shape[0], node_mask.shape[0]
     count = 0
     for i in range(n):  # present robots in priority order (insertion sort: N is small)
@@ -39,6 +42,14 @@ def serial_dictatorship(dist, node_mask, present, priority, previous, hysteresis
     taken[:] = False
     for r in range(count):
         i = order[r]
+        if heard.shape[0]:  # robot i's own view of the choices before it
+            taken[:] = False
+            for q in range(r):
+                j = order[q]
+                if heard[i, j]:
+                    known[i, j] = out[j]
+                if known[i, j] >= 0:
+                    taken[known[i, j]] = True
         best, best_cost = -1, np.inf
         for j in range(k):
             if node_mask[j] and not taken[j]:
@@ -53,9 +64,10 @@ def serial_dictatorship(dist, node_mask, present, priority, previous, hysteresis
 @jit
 def _priority_all(dist, node_mask, present, priority, previous, hysteresis, out):
     order, taken = np.empty(present.shape[1], np.int64), np.empty(node_mask.shape[1], np.bool_)
+    everyone = np.empty((0, 0), np.bool_), np.empty((0, 0), np.int64)  # unlimited communication
     for b in range(dist.shape[0]):
         serial_dictatorship(dist[b], node_mask[b], present[b], priority[b], previous[b], hysteresis, out[b], order,
-                            taken)
+                            taken, everyone[0], everyone[1])
 
 
 def priority_assignment(dist, robot_mask, node_mask, priority, previous=None, hysteresis=0.0):

@@ -13,6 +13,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .jit import jit
+from .uncertainty import NOISE_HEAD, believed, jitter, range_noise
 from .world import nearest_wall
 
 # (name, unit, description) of the fixed head of the vector.
@@ -205,11 +206,12 @@ def _block(row, at, valid, x, y, radius, vx, vy, c, s):
 
 
 @jit
-def _head(row, w, nodes, node, progress, b, i, c, s):
-    """The head fields of robot i of world b into row; node: its node index or -1."""
+def _head(row, w, nodes, node, progress, b, i, me):
+    """The head fields of robot i of world b into row, seen from the pose me (x m, y m, cos,
+    sin) it believes it has; node: its node index or -1."""
     keep = 1.0 if node >= 0 else 0.0
-    k = max(node, 0)  # node 0 stands in, then zeroed
-    dx, dy = nodes.pos[b, k, 0] - w.pose[b, i, 0], nodes.pos[b, k, 1] - w.pose[b, i, 1]
+    k, c, s = max(node, 0), me[2], me[3]  # node 0 stands in, then zeroed
+    dx, dy = nodes.pos[b, k, 0] - me[0], nodes.pos[b, k, 1] - me[1]
     ux, uy, vx, vy = nodes.dir[b, k, 0], nodes.dir[b, k, 1], nodes.vel[b, k, 0], nodes.vel[b, k, 1]
     row[0], row[1], row[2], row[3] = w.velocity[b, i, 0], w.velocity[b, i, 1], w.radius[b, i], progress
     row[4], row[5] = keep, node
@@ -219,9 +221,10 @@ def _head(row, w, nodes, node, progress, b, i, c, s):
 
 
 @jit
-def _obstacles(row, w, slots, gap, b, i, c, s):
-    """The slots.obstacles nearest obstacles of robot i of world b, by surface gap, into row;
-    those beyond slots.reach m are left out. gap: scratch (M,)."""
+def _obstacles(row, w, slots, gap, b, i, me, u):
+    """The slots.obstacles nearest obstacles of robot i of world b, by surface gap, into row,
+    seen from its believed pose me with observation noise (`Uncertainty` u); those beyond
+    slots.reach m are left out. gap: scratch (M,)."""
     x, y, r = w.pose[b, i, 0], w.pose[b, i, 1], w.radius[b, i]
     m = w.obstacle_radius.shape[1]
     for j in range(m):
@@ -231,15 +234,16 @@ def _obstacles(row, w, slots, gap, b, i, c, s):
     for j in range(m):  # each body straight into its slot, if it has one
         slot = _rank(gap, j)
         if slot < slots.obstacles:
-            _block(row, slots.obstacle_start + 6 * slot, gap[j] < np.inf, w.obstacle_pos[b, j, 0] - x,
-                   w.obstacle_pos[b, j, 1] - y, w.obstacle_radius[b, j], w.obstacle_vel[b, j, 0],
-                   w.obstacle_vel[b, j, 1], c, s)
+            ex, ey = jitter(u, b, i, NOISE_HEAD + 2 * slot)
+            _block(row, slots.obstacle_start + 6 * slot, gap[j] < np.inf, w.obstacle_pos[b, j, 0] - me[0] + ex,
+                   w.obstacle_pos[b, j, 1] - me[1] + ey, w.obstacle_radius[b, j], w.obstacle_vel[b, j, 0],
+                   w.obstacle_vel[b, j, 1], me[2], me[3])
 
 
 @jit
-def _robots(row, w, slots, gap, trig, b, i):
+def _robots(row, w, slots, gap, trig, b, i, me, u):
     """The slots.robots nearest other active robots of robot i of world b within slots.reach m
-    into row; trig (2, N): cos and sin of every robot's heading."""
+    into row (`_robot_block`); trig (2, N): cos and sin of every robot's heading."""
     x, y, r = w.pose[b, i, 0], w.pose[b, i, 1], w.radius[b, i]
     n = w.active.shape[1]
     for j in range(n):
@@ -249,9 +253,22 @@ def _robots(row, w, slots, gap, trig, b, i):
     for j in range(n):
         slot = _rank(gap, j)
         if slot < slots.robots:
-            v = w.velocity[b, j, 0]
-            _block(row, slots.robot_start + 6 * slot, gap[j] < np.inf, w.pose[b, j, 0] - x,
-                   w.pose[b, j, 1] - y, w.radius[b, j], v * trig[0, j], v * trig[1, j], trig[0, i], trig[1, i])
+            _robot_block(row, slots, slot, gap[j] < np.inf, w, u, trig, b, i, j, me)
+
+
+@jit
+def _robot_block(row, slots, slot, valid, w, u, trig, b, i, j, me):
+    """Robot j in robot slot `slot` of robot i of world b: its position and velocity, or those
+    i last heard if it does not hear j now (`Uncertainty` u), seen from i's believed pose me,
+    with observation noise."""
+    if u.heard.shape[1] and not u.heard[b, i, j]:
+        x, y, vx, vy = u.state[b, i, j, 0], u.state[b, i, j, 1], u.state[b, i, j, 2], u.state[b, i, j, 3]
+    else:
+        v = w.velocity[b, j, 0]
+        x, y, vx, vy = w.pose[b, j, 0], w.pose[b, j, 1], v * trig[0, j], v * trig[1, j]
+    ex, ey = jitter(u, b, i, NOISE_HEAD + 2 * (slots.obstacles + slot))
+    _block(row, slots.robot_start + 6 * slot, valid, x - me[0] + ex, y - me[1] + ey, w.radius[b, j], vx, vy, me[2],
+           me[3])
 
 
 @jit
@@ -282,10 +299,12 @@ def _ray_box(x, y, ux, uy, arena):
 
 
 @jit
-def _lidar(row, w, slots, b, i, c, s):
+def _lidar(row, w, slots, b, i, c, s, u):
     """The lidar readings (m) of robot i of world b, heading (c, s), into row: per beam of
     slots.beam the distance from its centre to the nearest obstacle, other active robot or
-    wall along it, at most slots.lidar_range."""
+    wall along it, at most slots.lidar_range, with its range noise (`range_noise`). The
+    lidar is on the robot: its true pose, not the believed one."""
+    first = NOISE_HEAD + 2 * (slots.obstacles + slots.robots)
     x, y = w.pose[b, i, 0], w.pose[b, i, 1]
     for k in range(slots.beam.shape[1]):
         ux, uy = c * slots.beam[0, k] - s * slots.beam[1, k], s * slots.beam[0, k] + c * slots.beam[1, k]
@@ -297,23 +316,25 @@ def _lidar(row, w, slots, b, i, c, s):
         for j in range(w.active.shape[1]):
             if j != i and w.active[b, j]:
                 t = min(t, _ray_circle(x, y, ux, uy, w.pose[b, j, 0], w.pose[b, j, 1], w.radius[b, j]))
-        row[slots.lidar_start + k] = min(t, slots.lidar_range)
+        row[slots.lidar_start + k] = range_noise(u, b, i, first + k, min(t, slots.lidar_range), slots.lidar_range)
 
 
 @jit
-def _walls(row, w, slots, b, i, c, s):
-    """The WALL fields of robot i of world b, heading (c, s), into row: the surface gap (m) to
-    the nearest wall, floored at 0, and the direction to it in the robot frame."""
-    gap, nx, ny = nearest_wall(w, b, i, w.pose[b, i, 0], w.pose[b, i, 1])
-    at = slots.wall_start
+def _walls(row, w, slots, b, i, me):
+    """The WALL fields of robot i of world b into row: the surface gap (m) to the nearest wall,
+    floored at 0, and the direction to it, from the pose me (x m, y m, cos, sin) it believes it
+    has (the arena is a map it knows)."""
+    gap, nx, ny = nearest_wall(w, b, i, me[0], me[1])
+    at, c, s = slots.wall_start, me[2], me[3]
     row[at], row[at + 1], row[at + 2] = max(gap, 0.0), nx * c + ny * s, ny * c - nx * s
 
 
 @jit
-def observe_worlds(out, w, nodes, assigned, progress, slots, observed, first, stop):
+def observe_worlds(out, w, nodes, assigned, progress, slots, observed, first, stop, u):
     """Observations of worlds first..stop-1 into out (B, N, size) float32 (any contents): per
     robot the head, its nearest obstacles and robots (`Slots`), then its lidar readings and
-    nearest wall if the slots have them, all in its own frame; zero
+    nearest wall if the slots have them, all in its own frame (as it believes it is, with the
+    noise and last heard values of `Uncertainty` u); zero
     rows where observed (B, N) is False. w: `WorldState`; nodes: `Nodes`; assigned (B, N) node
     or -1; progress (B,) in [0, 1]. Values are computed in float64, rounded once into out."""
     n, m = w.active.shape[1], w.obstacle_radius.shape[1]
@@ -333,15 +354,16 @@ def observe_worlds(out, w, nodes, assigned, progress, slots, observed, first, st
                 row[slots.obstacle_start + 6 * ko: slots.obstacle_start + 6 * slots.obstacles] = 0.0
             if kr < slots.robots:
                 row[slots.robot_start + 6 * kr: slots.robot_start + 6 * slots.robots] = 0.0
-            _head(row, w, nodes, assigned[b, i], progress[b], b, i, trig[0, i], trig[1, i])
+            me = believed(w, u, b, i, trig[0, i], trig[1, i])
+            _head(row, w, nodes, assigned[b, i], progress[b], b, i, me)
             if ko:
-                _obstacles(row, w, slots, gap_o, b, i, trig[0, i], trig[1, i])
+                _obstacles(row, w, slots, gap_o, b, i, me, u)
             if kr:
-                _robots(row, w, slots, gap_r, trig, b, i)
+                _robots(row, w, slots, gap_r, trig, b, i, me, u)
             if slots.beam.shape[1]:
-                _lidar(row, w, slots, b, i, trig[0, i], trig[1, i])
+                _lidar(row, w, slots, b, i, trig[0, i], trig[1, i], u)
             if slots.walls:
-                _walls(row, w, slots, b, i, trig[0, i], trig[1, i])
+                _walls(row, w, slots, b, i, me)
 
 
 def observation_bounds(layout, scenario):

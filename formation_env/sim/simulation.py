@@ -17,6 +17,7 @@ from .rewards import reward_weights
 from .step import AFTER, ASSIGN, NODES, OBSERVE, PHYSICS, TARGETS, Contacts, Episode, Outputs, Settings, run
 from .structure import advance_target, node_offsets
 from .jit import plain
+from .uncertainty import Channels
 from .world import Touch, World
 
 _EPS_T = 1e-9
@@ -67,9 +68,10 @@ class Simulation:
             self._until_end = value - int(self.step_count.max())  # steps before a world can truncate
 
     # --- episode start -------------------------------------------------------------------
-    def reset(self, layouts, worlds=None):
+    def reset(self, layouts, worlds=None, generators=None):
         """Start episodes from `layouts` (one Layout per world); `worlds` selects which worlds
-        (indices) to restart, all when None (layouts then has B entries)."""
+        (indices) to restart, all when None (layouts then has B entries); `generators`, one numpy
+        Generator per layout, draw their noise (needed when the scenario has some)."""
         if self.world is None or worlds is None:
             self._allocate(layouts)
             worlds = np.arange(self.num_worlds)
@@ -86,6 +88,10 @@ class Simulation:
         self.assigned[w] = -1
         self.world.velocity[w] = 0.0
         self._events(w)
+        sel = np.zeros(self.num_worlds, bool)
+        sel[w] = True
+        self.channels.announce(self.world, np.repeat(sel[:, None], self.dims[0], 1))
+        self.channels.start(w, generators)
         self.world.refresh_contacts()
         self._update_formation()
         self._follow = bool(self.is_waypoints.any())  # some main target steers to waypoints
@@ -96,16 +102,18 @@ class Simulation:
         episode, settings = self._kernel_args()
         contacts = plain(Contacts(self.world.touch, self.world.touch, self.contacts))
         # the nodes where the targets start (no TARGETS: they do not move), then the assignment
-        sel = np.zeros(self.num_worlds, bool)
-        sel[w] = True
         previous = np.where(sel[:, None], -1, self.assigned)  # a new episode has no assignment to keep
+        views = self.channels.state.node[~sel].copy()  # the other worlds' assignment stays, and what they heard
         run(NODES | ASSIGN if self._priority else NODES, self._controls, previous, self.observed, tuple(out), contacts,
-            episode, self.world.kernel_args(), settings, 0, self.num_worlds)
+            episode, self.world.kernel_args(), settings, 0, self.num_worlds, self._u)
+        self.channels.state.node[~sel] = views
         new = out.assigned if self._priority else self._assignment(out.nodes, previous)
         out.assigned[:] = np.where(sel[:, None], new, self.assigned)
         run(AFTER, self._controls, self.assigned, self.observed, tuple(out), contacts, episode, self.world.kernel_args(),
-            settings, 0, self.num_worlds)
+            settings, 0, self.num_worlds, self._u)
         self._took(out)
+        if self.channels.delay:  # their first observation, seen until `delay` steps have passed
+            self.channels.restarted(self._observe_now(), self.observed, w)
         self.reward[w] = 0.0
         self._until_end = self.max_cycles - int(self.step_count.max())  # steps before a world can truncate
         self._set_ends()
@@ -149,6 +157,8 @@ class Simulation:
         self.reward = np.zeros((b, n))
         self.contacts = np.zeros((b, n, 3), np.int64)  # events this step: (robot, obstacle, wall)
         self._controls = np.empty((b, n, 2))  # (v m/s, omega rad/s) of the step: read only within it
+        self.channels = Channels(self.scenario, self.layout, b, n)  # noise, delay, communication
+        self._u = plain(self.channels.state)
 
     def _fill(self, layouts, worlds):
         wd = self.world
@@ -196,7 +206,10 @@ class Simulation:
         if a.shape != self._controls.shape:
             raise ValueError(f"actions must have shape {self._controls.shape} (worlds, robot slots, 2), got {a.shape}")
         a = np.ascontiguousarray(a, np.float64)  # float32 widens exactly; one compiled variant for every dtype
-        wd, (episode, settings) = self.world, self._kernel_args()
+        wd, (episode, settings), u = self.world, self._kernel_args(), self._u
+        if self.channels.noisy:
+            self.channels.draw(self._all_worlds)
+        observe = observe or bool(self.channels.delay)  # the delay keeps every step's observations
         nodes = (0 if self._follow else TARGETS) | NODES  # the waypoint steering moved its targets above
         wd.move_obstacles(self.dt)
         state = wd.kernel_args()
@@ -208,11 +221,11 @@ class Simulation:
             # step or reset, which replace `observed` before they write `present`).
             self.terminated, self.observed = self._nobody, self.present
             run(PHYSICS | nodes | ASSIGN | AFTER, a, self.assigned, self.observed, flat, (tuple(wd.touch), now, counts), episode, state,
-                settings, 0, self.num_worlds)
+                settings, 0, self.num_worlds, u)
             wd.touch = Touch(*now)
         else:
             run(PHYSICS, a, self.assigned, self.observed, flat, (tuple(wd.touch), now, counts), episode, state, settings,
-                0, self.num_worlds)
+                0, self.num_worlds, u)
             wd.touch = Touch(*now)  # a robot that joins below refreshes it
             if self._quiet <= 0 and (self.step_count >= self._next_event).any():
                 formation = self.formation_index
@@ -226,15 +239,17 @@ class Simulation:
             rest = nodes | ASSIGN | AFTER
             if not self._priority:
                 run(nodes, a, self.assigned, self.observed, flat, (now, now, counts), episode, state, settings, 0,
-                    self.num_worlds)
+                    self.num_worlds, u)
                 out.assigned[:] = self._assignment(out.nodes, self.assigned)
                 rest = AFTER
             # AFTER reads the contacts now (refreshed if a robot joined) and the counts
             run(rest, a, self.assigned, self.observed, flat, (now, tuple(wd.touch), counts), episode, state, settings, 0,
-                self.num_worlds)
+                self.num_worlds, u)
         self.contacts = counts
         self._set_ends()
         self._took(out)
+        if self.channels.delay:
+            return self.channels.push(out.obs, self.observed)
         return out.obs if observe else None
 
     def _slow_down(self):
@@ -335,6 +350,7 @@ class Simulation:
         wd.pose[blocked] = saved[0][blocked]
         wd.velocity[ok] = 0.0
         self.present |= ok
+        self.channels.announce(wd, ok)
         if ok.any():
             # A robot appearing against another body starts "touching": no event for that.
             wd.active[:] = self.present
@@ -370,11 +386,18 @@ class Simulation:
         return self.step_count * self.dt
 
     def observations(self):
-        """Per-robot observations (B, N, obs_dim) float32 (zeros for absent slots)."""
+        """Per-robot observations (B, N, obs_dim) float32 (zeros for absent slots), those of
+        `observation_delay` steps ago when the scenario sets one."""
+        if self.channels.delay:
+            return self.channels.seen(self.observed)
+        return self._observe_now()
+
+    def _observe_now(self):
+        """The observations (B, N, obs_dim) float32 of the state now."""
         obs = np.empty((*self.present.shape, self._obs_size), np.float32)
         out = (self._nodes, self.assigned, self.distance_error, self.reward, obs)  # OBSERVE writes obs only
         contacts = (tuple(self.world.touch), tuple(self.world.touch), self.contacts)
         episode, settings = self._kernel_args()
         run(OBSERVE, self._controls, self.assigned, self.observed, out, contacts, episode, self.world.kernel_args(),
-            settings, 0, self.num_worlds)
+            settings, 0, self.num_worlds, self._u)
         return obs

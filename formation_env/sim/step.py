@@ -21,6 +21,7 @@ from .jit import jit
 from .observations import Slots, observe_worlds
 from .rewards import reward_world
 from .structure import Nodes, move_target, nodes_of, place_nodes
+from .uncertainty import actuate, commanded, hear, uncertainty_of
 from .world import Touch, advance, state_of, touch_of
 
 
@@ -84,10 +85,11 @@ def _settings_of(s):
 
 
 @jit
-def _named(contacts, episode, w, s):
+def _named(contacts, episode, w, s, u):
     """The groups of a kernel called from Python, given as `jit.plain` tuples or named already."""
     was, now, counts = contacts
-    return Contacts(touch_of(was), touch_of(now), counts), Episode(*episode), state_of(w), _settings_of(s)
+    return (Contacts(touch_of(was), touch_of(now), counts), Episode(*episode), state_of(w), _settings_of(s),
+            uncertainty_of(u))
 
 
 @jit
@@ -96,10 +98,11 @@ def _outputs_of(out):
 
 
 @jit
-def _physics(actions, contacts, episode, w, s, first, stop):
+def _physics(actions, contacts, episode, w, s, first, stop, u):
     """Worlds first..stop-1: actions (B, N, 2) in [-1, 1] scaled to controls (v = a0 v_max, or
     (a0 + 1) v_max / 2 forward only; omega = a1 omega_max; zero for absent slots), the world
-    step (`world.advance`, obstacles already moved), step_count + 1."""
+    step (`world.advance`, obstacles already moved) under them, or under them with actuation
+    noise (`Uncertainty` u), step_count + 1."""
     half = 0.5 * s.v_max
     for b in range(first, stop):
         for i in range(episode.present.shape[1]):
@@ -108,20 +111,26 @@ def _physics(actions, contacts, episode, w, s, first, stop):
             episode.controls[b, i, 0] = (a0 * s.v_max if s.allow_reverse else (a0 + 1.0) * half) if on else 0.0
             episode.controls[b, i, 1] = a1 * s.omega_max if on else 0.0
         episode.step_count[b] += 1
-    advance(w, episode.controls, s.dt, contacts.was, contacts.now, contacts.counts, first, stop)
+    if u.noise.shape[2] and (u.sigma[0] > 0.0 or u.sigma[1] > 0.0):
+        applied = actuate(episode.controls, episode.present, u, s.v_max, s.omega_max, s.allow_reverse, first, stop)
+        advance(w, applied, s.dt, contacts.was, contacts.now, contacts.counts, first, stop)
+        commanded(w, episode.controls, first, stop)
+    else:
+        advance(w, episode.controls, s.dt, contacts.was, contacts.now, contacts.counts, first, stop)
 
 
 @jit
-def _assign(w, episode, nodes, previous, hysteresis, out, scratch, b):
-    """Algorithm 1 in world b into out (B, N) from the previous assignment (B, N); scratch:
-    (dist (N, K), order (N,) int64, taken (K,) bool)."""
+def _assign(w, episode, nodes, previous, hysteresis, out, scratch, b, u):
+    """Algorithm 1 in world b into out (B, N) from the previous assignment (B, N), each robot
+    on the choices it heard (`Uncertainty` u); scratch: (dist (N, K), order (N,) int64, taken
+    (K,) bool)."""
     dist, order, taken = scratch
     for i in range(dist.shape[0]):
         for j in range(dist.shape[1]):
             dx, dy = w.pose[b, i, 0] - nodes.pos[b, j, 0], w.pose[b, i, 1] - nodes.pos[b, j, 1]
             dist[i, j] = math.sqrt(dx * dx + dy * dy)
     serial_dictatorship(dist, episode.node_mask[b], episode.present[b], episode.priority[b], previous[b], hysteresis,
-                        out[b], order, taken)
+                        out[b], order, taken, u.heard[b], u.node[b])
 
 
 @jit
@@ -134,7 +143,7 @@ def _errors(w, nodes, assigned, error, b):
 
 
 @jit
-def _after_events(observed, out, contacts, episode, w, s, first, stop):
+def _after_events(observed, out, contacts, episode, w, s, first, stop, u):
     """Worlds first..stop-1 once targets, nodes and assignment are in place: the distance
     errors, the rewards of the observed (B, N) robots and, if out.obs has rows, the
     observations, into `Outputs` out."""
@@ -143,45 +152,48 @@ def _after_events(observed, out, contacts, episode, w, s, first, stop):
         reward_world(out.rewards, w, out.error, out.assigned, contacts.counts, contacts.now.any, episode.controls, s,
                      observed, b)
     if out.obs.shape[0]:
-        _observe(out, episode, w, s, observed, first, stop)
+        _observe(out, episode, w, s, observed, first, stop, u)
 
 
 PHYSICS, TARGETS, NODES, ASSIGN, AFTER, OBSERVE = 1, 2, 4, 8, 16, 32  # the stages `run` runs, as bits
 
 
 @jit
-def _observe(out, episode, w, s, observed, first, stop):
+def _observe(out, episode, w, s, observed, first, stop, u):
     """The observations of worlds first..stop-1 into out.obs, from out's nodes and assignment."""
     progress = np.empty(stop)
     for b in range(first, stop):
         progress[b] = min(episode.step_count[b] / s.max_cycles, 1.0)
-    observe_worlds(out.obs, w, out.nodes, out.assigned, progress, s.slots, observed, first, stop)
+    observe_worlds(out.obs, w, out.nodes, out.assigned, progress, s.slots, observed, first, stop, u)
 
 
 @jit
-def run(stages, actions, previous, observed, out, contacts, episode, w, s, first, stop):
+def run(stages, actions, previous, observed, out, contacts, episode, w, s, first, stop, u):
     """The `stages` (bits) of worlds first..stop-1, in this order: PHYSICS (`_physics`), TARGETS
     (main targets along their constant arcs), NODES (into out's nodes), ASSIGN (Algorithm 1 into
     out.assigned from previous), AFTER (`_after_events`), OBSERVE (out.obs only). Python's one
     entry to the step, so that one compiled body serves all: a step with no event due runs them
     from PHYSICS to AFTER in one call; one with events PHYSICS, the events, then the rest; a reset
-    NODES and ASSIGN, then AFTER; `observations()` OBSERVE. The groups come as `jit.plain`
-    tuples (or named)."""
-    contacts, episode, w, s = _named(contacts, episode, w, s)
+    NODES and ASSIGN, then AFTER; `observations()` OBSERVE. NODES also runs the robots'
+    communication (`uncertainty.hear`) with a comm_range. The groups come as `jit.plain`
+    tuples (or named), u the `Uncertainty`."""
+    contacts, episode, w, s, u = _named(contacts, episode, w, s, u)
     out = _outputs_of(out)
     if stages & PHYSICS:
-        _physics(actions, contacts, episode, w, s, first, stop)
+        _physics(actions, contacts, episode, w, s, first, stop, u)
     for b in range(first, stop):
         if stages & TARGETS:
             move_target(episode.target, s.dt, b)
         if stages & NODES:
             place_nodes(episode.target, episode.offset, out.nodes, b)
+            if u.heard.shape[1]:
+                hear(w, u, b)
     if stages & ASSIGN:
         n, k = episode.present.shape[1], episode.node_mask.shape[1]
         scratch = (np.empty((n, k)), np.empty(n, np.int64), np.empty(k, np.bool_))
         for b in range(first, stop):
-            _assign(w, episode, out.nodes, previous, s.hysteresis, out.assigned, scratch, b)
+            _assign(w, episode, out.nodes, previous, s.hysteresis, out.assigned, scratch, b, u)
     if stages & AFTER:
-        _after_events(observed, out, contacts, episode, w, s, first, stop)
+        _after_events(observed, out, contacts, episode, w, s, first, stop, u)
     if stages & OBSERVE:
-        _observe(out, episode, w, s, observed, first, stop)
+        _observe(out, episode, w, s, observed, first, stop, u)
