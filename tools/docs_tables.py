@@ -54,8 +54,13 @@ FIELD_DOCS = {
         "observed_obstacles": ("count", "nearest obstacles in each observation (zero-padded)", ""),
         "observed_robots": ("count", "nearest other robots in each observation (zero-padded)", ""),
         "sensing_range": ("m", "obstacles and robots whose surface gap exceeds this are not observed: their slots read as padding (docs/sensing.md); inf: all are", ""),
-        "lidar": ("", "a lidar on every robot: table `lidar = { beams, range, fov }`, see LidarSpec; none: no lidar fields", ""),
+        "lidar": ("", "a lidar on every robot: table `lidar = { beams, range, fov, noise }`, see LidarSpec; none: no lidar fields", ""),
         "observe_walls": ("", "add the gap and direction to the nearest arena wall to each observation (needs an arena)", ""),
+        "pose_noise": ("m, rad", "Gaussian error of each robot's belief of its own pose, new each step: table `{ position, heading }` (see PoseNoiseSpec) or a number, the position's alone; every egocentric entry is seen from the believed pose (docs/sensing.md); none: exact", ""),
+        "observation_noise": ("m", "standard deviation of the Gaussian error on each observed obstacle's and robot's position (each axis, each slot, each step); 0: exact", ""),
+        "actuation_noise": ("m/s, rad/s", "Gaussian error added to the commanded (v, omega) before physics: table `{ v, omega }` (see ActuationNoiseSpec); the result is kept within the robot's limits; none: exact", ""),
+        "observation_delay": ("steps", "the policy sees the observation of this many engine steps ago (the first one repeated at the start); 0: none", ""),
+        "comm_range": ("m", "robots whose centres are farther apart do not hear each other: node choices (priority assignment) and robot-slot positions are the last ones heard (docs/sensing.md); inf: all hear all", ""),
         "min_separation": ("m", "least centre distance between robots drawn for t = 0 (never below the sum of their radii)", ""),
         "reward": ("", "reward weights: table `[reward]`, see RewardWeights", ""),
     },
@@ -133,6 +138,15 @@ FIELD_DOCS = {
         "beams": ("count", "rays, evenly spread over fov centred on the heading (angles: docs/sensing.md)", ""),
         "range": ("m", "maximum reading: what a ray that meets nothing nearer reads", ""),
         "fov": ("rad", "field of view in (0, 2π]; 2π: a full circle", ""),
+        "noise": ("m", "standard deviation of the Gaussian error on each reading that meets something, then clipped to [0, range]; 0: exact", ""),
+    },
+    "PoseNoiseSpec": {
+        "position": ("m", "standard deviation of the believed x and of the believed y (each)", ""),
+        "heading": ("rad", "standard deviation of the believed heading", ""),
+    },
+    "ActuationNoiseSpec": {
+        "v": ("m/s", "standard deviation of the error on the linear speed", ""),
+        "omega": ("rad/s", "standard deviation of the error on the turn rate", ""),
     },
     "Reshape": {
         "time": ("s", "when the structure takes the new formation", ""),
@@ -218,11 +232,13 @@ def toml_type(annotation):
 
 
 def _classes():
-    from formation_env.scenarios import (FormationSpec, LidarSpec, ObstacleSpec, RandomScenario, Reshape, RewardWeights,
-                                         RobotSpec, Scenario, ScenarioBase, StructureSpec, TrajectorySpec)
+    from formation_env.scenarios import (ActuationNoiseSpec, FormationSpec, LidarSpec, ObstacleSpec, PoseNoiseSpec,
+                                         RandomScenario, Reshape, RewardWeights, RobotSpec, Scenario, ScenarioBase,
+                                         StructureSpec, TrajectorySpec)
 
-    return {c.__name__: c for c in (ScenarioBase, Scenario, RandomScenario, RewardWeights, RobotSpec,
-                                     ObstacleSpec, StructureSpec, TrajectorySpec, FormationSpec, Reshape, LidarSpec)}
+    return {c.__name__: c for c in (ScenarioBase, Scenario, RandomScenario, RewardWeights, RobotSpec, ObstacleSpec,
+                                     StructureSpec, TrajectorySpec, FormationSpec, Reshape, LidarSpec, PoseNoiseSpec,
+                                     ActuationNoiseSpec)}
 
 
 def _own_fields(cls):
@@ -364,6 +380,8 @@ def scenario_field_tables():
                         ("FormationSpec", "`[structure.formation]` (and `formation` of a reshape)"),
                         ("Reshape", "`[[structure.reshapes]]`"),
                         ("LidarSpec", "`lidar = { ... }` (top level, optional)"),
+                        ("PoseNoiseSpec", "`pose_noise = { ... }` (top level, optional)"),
+                        ("ActuationNoiseSpec", "`actuation_noise = { ... }` (top level, optional)"),
                         ("RewardWeights", "`[reward]`")):
         parts.append(f"#### {title}\n\n" + field_table(name))
     return "\n".join(parts)
