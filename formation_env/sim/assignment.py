@@ -18,19 +18,47 @@ _BRUTE_FORCE_MAX = 6  # up to 6! = 720 permutations the optimal matching is one 
 
 
 @jit
-def serial_dictatorship(dist, node_mask, present, priority, previous, hysteresis, out, order, taken, heard, known):
+def serial_dictatorship(dist, node_mask, present, priority, previous, hysteresis, out, order, taken):
     """The paper's Algorithm 1 in one world, into out (N,) int64 (-1: no node): present robots,
     best priority (lowest value) first, take their nearest free node, ties to the lower node
     index; a robot's previous node counts `hysteresis` m nearer (against swap chatter between
     equidistant nodes). dist (N, K) m robot to node; node_mask (K,), present (N,) bool;
     priority, previous (N,) int (priorities distinct among present robots); order (N,) int64
-    and taken (K,) bool are scratch. With a communication range, heard (N, N) bool (robot i
-    hears robot j now) and known (N, N) int64 (the node i last heard j choose, updated here):
-    a node is free for robot i unless it is the choice i heard last from a robot before it
-    (docs/sensing.md); both (0, 0): every robot hears every other."""
-    n, k = present.shape[0], node_mask.shape[0]
+    and taken (K,) bool are scratch."""
+    count = _priority_order(present, priority, out, order)
+    taken[:] = False
+    for r in range(count):
+        i = order[r]
+        best = _nearest_free(dist, node_mask, previous, hysteresis, taken, i)
+        if best >= 0:
+            out[i] = best
+            taken[best] = True
+
+
+@jit
+def heard_dictatorship(dist, node_mask, present, priority, previous, hysteresis, out, order, taken, heard, known):
+    """`serial_dictatorship` with a communication range (docs/sensing.md): robot i treats as
+    taken only the nodes it last heard the robots before it choose, heard (N, N) bool (robot i
+    hears robot j now) and known (N, N) int64 (the node i last heard j choose, -1 none; updated
+    here); two robots may then take the same node."""
+    for r in range(_priority_order(present, priority, out, order)):
+        i = order[r]
+        taken[:] = False
+        for q in range(r):
+            j = order[q]
+            if heard[i, j]:
+                known[i, j] = out[j]
+            if known[i, j] >= 0:
+                taken[known[i, j]] = True
+        out[i] = _nearest_free(dist, node_mask, previous, hysteresis, taken, i)
+
+
+@jit
+def _priority_order(present, priority, out, order):
+    """The number of present (N,) robots, their indices into order (N,) best priority (lowest
+    value) first (insertion sort: N is small); out (N,) set to -1."""
     count = 0
-    for i in range(n):  # present robots in priority order (insertion sort: N is small)
+    for i in range(present.shape[0]):
         out[i] = -1
         if present[i]:
             pos = count
@@ -39,35 +67,28 @@ def serial_dictatorship(dist, node_mask, present, priority, previous, hysteresis
                 pos -= 1
             order[pos] = i
             count += 1
-    taken[:] = False
-    for r in range(count):
-        i = order[r]
-        if heard.shape[0]:  # robot i's own view of the choices before it
-            taken[:] = False
-            for q in range(r):
-                j = order[q]
-                if heard[i, j]:
-                    known[i, j] = out[j]
-                if known[i, j] >= 0:
-                    taken[known[i, j]] = True
-        best, best_cost = -1, np.inf
-        for j in range(k):
-            if node_mask[j] and not taken[j]:
-                cost = dist[i, j] - (hysteresis if hysteresis > 0.0 and previous[i] == j else 0.0)
-                if best < 0 or cost < best_cost:
-                    best, best_cost = j, cost
-        if best >= 0:
-            out[i] = best
-            taken[best] = True
+    return count
+
+
+@jit
+def _nearest_free(dist, node_mask, previous, hysteresis, taken, i):
+    """Robot i's nearest node not taken (its previous node `hysteresis` m nearer; ties to the
+    lower index), -1 if none."""
+    best, best_cost = -1, np.inf
+    for j in range(node_mask.shape[0]):
+        if node_mask[j] and not taken[j]:
+            cost = dist[i, j] - (hysteresis if hysteresis > 0.0 and previous[i] == j else 0.0)
+            if best < 0 or cost < best_cost:
+                best, best_cost = j, cost
+    return best
 
 
 @jit
 def _priority_all(dist, node_mask, present, priority, previous, hysteresis, out):
     order, taken = np.empty(present.shape[1], np.int64), np.empty(node_mask.shape[1], np.bool_)
-    everyone = np.empty((0, 0), np.bool_), np.empty((0, 0), np.int64)  # unlimited communication
     for b in range(dist.shape[0]):
         serial_dictatorship(dist[b], node_mask[b], present[b], priority[b], previous[b], hysteresis, out[b], order,
-                            taken, everyone[0], everyone[1])
+                            taken)
 
 
 def priority_assignment(dist, robot_mask, node_mask, priority, previous=None, hysteresis=0.0):

@@ -243,7 +243,9 @@ def _obstacles(row, w, slots, gap, b, i, me, u):
 @jit
 def _robots(row, w, slots, gap, trig, b, i, me, u):
     """The slots.robots nearest other active robots of robot i of world b within slots.reach m
-    into row (`_robot_block`); trig (2, N): cos and sin of every robot's heading."""
+    into row: their position and velocity, or those i last heard if it does not hear them now
+    (`Uncertainty` u), seen from its believed pose me with observation noise; trig (2, N): cos
+    and sin of every robot's heading."""
     x, y, r = w.pose[b, i, 0], w.pose[b, i, 1], w.radius[b, i]
     n = w.active.shape[1]
     for j in range(n):
@@ -253,22 +255,14 @@ def _robots(row, w, slots, gap, trig, b, i, me, u):
     for j in range(n):
         slot = _rank(gap, j)
         if slot < slots.robots:
-            _robot_block(row, slots, slot, gap[j] < np.inf, w, u, trig, b, i, j, me)
-
-
-@jit
-def _robot_block(row, slots, slot, valid, w, u, trig, b, i, j, me):
-    """Robot j in robot slot `slot` of robot i of world b: its position and velocity, or those
-    i last heard if it does not hear j now (`Uncertainty` u), seen from i's believed pose me,
-    with observation noise."""
-    if u.heard.shape[1] and not u.heard[b, i, j]:
-        x, y, vx, vy = u.state[b, i, j, 0], u.state[b, i, j, 1], u.state[b, i, j, 2], u.state[b, i, j, 3]
-    else:
-        v = w.velocity[b, j, 0]
-        x, y, vx, vy = w.pose[b, j, 0], w.pose[b, j, 1], v * trig[0, j], v * trig[1, j]
-    ex, ey = jitter(u, b, i, NOISE_HEAD + 2 * (slots.obstacles + slot))
-    _block(row, slots.robot_start + 6 * slot, valid, x - me[0] + ex, y - me[1] + ey, w.radius[b, j], vx, vy, me[2],
-           me[3])
+            if u.heard.shape[1] and not u.heard[b, i, j]:
+                px, py, vx, vy = u.state[b, i, j, 0], u.state[b, i, j, 1], u.state[b, i, j, 2], u.state[b, i, j, 3]
+            else:
+                v = w.velocity[b, j, 0]
+                px, py, vx, vy = w.pose[b, j, 0], w.pose[b, j, 1], v * trig[0, j], v * trig[1, j]
+            ex, ey = jitter(u, b, i, NOISE_HEAD + 2 * (slots.obstacles + slot))
+            _block(row, slots.robot_start + 6 * slot, gap[j] < np.inf, px - me[0] + ex, py - me[1] + ey,
+                   w.radius[b, j], vx, vy, me[2], me[3])
 
 
 @jit
@@ -339,12 +333,18 @@ def observe_worlds(out, w, nodes, assigned, progress, slots, observed, first, st
     or -1; progress (B,) in [0, 1]. Values are computed in float64, rounded once into out."""
     n, m = w.active.shape[1], w.obstacle_radius.shape[1]
     ko, kr = min(slots.obstacles, m), (min(slots.robots, n) if n > 1 else 0)
-    gap_o, gap_r, headings = np.empty(m), np.empty(n), np.empty((stop - first, 2, n))
+    # per robot: cos, sin of its heading, then with pose noise the pose it believes it has (x, y, cos, sin)
+    posed = u.noise.shape[2] > 0 and (u.sigma[2] > 0.0 or u.sigma[3] > 0.0)
+    gap_o, gap_r, frames = np.empty(m), np.empty(n), np.empty((stop - first, 6 if posed else 2, n))
     for b in range(first, stop):  # the libm calls in a loop of their own: in the main loop they make it spill
+        f = frames[b - first]
         for i in range(n):
-            headings[b - first, 0, i], headings[b - first, 1, i] = math.cos(w.pose[b, i, 2]), math.sin(w.pose[b, i, 2])
+            f[0, i], f[1, i] = math.cos(w.pose[b, i, 2]), math.sin(w.pose[b, i, 2])
+            if posed:
+                f[2, i], f[3, i], theta = believed(w, u, b, i)
+                f[4, i], f[5, i] = math.cos(theta), math.sin(theta)
     for b in range(first, stop):
-        trig = headings[b - first]
+        trig = frames[b - first]
         for i in range(n):
             row = out[b, i]
             if not observed[b, i]:
@@ -354,7 +354,8 @@ def observe_worlds(out, w, nodes, assigned, progress, slots, observed, first, st
                 row[slots.obstacle_start + 6 * ko: slots.obstacle_start + 6 * slots.obstacles] = 0.0
             if kr < slots.robots:
                 row[slots.robot_start + 6 * kr: slots.robot_start + 6 * slots.robots] = 0.0
-            me = believed(w, u, b, i, trig[0, i], trig[1, i])
+            me = (trig[2, i], trig[3, i], trig[4, i], trig[5, i]) if posed else (w.pose[b, i, 0], w.pose[b, i, 1],
+                                                                                 trig[0, i], trig[1, i])
             _head(row, w, nodes, assigned[b, i], progress[b], b, i, me)
             if ko:
                 _obstacles(row, w, slots, gap_o, b, i, me, u)

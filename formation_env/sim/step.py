@@ -16,7 +16,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .assignment import serial_dictatorship
+from .assignment import heard_dictatorship, serial_dictatorship
 from .jit import jit
 from .observations import Slots, observe_worlds
 from .rewards import reward_world
@@ -111,26 +111,39 @@ def _physics(actions, contacts, episode, w, s, first, stop, u):
             episode.controls[b, i, 0] = (a0 * s.v_max if s.allow_reverse else (a0 + 1.0) * half) if on else 0.0
             episode.controls[b, i, 1] = a1 * s.omega_max if on else 0.0
         episode.step_count[b] += 1
-    if u.noise.shape[2] and (u.sigma[0] > 0.0 or u.sigma[1] > 0.0):
-        applied = actuate(episode.controls, episode.present, u, s.v_max, s.omega_max, s.allow_reverse, first, stop)
-        advance(w, applied, s.dt, contacts.was, contacts.now, contacts.counts, first, stop)
+    noisy = u.noise.shape[2] > 0 and (u.sigma[0] > 0.0 or u.sigma[1] > 0.0)
+    applied = actuate(episode.controls, episode.present, u, s, first, stop) if noisy else episode.controls
+    advance(w, applied, s.dt, contacts.was, contacts.now, contacts.counts, first, stop)
+    if noisy:
         commanded(w, episode.controls, first, stop)
-    else:
-        advance(w, episode.controls, s.dt, contacts.was, contacts.now, contacts.counts, first, stop)
 
 
 @jit
-def _assign(w, episode, nodes, previous, hysteresis, out, scratch, b, u):
-    """Algorithm 1 in world b into out (B, N) from the previous assignment (B, N), each robot
-    on the choices it heard (`Uncertainty` u); scratch: (dist (N, K), order (N,) int64, taken
-    (K,) bool)."""
+def _assign(w, episode, nodes, previous, hysteresis, out, scratch, b):
+    """Algorithm 1 in world b into out (B, N) from the previous assignment (B, N); scratch:
+    (dist (N, K), order (N,) int64, taken (K,) bool)."""
     dist, order, taken = scratch
+    _node_distances(w, nodes, dist, b)
+    serial_dictatorship(dist, episode.node_mask[b], episode.present[b], episode.priority[b], previous[b], hysteresis,
+                        out[b], order, taken)
+
+
+@jit
+def _assign_heard(w, episode, nodes, previous, hysteresis, out, scratch, b, u):
+    """`_assign` with a comm_range: each robot on the node choices it heard (`Uncertainty` u)."""
+    dist, order, taken = scratch
+    _node_distances(w, nodes, dist, b)
+    heard_dictatorship(dist, episode.node_mask[b], episode.present[b], episode.priority[b], previous[b], hysteresis,
+                       out[b], order, taken, u.heard[b], u.node[b])
+
+
+@jit
+def _node_distances(w, nodes, dist, b):
+    """dist (N, K) m: from each robot of world b to each node."""
     for i in range(dist.shape[0]):
         for j in range(dist.shape[1]):
             dx, dy = w.pose[b, i, 0] - nodes.pos[b, j, 0], w.pose[b, i, 1] - nodes.pos[b, j, 1]
             dist[i, j] = math.sqrt(dx * dx + dy * dy)
-    serial_dictatorship(dist, episode.node_mask[b], episode.present[b], episode.priority[b], previous[b], hysteresis,
-                        out[b], order, taken, u.heard[b], u.node[b])
 
 
 @jit
@@ -192,7 +205,10 @@ def run(stages, actions, previous, observed, out, contacts, episode, w, s, first
         n, k = episode.present.shape[1], episode.node_mask.shape[1]
         scratch = (np.empty((n, k)), np.empty(n, np.int64), np.empty(k, np.bool_))
         for b in range(first, stop):
-            _assign(w, episode, out.nodes, previous, s.hysteresis, out.assigned, scratch, b, u)
+            if u.heard.shape[1]:
+                _assign_heard(w, episode, out.nodes, previous, s.hysteresis, out.assigned, scratch, b, u)
+            else:
+                _assign(w, episode, out.nodes, previous, s.hysteresis, out.assigned, scratch, b)
     if stages & AFTER:
         _after_events(observed, out, contacts, episode, w, s, first, stop, u)
     if stages & OBSERVE:

@@ -68,14 +68,11 @@ def jitter(u, b, i, k):
 
 
 @jit
-def believed(w, u, b, i, c, s):
-    """(x m, y m, cos, sin) of the pose robot i of world b believes it has: its pose (heading
-    (c, s)) plus its localization error, exactly its pose without pose noise."""
-    x, y = w.pose[b, i, 0], w.pose[b, i, 1]
-    if u.noise.shape[2] == 0 or (u.sigma[2] == 0.0 and u.sigma[3] == 0.0):
-        return x, y, c, s
-    theta = w.pose[b, i, 2] + u.sigma[3] * u.noise[b, i, 4]
-    return x + u.sigma[2] * u.noise[b, i, 2], y + u.sigma[2] * u.noise[b, i, 3], math.cos(theta), math.sin(theta)
+def believed(w, u, b, i):
+    """(x m, y m, theta rad): the pose robot i of world b believes it has, its pose plus its
+    localization error (u.noise must have entries)."""
+    x, y, theta = w.pose[b, i, 0], w.pose[b, i, 1], w.pose[b, i, 2]
+    return x + u.sigma[2] * u.noise[b, i, 2], y + u.sigma[2] * u.noise[b, i, 3], theta + u.sigma[3] * u.noise[b, i, 4]
 
 
 @jit
@@ -88,12 +85,14 @@ def range_noise(u, b, i, k, t, top):
 
 
 @jit
-def actuate(controls, present, u, v_max, omega_max, allow_reverse, first, stop):
+def actuate(controls, present, u, s, first, stop):
     """The controls (B, N, 2) (v m/s, omega rad/s) physics applies in worlds first..stop-1: the
     commanded ones plus actuation noise, within what the motors can do (v in [0, v_max], or
-    [-v_max, v_max] with allow_reverse; |omega| <= omega_max); zero for absent robots."""
+    [-v_max, v_max] with allow_reverse; |omega| <= omega_max: the step's `Settings` s); zero for
+    absent robots."""
     out = np.zeros_like(controls)
-    low = -v_max if allow_reverse else 0.0
+    v_max, omega_max = s.v_max, s.omega_max
+    low = -v_max if s.allow_reverse else 0.0
     for b in range(first, stop):
         for i in range(controls.shape[1]):
             if present[b, i]:
