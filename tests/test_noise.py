@@ -6,7 +6,7 @@ import re
 
 import numpy as np
 import pytest
-from pettingzoo.test import parallel_api_test
+from pettingzoo.test import parallel_api_test, parallel_seed_test
 
 import formation_env
 from formation_env.scenarios import (ActuationNoiseSpec, FormationSpec, LidarSpec, PoseNoiseSpec, RobotSpec, Scenario,
@@ -296,6 +296,7 @@ def test_out_of_range_a_robot_keeps_the_last_state_it_heard_seen_from_where_it_i
 
 def test_parallel_api_with_lidar_noise_delay_and_comm_range():
     parallel_api_test(formation_env.parallel_env("breakdown", max_cycles=120, **ALL_ON), num_cycles=120)
+    parallel_seed_test(lambda: formation_env.parallel_env("breakdown", max_cycles=60, **ALL_ON), num_cycles=60)
 
 
 # --- bad values ----------------------------------------------------------------------------------
