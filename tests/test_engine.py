@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import formation_env
-from formation_env.sim import observations, rewards, simulation, step, structure, world
+from formation_env.sim import assignment, observations, rewards, simulation, step, structure, uncertainty, world
 from formation_env.sim.simulation import Simulation
 from formation_env.sim.structure import Nodes
 from formation_env.sim.uncertainty import exact
@@ -83,7 +83,7 @@ def test_observation_kernel_writes_every_entry():
 
 def test_every_stage_is_compiled():
     stages = [world.step_world, world.touch_now, structure.place_nodes, observations.observe_worlds, rewards.reward_world,
-              step.run]
+              step.run, uncertainty.actuate, uncertainty.hear, assignment.heard_dictatorship]
     assert all(isinstance(fn, numba.core.registry.CPUDispatcher) for fn in stages)
     assert simulation.run is step.run
 

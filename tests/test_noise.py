@@ -238,6 +238,21 @@ def test_the_delayed_observation_is_the_undelayed_one_of_delay_steps_ago(name, d
     assert checked > 300 and any(d.any() for _, _, d in runs[0])
 
 
+def test_the_delay_counts_engine_steps():
+    """With action_repeat = 2 and a delay of 2 engine steps, each decision sees the undelayed
+    observation of the decision before."""
+    runs = []
+    for d in (0, 2):
+        venv = formation_env.vector_env("corridor", num_worlds=2, seed=6, action_repeat=2, observation_delay=d)
+        rng, (obs, _) = np.random.default_rng(0), venv.reset()
+        seen = [obs]
+        for _ in range(20):
+            seen.append(venv.step(rng.uniform(-1, 1, (2, venv.num_slots, 2)))[0])
+        runs.append(seen)
+    for k in range(1, 21):
+        np.testing.assert_array_equal(runs[1][k], runs[0][k - 1])
+
+
 def test_the_sb3_adapter_serves_the_delayed_observations():
     pytest.importorskip("stable_baselines3")
     from formation_env.envs.sb3_vec import FormationSB3VecEnv
