@@ -68,7 +68,8 @@ def plot_table(table, path):
                 pts = sorted((where(t["value"]), t["mean"] * scale, (t["ci95"] or 0.0) * scale) for t in table
                              if t["policy"] == p and t["axis"] == axis and t["metric"] == metric)
                 ax.errorbar([x for x, _, _ in pts], [y for _, y, _ in pts], [e for _, _, e in pts], capsize=2,
-                            marker="o", label=p)
+                            marker="o", label=p.removeprefix("sb3:").removeprefix("baselines/checkpoints/")
+                            .removesuffix("/model.zip"))
             values = sorted({t["value"] for t in table if t["axis"] == axis})
             ax.set_xticks([where(v) for v in values], [f"{v:g}" if math.isfinite(v) else "unlimited" for v in values])
             ax.set(xlabel=axis, ylabel=label)
