@@ -1,5 +1,6 @@
 """Target assignment: Algorithm 1 (priority), optimal and fixed."""
 
+import hashlib
 from itertools import permutations
 
 import numpy as np
@@ -78,3 +79,65 @@ def test_optimal_large_uses_hungarian():
 def test_fixed():
     got = fixed_assignment(np.array([[True, True, False]]), np.array([[True, False, True]]))
     np.testing.assert_array_equal(got, [[0, -1, -1]])
+
+
+# Algorithm 1 on seeded worlds, step after step with the previous assignment fed back (drifting,
+# turning nodes; jittering robots; exact ties on a lattice; robots and nodes coming and going;
+# a few of 200-400 robots): the digest of main's dense N x K pass (recorded before the node
+# grid replaced it), which the engine must reproduce exactly.
+MAIN_DIGEST = "aa883b989453289d"
+
+
+def _worlds(case):
+    """A seeded sequence of one world's robots and nodes: yields (robot_xy (N,2), node_xy (K,2),
+    present, node_mask, priority, hysteresis) per step."""
+    rng = np.random.default_rng(case)
+    big = case % 10 == 9
+    n = int(rng.integers(200, 400)) if big else int(rng.integers(1, 40))
+    k = int(rng.integers(200, 400)) if big else int(rng.integers(1, 40))
+    lattice = case % 3 == 0
+    side = np.sqrt(max(n, k)) * 0.3
+    if lattice:  # exact ties: robots and nodes on the same 0.125 m lattice
+        nodes = rng.integers(-8, 8, (k, 2)) * 0.25
+        robots = rng.integers(-16, 16, (n, 2)) * 0.125
+    else:
+        nodes = rng.uniform(-side, side, (k, 2))
+        robots = rng.uniform(-2 * side, side, (n, 2))
+    present = rng.random(n) < 0.9
+    node_mask = rng.random(k) < 0.9
+    priority = rng.permutation(n) + 1
+    hysteresis = float(rng.choice([0.0, 0.05, 0.3]))
+    step = float(rng.choice([0.0, 0.002, 0.02, 0.2]))
+    drift = rng.uniform(-0.05, 0.05, 2)
+    turn = float(rng.choice([0.0, 0.01]))
+    for t in range(25):
+        yield robots.copy(), nodes.copy(), present.copy(), node_mask.copy(), priority.copy(), hysteresis
+        robots = robots + (0.0 if lattice else rng.normal(0, step, robots.shape)) + drift
+        c, s = np.cos(turn), np.sin(turn)
+        nodes = nodes @ np.array([[c, s], [-s, c]]) + drift
+        if t == 12 and case % 4 == 1:
+            present = present ^ (rng.random(n) < 0.1)
+            node_mask = node_mask ^ (rng.random(k) < 0.1)
+
+def _digest(assign_step, cases=range(60)):
+    """sha256 of the assignments of every step of every case; assign_step(robot_xy, node_xy,
+    present, node_mask, priority, previous, hysteresis) -> (N,) int."""
+    h = hashlib.sha256()
+    for case in cases:
+        previous = None
+        for robots, nodes, present, node_mask, priority, hyst in _worlds(case):
+            if previous is None:
+                previous = np.full(len(robots), -1, np.int64)
+            previous = assign_step(robots, nodes, present, node_mask, priority, previous, hyst)
+            h.update(np.asarray(previous, np.int64).tobytes())
+    return h.hexdigest()[:16]
+
+
+def _dense_step(robots, nodes, present, node_mask, priority, previous, hyst):
+    dx, dy = robots[:, None, 0] - nodes[None, :, 0], robots[:, None, 1] - nodes[None, :, 1]
+    dist = np.sqrt(dx * dx + dy * dy)
+    return priority_assignment(dist[None], present[None], node_mask[None], priority[None], previous[None], hyst)[0]
+
+
+def test_priority_reproduces_main_on_seeded_worlds():
+    assert _digest(_dense_step) == MAIN_DIGEST

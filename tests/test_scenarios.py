@@ -1,5 +1,7 @@
 """Scenario files, overrides, the random generator and bit-for-bit seeding."""
 
+import hashlib
+
 import numpy as np
 import pytest
 
@@ -79,3 +81,42 @@ def test_diamond_reshape_keeps_first_three_nodes():
     for _ in range(800):
         env.step({a: np.zeros(2) for a in env.agents})
     assert env.sim.node_mask[0].sum() == 4 and "robot_3" in env.agents
+
+
+# Digests of main's `random` layouts (seeds 0-3) before the start area grew with N: every N the fixed
+# start box could place draws the same layout, seed for seed.
+MAIN_LAYOUTS = [
+    (dict(num_robots=1),
+     ['e8814e4b5eafc4ca', '3f0114e6379bf2df', 'c2e8797c78806906', 'a3ee26d539653c20']),
+    (dict(num_robots=2),
+     ['fc706c8168689430', 'd97053b8caa265ad', 'b351f09ac0ef8287', '4abe0a37e6db2a52']),
+    (dict(num_robots=4),
+     ['a7725be1184a184f', '7ca374dc4f44eb9d', 'e3357e7d8bd1fb3a', '083709378d13cf8c']),
+    (dict(num_robots=8),
+     ['22b6a29ec23934a0', 'c29b19d7a2ed53d5', 'daa1c144f4b19535', 'd99c067a41bd9ab2']),
+    (dict(num_robots=16),
+     ['11904952dd9ba679', '8d9a61eb3e34035d', '1c633163630f3476', '66c8407b0edd712e']),
+    (dict(num_robots=24),
+     ['197257d33c713c4b', '9a75ac975263ff60', '4888bba35cd9bf69', '4b29368636b3d212']),
+    (dict(num_robots=6, shape="wedge", trajectory="any", num_obstacles=8),
+     ['f30588de4c755aab', 'e19b33b00d8c2bbd', '5b35139499ee89d2', 'a92467978deced1b']),
+    (dict(num_robots=12, shape="line", trajectory="arc", num_obstacles=6, final_clearance=0.05),
+     ['8d28b3456f73fd21', '96f2f9357a470d27', '13232dfd938818bb', 'd7b8ae8f55ceca76']),
+    (dict(num_robots=20, shape="polygon", trajectory="waypoints", min_separation=0.22, turn_rate=0.02),
+     ['4aca507d7b0615ac', 'e8a227f192615f5b', '94a72f1d08ee8508', '0beb06605b031116']),
+]
+
+
+def _layout_digest(lay):
+    h = hashlib.sha256()
+    for a in (lay.robot_pose, lay.obstacle_pos, lay.obstacle_radius, lay.target, lay.waypoints,
+              lay.formation_distance, lay.formation_angle):
+        h.update(np.ascontiguousarray(a, float).tobytes())
+    return h.hexdigest()[:16]
+
+
+@pytest.mark.parametrize("overrides, digests", MAIN_LAYOUTS)
+def test_random_draws_mains_layouts_seed_for_seed(overrides, digests):
+    sc = get_scenario("random", **overrides)
+    assert [_layout_digest(sc.sample(np.random.default_rng(seed))) for seed in range(4)] == digests
+
