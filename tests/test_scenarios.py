@@ -120,3 +120,34 @@ def test_random_draws_mains_layouts_seed_for_seed(overrides, digests):
     sc = get_scenario("random", **overrides)
     assert [_layout_digest(sc.sample(np.random.default_rng(seed))) for seed in range(4)] == digests
 
+
+
+@pytest.mark.parametrize("n", [30, 100, 1024])
+def test_random_places_any_number_of_robots(n):
+    # Beyond the fixed box's capacity the start area grows: same least separation, obstacles
+    # still outside it (ahead of its right edge or beyond its half-height).
+    sc = get_scenario("random", num_robots=n, shape="grid", num_obstacles=6)
+    lay = sc.sample(np.random.default_rng(n))
+    xy = lay.robot_pose[:, :2]
+    assert len(xy) == n and np.isfinite(xy).all()
+    gaps = np.hypot(*(xy[:, None] - xy[None]).transpose(2, 0, 1)) + np.eye(n) * 9
+    assert gaps.min() >= sc.min_separation
+    (x0, x1), (y0, y1), h = sc._start
+    assert x1 == -0.1 and y1 - y0 > 1.4 and (x0 <= xy[:, 0]).all() and (xy[:, 1] <= y1).all()
+    c, r = lay.obstacle_pos[lay.obstacle_mask], lay.obstacle_radius[lay.obstacle_mask]
+    assert len(c) == 6 and ((c[:, 0] >= 0.2 + r) | (np.abs(c[:, 1]) >= h + r)).all()
+
+
+def test_swarm_scales_to_1024_robots_and_rejects_bad_sizes():
+    sc = get_scenario("swarm")
+    assert sc.num_robots == 64 and sc.dims()[:3] == (64, 8, 64)
+    big = get_scenario("swarm", num_robots=1024)
+    lay = big.sample(np.random.default_rng(0))
+    assert lay.formation_mask[0].sum() == 1024 and np.isfinite(lay.robot_pose).all()
+    for bad in (0, 2.5):
+        with pytest.raises(ValueError, match="num_robots"):
+            get_scenario("swarm", num_robots=bad)
+    with pytest.raises(ValueError, match="closer than two robot radii"):
+        get_scenario("swarm", spacing=0.1)
+    with pytest.raises(ValueError, match="node move at"):  # a 32 x 32 grid turning: its corners outrun v_max
+        get_scenario("swarm", num_robots=1024, trajectory="arc", turn_rate=0.05)

@@ -46,7 +46,8 @@ def test_waypoints_are_reached_with_bounded_turn_rate():
 
 
 @pytest.mark.parametrize("shape,n", [("line", 4), ("column", 3), ("triangle", 3), ("diamond", 4), ("wedge", 5),
-                                     ("square", 4), ("polygon", 6), ("circle", 8)])
+                                     ("square", 4), ("polygon", 6), ("circle", 8), ("grid", 1),
+                                     ("grid", 10), ("grid", 64)])
 def test_shapes_have_distinct_nodes(shape, n):
     d, phi = shape_nodes(shape, n, 0.3)
     assert len(d) == n

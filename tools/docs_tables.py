@@ -124,9 +124,9 @@ FIELD_DOCS = {
         "max_turn_rate": ("rad/s", "waypoints: bound on abs(omega_T) while steering", ""),
     },
     "FormationSpec": {
-        "shape": ("", "line, column, triangle, diamond, wedge, square, polygon or circle", ""),
+        "shape": ("", "line, column, triangle, diamond, wedge, square, polygon, circle or grid", ""),
         "spacing": ("m", "distance between neighbouring nodes (side of the square)", ""),
-        "num_nodes": ("count", "nodes of line, column, wedge, polygon, circle (required for those)", ""),
+        "num_nodes": ("count", "nodes of line, column, wedge, polygon, circle, grid (required for those)", ""),
         "nodes": ("m, rad", "custom nodes [[D, Phi], ...] instead of a shape; Phi from the main target's heading", "paper, (D_i, Phi_i)"),
     },
     "LidarSpec": {
@@ -382,8 +382,9 @@ def bundled_table():
     for path in sorted(DATA.glob("*.toml")):
         sc = get_scenario(path.stem)
         n, m, k, f, _ = sc.dims()
-        joins = sum(r.joins_at > 0 for r in sc.robots)
-        leaves = sum(math.isfinite(r.leaves_at) for r in sc.robots)
+        robots = getattr(sc, "robots", ())  # a `random` file's robots all start at t = 0 and stay
+        joins = sum(r.joins_at > 0 for r in robots)
+        leaves = sum(math.isfinite(r.leaves_at) for r in robots)
         rows.append([f"`{path.stem}`", sc.description, n, joins, leaves, m, f - 1, _value(sc.duration)])
     return _table(["name", "description", "robots", "join later", "leave", "obstacles", "reshapes", "duration (s)"], rows)
 

@@ -16,6 +16,12 @@ from .spec import (KHEPERA_RADIUS, FormationSpec, RobotSpec, Scenario, ScenarioB
 LAYOUT_TRIES = 200
 _FIXED_SIZE = {"triangle": 3, "diamond": 4, "square": 4}
 START_X, START_Y = (-1.0, -0.1), (-0.7, 0.7)  # m: where robots start, behind the structure
+# The fixed start box above placed at most 29 robots 0.2 m apart (every one of 10 seeds; 30: half of
+# them, after ~100 redraws): up to N d^2 = 1.18 m^2 (d = the least centre distance) it stays as it
+# was, so those layouts stay seed for seed; beyond, it keeps its right edge and aspect and grows to
+# START_AREA d^2 per robot, a density at which placing takes a few draws per robot at any N.
+START_CAPACITY = 1.18  # m^2
+START_AREA = 2.5  # d^2 per robot
 ANY_KINDS = ("line", "arc", "waypoints")  # what trajectory = "any" draws from
 
 
@@ -122,7 +128,8 @@ class RandomScenario(ScenarioBase):
     def _explicit_with(self, trajectory):
         """The explicit `Scenario` of a draw with this trajectory and no obstacles."""
         structure = StructureSpec(start=(0.0, 0.0, 0.0), trajectory=trajectory, formation=self._formation)
-        robots = [RobotSpec(x=START_X, y=START_Y, radius=self.robot_radius) for _ in range(self.num_robots)]
+        x, y, _ = self._start
+        robots = [RobotSpec(x=x, y=y, radius=self.robot_radius) for _ in range(self.num_robots)]
         common = {f: getattr(self, f) for f in ScenarioBase.__dataclass_fields__ if f not in ("name", "min_separation")}
         return Scenario(name=self.name, robots=robots, structure=structure, min_separation=self.min_separation,
                         **common)
@@ -152,7 +159,7 @@ class RandomScenario(ScenarioBase):
                 near = np.hypot(c[0] - centres[:j, 0], c[1] - centres[:j, 1]) < r + radii[:j] + self.min_gap
                 reach = r + self.robot_radius + self.final_clearance
                 blocks = self.final_clearance > 0 and (np.hypot(*(final - c).T) < reach).any()
-                if not (c[0] < 0.2 + r and abs(c[1]) < 0.9 + r) and not near.any() and not blocks:  # start kept free
+                if not (c[0] < 0.2 + r and abs(c[1]) < self._start[2] + r) and not near.any() and not blocks:  # start kept free
                     centres[j], radii[j] = c, r
                     break
             else:
@@ -167,9 +174,9 @@ class RandomScenario(ScenarioBase):
     def _place_robots(self, centres, radii, rng):
         """Start poses (N, 3) drawn as `Scenario.sample` draws them for the random robot slots."""
         pose = np.zeros((self.num_robots, 3))
-        r = self.robot_radius
+        r, (x, y, _) = self.robot_radius, self._start
         for i in range(self.num_robots):
-            pose[i] = place_robot(rng, i, START_X, START_Y, (-math.pi, math.pi), r, centres, radii,
+            pose[i] = place_robot(rng, i, x, y, (-math.pi, math.pi), r, centres, radii,
                                   pose[:i, :2], np.full(i, r), self.min_separation, self.arena)
         return pose
 
@@ -192,6 +199,17 @@ class RandomScenario(ScenarioBase):
         lay.formation_mask[0, : len(d)] = True
         lay.arena[:] = self.arena if self.arena is not None else (-np.inf, np.inf, -np.inf, np.inf)
         return lay
+
+    @cached_property
+    def _start(self):
+        """(x range, y range, h): where robots start, in m (`START_CAPACITY`); obstacles keep out
+        of x < 0.2 m, |y| < h (their radius added)."""
+        d = max(self.min_separation, 2 * self.robot_radius)
+        if self.num_robots * d * d <= START_CAPACITY:
+            return START_X, START_Y, 0.9
+        grow = math.sqrt(START_AREA * self.num_robots * d * d / ((START_X[1] - START_X[0]) * (START_Y[1] - START_Y[0])))
+        return ((START_X[1] - grow * (START_X[1] - START_X[0]), START_X[1]), (grow * START_Y[0], grow * START_Y[1]),
+                0.9 * grow)
 
     @cached_property
     def _nodes(self):

@@ -303,7 +303,7 @@ class Scenario(ScenarioBase):
             if f.nodes is None:
                 _require(f.shape in SHAPES, f"{fp}.shape", f"must be one of {SHAPES} (or give custom nodes)", f.shape)
                 _require(f.spacing > 0, f"{fp}.spacing", "must be > 0 m", f.spacing)
-                if f.shape in ("line", "column", "wedge", "polygon", "circle"):
+                if f.shape in ("line", "column", "wedge", "polygon", "circle", "grid"):
                     _require(f.num_nodes is not None and f.num_nodes >= 1, f"{fp}.num_nodes", f"must be >= 1 for shape {f.shape!r}", f.num_nodes)
             d, phi = f.node_arrays()
             _require(len(d) > 0, f"{fp}.nodes", "must hold at least one node", f.nodes)

@@ -17,7 +17,7 @@ import numpy as np
 from .jit import arc, jit
 from .world import wrap_angle
 
-SHAPES = ("line", "column", "triangle", "diamond", "wedge", "square", "polygon", "circle")
+SHAPES = ("line", "column", "triangle", "diamond", "wedge", "square", "polygon", "circle", "grid")
 TRAJECTORIES = ("stationary", "line", "arc", "waypoints")
 WAYPOINT_GAIN = 1.0  # 1/s: heading gain of the waypoint follower before the turn-rate bound
 WAYPOINT_REACHED = 0.05  # m: a waypoint closer than this counts as passed
@@ -30,6 +30,7 @@ def shape_nodes(shape, num_nodes, spacing):
     behind for the diamond), so a triangle grows into a diamond without moving its nodes.
     line (abreast), column and wedge are centred on the main target; square has side `spacing`;
     polygon/circle puts `num_nodes` nodes on a circle around the target, neighbours `spacing` apart.
+    grid (a swarm's block, `_grid`) fills rows of ceil(sqrt(K)) nodes, `spacing` apart both ways.
     """
     s = float(spacing)
     if shape == "triangle":
@@ -43,6 +44,8 @@ def shape_nodes(shape, num_nodes, spacing):
         a = 2 * np.pi * np.arange(num_nodes) / num_nodes
         radius = s / (2 * np.sin(np.pi / num_nodes)) if num_nodes > 1 else 0.0
         offsets = list(zip(radius * np.cos(a), radius * np.sin(a)))
+    elif shape == "grid":
+        offsets = _grid(num_nodes, s)
     elif shape in ("line", "column", "wedge"):
         k = np.arange(num_nodes, dtype=float)
         if shape == "line":
@@ -58,6 +61,19 @@ def shape_nodes(shape, num_nodes, spacing):
         raise ValueError(f"unknown formation shape {shape!r}; expected one of {SHAPES} or custom nodes")
     xy = np.asarray(offsets, dtype=float)
     return np.hypot(xy[:, 0], xy[:, 1]), np.arctan2(xy[:, 1], xy[:, 0])
+
+
+def _grid(num_nodes, s):
+    """(x, y) m of K = num_nodes nodes in rows of c = ceil(sqrt(K)) across the heading, s apart
+    both ways: node i in row r = i // c (row 0 in front) at x_i = s ((R - 1) / 2 - r), R the
+    number of rows, and at y_i = s ((m_r - 1) / 2 - i % c) across it, m_r the nodes in its row
+    (a short last row is centred too), so D_i = |(x_i, y_i)|, Phi_i = atan2(y_i, x_i)."""
+    cols = max(math.ceil(math.sqrt(num_nodes)), 1)
+    rows = -(-num_nodes // cols)
+    i = np.arange(num_nodes)
+    row, col = i // cols, i % cols
+    in_row = np.minimum(num_nodes - row * cols, cols)
+    return list(zip(s * ((rows - 1) / 2 - row), s * ((in_row - 1) / 2 - col)))
 
 
 def node_offsets(distance, angle):
