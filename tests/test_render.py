@@ -291,3 +291,17 @@ def test_importing_package_does_not_import_pygame():
 
     code = "import sys, formation_env, formation_env.render; assert 'pygame' not in sys.modules"
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_a_1024_robot_swarm_frame():
+    # One rgb_array frame of the full swarm: it renders, and every robot in view shows its colour
+    # at its centre pixel (assignment lines, nodes and labels drawn beneath or left out).
+    sim = make_sim("swarm", num_robots=1024)
+    r = PygameRenderer("rgb_array", width=800, height=600, pixels_per_metre=40.0)
+    frame = r.render(sim)
+    assert frame.shape == (600, 800, 3) and frame.dtype == np.uint8
+    slots, centres, _ = r._robots_in_view(sim, 0)
+    inside = [(i, c) for i, c in zip(slots, centres) if 0 <= c[0] < 800 and 0 <= c[1] < 600]
+    assert len(inside) > 100
+    assert all(pixel(frame, c) == ROBOT_COLOURS[i % len(ROBOT_COLOURS)] for i, c in inside)
+    r.close()

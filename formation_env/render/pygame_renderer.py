@@ -31,6 +31,10 @@ ARROW_MAX_LEAD = math.pi / 2  # rad: the arrowhead sits at most this far ahead o
 PHASE_LABELS = {"attractive": "att", "repulsive": "rep"}
 ARENA_FILL = 0.95  # camera="arena" leaves 5 % of the window free around the arena
 _MAX_PX = 10**6  # pygame draws with C ints: far-off points are clamped, not overflowed
+# A swarm's frame stays legible: without the main target's spokes to more than SPOKES_MAX nodes
+# (they would cover the world) and without slot numbers when more than LABELS_MAX robots are in view.
+SPOKES_MAX = 32
+LABELS_MAX = 100
 RENDER_MODES = ("human", "rgb_array")
 CAMERAS = ("follow", "arena")
 
@@ -207,6 +211,20 @@ class PygameRenderer:
         px = np.stack([self.width / 2 + rel[..., 0], self.height / 2 - rel[..., 1]], axis=-1)
         return np.clip(np.round(px), -_MAX_PX, _MAX_PX).astype(int)
 
+    def _in_view(self, px, margin):
+        """(P,) bool: pixel points px (P, 2) within `margin` px of the window."""
+        return ((px[:, 0] >= -margin) & (px[:, 0] < self.width + margin) & (px[:, 1] >= -margin)
+                & (px[:, 1] < self.height + margin))
+
+    def _robots_in_view(self, sim, w):
+        """(slots (V,), centres [(x, y)] px, radii [r] px) of the present robots of world w whose
+        disk reaches into the window."""
+        slots = np.flatnonzero(sim.present[w])
+        px = self._to_px(sim.world.pose[w, slots, :2])
+        r = np.maximum(1, np.round(sim.world.radius[w, slots] * self.scale)).astype(int)
+        seen = self._in_view(px, r)
+        return slots[seen], [tuple(p) for p in px[seen].tolist()], r[seen].tolist()
+
     def _px_len(self, metres):
         return max(1, int(round(metres * self.scale)))
 
@@ -258,12 +276,12 @@ class PygameRenderer:
         t_px = self.world_to_pixel(target[:2])
         nodes = self._to_px(sim.node_pos[w])
         live = np.flatnonzero(sim.node_mask[w])
-        for k in live:
+        for k in live if len(live) <= SPOKES_MAX else ():
             pg.draw.line(surface, STRUCTURE_COLOUR, t_px, tuple(nodes[k]), 1)
-        for i in np.flatnonzero(sim.present[w] & (sim.assigned[w] >= 0)):
-            robot = self.world_to_pixel(sim.world.pose[w, i, :2])
+        led = np.flatnonzero(sim.present[w] & (sim.assigned[w] >= 0))
+        for i, robot in zip(led, self._to_px(sim.world.pose[w, led, :2]).tolist()):
             pg.draw.line(surface, _lighter(robot_colour(i), 0.3), robot, tuple(nodes[sim.assigned[w, i]]), 1)
-        for k in live:
+        for k in live[self._in_view(nodes[live], 5)]:
             pg.draw.circle(surface, STRUCTURE_COLOUR, tuple(nodes[k]), 5, 1)
         # Main target: a triangle (9 px) pointing along its heading, with a cross on its centre.
         c, s = math.cos(target[2]), -math.sin(target[2])  # screen y is down, so the heading's y flips
@@ -350,9 +368,8 @@ class PygameRenderer:
         font = self._get_font()
         if font is None:
             return
-        for i in np.flatnonzero(sim.present[w]):
-            x, y = self.world_to_pixel(sim.world.pose[w, i, :2])
-            r = self._px_len(sim.world.radius[w, i])
+        shown = self._robots_in_view(sim, w)
+        for i, (x, y), r in zip(*shown) if len(shown[0]) <= LABELS_MAX else ():
             text = font.render(str(i), True, TEXT_COLOUR)
             # Up-right of the disk; the disks are drawn afterwards, so a label never hides one.
             surface.blit(text, (x + r + 1, y - r - text.get_height() + 2))
@@ -369,10 +386,8 @@ class PygameRenderer:
 
     def _draw_robots(self, surface, sim, w):
         pg, wd = self._pg, sim.world
-        for i in np.flatnonzero(sim.present[w]):
-            x, y, th = wd.pose[w, i]
-            centre = self.world_to_pixel((x, y))
-            r = self._px_len(wd.radius[w, i])
+        for i, centre, r in zip(*self._robots_in_view(sim, w)):
+            th = wd.pose[w, i, 2]
             pg.draw.circle(surface, robot_colour(i), centre, r)
             # Heading line from half the radius to the rim: inside the disk, off its centre pixel.
             c, s = math.cos(th), -math.sin(th)
