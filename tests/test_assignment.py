@@ -7,14 +7,19 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from formation_env.sim.assignment import fixed_assignment, optimal_assignment, priority_assignment
+from formation_env.sim.assignment import distances, fixed_assignment, optimal_assignment, priority_assignment
 
 
-def serial_dictatorship(dist, priority):
+def serial_dictatorship(dist, priority, previous=None, hysteresis=0.0):
     """Reference: the paper's loop, robot by robot in priority order."""
+    cost = dist.copy()
+    if previous is not None and hysteresis > 0:
+        for i, p in enumerate(previous):
+            if 0 <= p < dist.shape[1]:
+                cost[i, p] -= hysteresis
     taken, out = set(), [-1] * dist.shape[0]
     for i in np.argsort(priority):
-        for k in np.argsort(dist[i], kind="stable"):
+        for k in np.argsort(cost[i], kind="stable"):
             if k not in taken:
                 out[i] = int(k)
                 taken.add(k)
@@ -24,8 +29,8 @@ def serial_dictatorship(dist, priority):
 
 def test_priority_resolves_a_constructed_conflict():
     # Both robots are nearest to node 0; robot 1 has the higher priority and wins it.
-    dist = np.array([[[1.0, 2.0], [1.1, 3.0]]])
-    got = priority_assignment(dist, np.ones((1, 2), bool), np.ones((1, 2), bool), np.array([[2, 1]]))
+    robots, nodes = np.array([[[1.0, 0.0], [1.1, 0.0]]]), np.array([[[0.0, 0.0], [3.0, 0.5]]])
+    got = priority_assignment(robots, nodes, np.ones((1, 2), bool), np.ones((1, 2), bool), np.array([[2, 1]]))
     np.testing.assert_array_equal(got, [[1, 0]])
 
 
@@ -33,9 +38,10 @@ def test_priority_resolves_a_constructed_conflict():
 @given(seed=st.integers(0, 10**6), n=st.integers(1, 7), k=st.integers(1, 7))
 def test_priority_equals_the_sequential_algorithm(seed, n, k):
     rng = np.random.default_rng(seed)
-    dist = rng.uniform(0, 1, (3, n, k))
+    robots, nodes = rng.uniform(0, 1, (3, n, 2)), rng.uniform(0, 1, (3, k, 2))
     prio = np.stack([rng.permutation(n) + 1 for _ in range(3)])
-    got = priority_assignment(dist, np.ones((3, n), bool), np.ones((3, k), bool), prio)
+    got = priority_assignment(robots, nodes, np.ones((3, n), bool), np.ones((3, k), bool), prio)
+    dist = distances(robots, nodes)
     for b in range(3):
         assert list(got[b]) == serial_dictatorship(dist[b], prio[b])
         mine = got[b][got[b] >= 0]
@@ -43,16 +49,16 @@ def test_priority_equals_the_sequential_algorithm(seed, n, k):
 
 
 def test_hysteresis_keeps_the_previous_node():
-    dist = np.array([[[1.00, 1.03]]])
+    robots, nodes = np.zeros((1, 1, 2)), np.array([[[1.00, 0.0], [0.0, 1.03]]])
     mask_r, mask_n = np.ones((1, 1), bool), np.ones((1, 2), bool)
     prio = np.array([[1]])
-    assert priority_assignment(dist, mask_r, mask_n, prio, np.array([[1]]), 0.05)[0, 0] == 1
-    assert priority_assignment(dist, mask_r, mask_n, prio, np.array([[1]]), 0.0)[0, 0] == 0
+    assert priority_assignment(robots, nodes, mask_r, mask_n, prio, np.array([[1]]), 0.05)[0, 0] == 1
+    assert priority_assignment(robots, nodes, mask_r, mask_n, prio, np.array([[1]]), 0.0)[0, 0] == 0
 
 
 def test_absent_robots_and_nodes_are_skipped():
-    dist = np.zeros((1, 3, 3))
-    got = priority_assignment(dist, np.array([[True, False, True]]), np.array([[False, True, True]]), np.array([[1, 2, 3]]))
+    got = priority_assignment(np.zeros((1, 3, 2)), np.zeros((1, 3, 2)), np.array([[True, False, True]]),
+                              np.array([[False, True, True]]), np.array([[1, 2, 3]]))
     assert got[0, 1] == -1 and sorted(got[0, [0, 2]]) == [1, 2]
 
 
@@ -133,11 +139,28 @@ def _digest(assign_step, cases=range(60)):
     return h.hexdigest()[:16]
 
 
-def _dense_step(robots, nodes, present, node_mask, priority, previous, hyst):
-    dx, dy = robots[:, None, 0] - nodes[None, :, 0], robots[:, None, 1] - nodes[None, :, 1]
-    dist = np.sqrt(dx * dx + dy * dy)
-    return priority_assignment(dist[None], present[None], node_mask[None], priority[None], previous[None], hyst)[0]
+def _grid_step(robots, nodes, present, node_mask, priority, previous, hyst):
+    return priority_assignment(robots[None], nodes[None], present[None], node_mask[None], priority[None],
+                               previous[None], hyst)[0]
 
 
 def test_priority_reproduces_main_on_seeded_worlds():
-    assert _digest(_dense_step) == MAIN_DIGEST
+    assert _digest(_grid_step) == MAIN_DIGEST
+
+
+@settings(max_examples=300, deadline=None)
+@given(seed=st.integers(0, 10**6), n=st.integers(1, 60), k=st.integers(1, 60),
+       layout=st.sampled_from(["spread", "line", "point", "lattice", "far"]), hysteresis=st.sampled_from([0.0, 0.05, 1.0]))
+def test_the_node_grid_finds_the_dense_passs_nodes(seed, n, k, layout, hysteresis):
+    # Nodes spread, on a line (a grid one cell high), all on one point, on a lattice with the
+    # robots (exact ties), or robots far outside the nodes' grid; previous nodes at random.
+    rng = np.random.default_rng(seed)
+    nodes = {"spread": rng.uniform(-2, 2, (k, 2)), "line": np.stack([rng.uniform(-2, 2, k), np.zeros(k)], -1),
+             "point": np.full((k, 2), 0.7), "lattice": rng.integers(-3, 3, (k, 2)) * 0.5,
+             "far": rng.uniform(-0.5, 0.5, (k, 2))}[layout]
+    robots = (rng.integers(-6, 6, (n, 2)) * 0.25 if layout == "lattice" else
+              rng.uniform(-2, 2, (n, 2)) + (np.array([40.0, -25.0]) if layout == "far" else 0.0))
+    prio, previous = rng.permutation(n) + 1, rng.integers(-1, k + 1, n)
+    got = priority_assignment(robots[None], nodes[None], np.ones((1, n), bool), np.ones((1, k), bool), prio[None],
+                              previous[None], hysteresis)[0]
+    assert list(got) == serial_dictatorship(distances(robots[None], nodes[None])[0], prio, previous, hysteresis)

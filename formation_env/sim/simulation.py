@@ -273,10 +273,9 @@ class Simulation:
     def _assignment(self, nodes, previous):
         """The scenario's assignment (B, N) int64 of robots to nodes (the (3, B, K, 2) block of
         `Outputs`) from `previous` (B, N)."""
-        sc, pose = self.scenario, self.world.pose
-        d = pose[:, :, None, :2] - nodes[0][:, None, :, :]
-        dist = np.sqrt(d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1])  # (B, N, K) m
-        return assign(sc.assignment, dist, self.present, self.node_mask, self.priority, previous, sc.hysteresis)
+        sc = self.scenario
+        return assign(sc.assignment, self.world.pose, nodes[0], self.present, self.node_mask, self.priority, previous,
+                      sc.hysteresis)
 
     def _set_ends(self):
         """truncated (B,) bool: the episode reached max_cycles; done (B,) bool: truncated, or no

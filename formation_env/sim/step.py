@@ -16,6 +16,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .assignment import scratch as assignment_scratch
 from .assignment import serial_dictatorship
 from .jit import jit
 from .observations import Slots, observe_worlds
@@ -113,15 +114,10 @@ def _physics(actions, contacts, episode, w, s, first, stop):
 
 @jit
 def _assign(w, episode, nodes, previous, hysteresis, out, scratch, b):
-    """Algorithm 1 in world b into out (B, N) from the previous assignment (B, N); scratch:
-    (dist (N, K), order (N,) int64, taken (K,) bool)."""
-    dist, order, taken = scratch
-    for i in range(dist.shape[0]):
-        for j in range(dist.shape[1]):
-            dx, dy = w.pose[b, i, 0] - nodes.pos[b, j, 0], w.pose[b, i, 1] - nodes.pos[b, j, 1]
-            dist[i, j] = math.sqrt(dx * dx + dy * dy)
-    serial_dictatorship(dist, episode.node_mask[b], episode.present[b], episode.priority[b], previous[b], hysteresis,
-                        out[b], order, taken)
+    """Algorithm 1 in world b into out (B, N) from the previous assignment (B, N); scratch: the
+    `assignment.Scratch` of N robots and K nodes."""
+    serial_dictatorship(w.pose[b], nodes.pos[b], episode.node_mask[b], episode.present[b], episode.priority[b],
+                        previous[b], hysteresis, out[b], scratch)
 
 
 @jit
@@ -177,8 +173,7 @@ def run(stages, actions, previous, observed, out, contacts, episode, w, s, first
         if stages & NODES:
             place_nodes(episode.target, episode.offset, out.nodes, b)
     if stages & ASSIGN:
-        n, k = episode.present.shape[1], episode.node_mask.shape[1]
-        scratch = (np.empty((n, k)), np.empty(n, np.int64), np.empty(k, np.bool_))
+        scratch = assignment_scratch(episode.present.shape[1], episode.node_mask.shape[1])
         for b in range(first, stop):
             _assign(w, episode, out.nodes, previous, s.hysteresis, out.assigned, scratch, b)
     if stages & AFTER:
