@@ -24,33 +24,26 @@ from .jit import jit
 
 METHODS = ("priority", "optimal", "fixed")
 _BRUTE_FORCE_MAX = 6  # up to 6! = 720 permutations the optimal matching is one numpy pass
+ONE_CELL = 16  # live nodes up to which the grid is a single cell (`node_grid`)
 _SLACK = 1e-9  # m: a ring is left unseen only when it is this much farther than the best cost (rounding)
 
 
-class Scratch(NamedTuple):
-    """Work arrays of `serial_dictatorship` for N robots and K nodes (`scratch`), int64 unless
-    said: order (N,) robots by priority; taken (K,) bool; the node grid's cell (K,) of each node,
-    cell starts (3K + 2,), free counts (3K + 1,), members (K,) and each node's place in members (K,)."""
-
-    order: np.ndarray
-    taken: np.ndarray
-    cell: np.ndarray
-    start: np.ndarray
-    free: np.ndarray
-    members: np.ndarray
-    place: np.ndarray
+# Rows of the work array of `serial_dictatorship` (`scratch`): robots in priority order; per node
+# 1 if taken, its cell (-1: not live) and its place in MEMBERS; per cell its first member and its
+# number of free nodes; the live nodes by cell, the free ones of a cell first.
+ORDER, TAKEN, CELL, PLACE, START, FREE, MEMBERS = range(7)
 
 
 @jit
 def scratch(n, k):
-    """`Scratch` for n robots and k nodes."""
-    return Scratch(np.empty(n, np.int64), np.empty(k, np.bool_), np.empty(k, np.int64), np.empty(3 * k + 2, np.int64),
-                   np.empty(3 * k + 1, np.int64), np.empty(k, np.int64), np.empty(k, np.int64))
+    """The (7, max(N, 3K + 2)) int64 work array of `serial_dictatorship` for n robots and k nodes
+    (one array, indexed by row: a tuple of arrays would cost reference counting per world)."""
+    return np.empty((7, max(n, 3 * k + 2)), np.int64)
 
 
 class Grid(NamedTuple):
     """Square cells of side `size` m, gx x gy of them from (x0, y0) m; cell c = cy gx + cx holds
-    the free nodes members[start[c]:start[c] + free[c]] (`Scratch`)."""
+    the free nodes work[MEMBERS, work[START, c]:work[START, c] + work[FREE, c]]."""
 
     x0: float
     y0: float
@@ -66,140 +59,121 @@ def _cell_of(grid, x, y):
 
 
 @jit
-def _build_grid(node_xy, node_mask, sc):
-    """The `Grid` of the live nodes, into `Scratch` sc (taken cleared), and how many there are.
-    The cell side gives about one node per cell: sqrt(area / L) for L nodes over their bounding
-    box, at least its longer side / L (nodes on a line), so there are at most 3 L + 1 cells."""
+def node_grid(node_xy, node_mask, work):
+    """The `Grid` of the L live nodes for `serial_dictatorship`, into work (TAKEN cleared, CELL,
+    and a counting sort of the live nodes by cell, in node order: START, FREE, MEMBERS, PLACE). The
+    cell side gives about one node per cell: sqrt(area / L) over their bounding box, at least
+    its longer side / L (nodes on a line), so there are at most 3 L + 1 cells; up to ONE_CELL
+    nodes one cell holds them all (a scan of every free node, as cheap as cells for so few)."""
     x0, y0, x1, y1, live = np.inf, np.inf, -np.inf, -np.inf, 0
     for j in range(node_mask.shape[0]):
-        sc.taken[j], sc.cell[j] = False, -1  # cell -1: not a live node
+        work[TAKEN, j], work[CELL, j] = 0, -1
         if node_mask[j]:
             x0, x1 = min(x0, node_xy[j, 0]), max(x1, node_xy[j, 0])
             y0, y1 = min(y0, node_xy[j, 1]), max(y1, node_xy[j, 1])
             live += 1
-    if live == 0:
-        return Grid(0.0, 0.0, 1.0, 1, 1), 0
     w, h = x1 - x0, y1 - y0
-    size = max(math.sqrt(w * h / live), max(w, h) / live)
+    size = max(math.sqrt(w * h / live), max(w, h) / live) if live > ONE_CELL else max(w, h) + 1.0
     grid = Grid(x0, y0, size if size > 0.0 else 1.0, 1, 1)
-    gx, gy = _cell_of(grid, x1, y1)
-    grid = Grid(x0, y0, grid.size, min(gx, 3 * live) + 1, min(gy, 3 * live) + 1)
-    cells = grid.gx * grid.gy
-    sc.free[:cells] = 0
+    if live > ONE_CELL:
+        gx, gy = _cell_of(grid, x1, y1)
+        grid = Grid(x0, y0, grid.size, min(gx, 3 * live) + 1, min(gy, 3 * live) + 1)
+    work[START, 0], work[FREE, 0] = 0, 0
+    for c in range(1, grid.gx * grid.gy):
+        work[FREE, c] = 0
     for j in range(node_mask.shape[0]):
         if node_mask[j]:
-            cx, cy = _cell_of(grid, node_xy[j, 0], node_xy[j, 1])
+            cx, cy = _cell_of(grid, node_xy[j, 0], node_xy[j, 1]) if live > ONE_CELL else (0, 0)
             c = min(max(cy, 0), grid.gy - 1) * grid.gx + min(max(cx, 0), grid.gx - 1)
-            sc.cell[j] = c
-            sc.free[c] += 1
-    sc.start[0] = 0
-    for c in range(cells):
-        sc.start[c + 1] = sc.start[c] + sc.free[c]
-        sc.free[c] = 0
-    for j in range(node_mask.shape[0]):  # members of a cell in node order
+            work[CELL, j] = c
+            work[FREE, c] += 1
+    for c in range(grid.gx * grid.gy):
+        work[START, c + 1] = work[START, c] + work[FREE, c]
+        work[FREE, c] = 0
+    for j in range(node_mask.shape[0]):
         if node_mask[j]:
-            c = sc.cell[j]
-            sc.place[j] = sc.start[c] + sc.free[c]
-            sc.members[sc.place[j]] = j
-            sc.free[c] += 1
-    return grid, live
+            c = work[CELL, j]
+            work[PLACE, j] = work[START, c] + work[FREE, c]
+            work[MEMBERS, work[PLACE, j]] = j
+            work[FREE, c] += 1
+    return grid
 
 
 @jit
-def _take(j, sc):
-    """Mark node j taken and move it behind the free members of its cell."""
-    sc.taken[j] = True
-    c = sc.cell[j]
-    last = sc.start[c] + sc.free[c] - 1
-    other = sc.members[last]
-    sc.members[sc.place[j]], sc.members[last] = other, j
-    sc.place[other], sc.place[j] = sc.place[j], last
-    sc.free[c] -= 1
+def _cost(x, y, node_x, node_y, previous, hysteresis):
+    """Algorithm 1's cost (m) of the node at (node_x, node_y) for the robot at (x, y) m: the
+    distance, `hysteresis` less if it is the robot's previous node (previous: bool)."""
+    dx, dy = x - node_x, y - node_y
+    return math.sqrt(dx * dx + dy * dy) - (hysteresis if hysteresis > 0.0 and previous else 0.0)
 
 
 @jit
-def _cost(robot_xy, node_xy, i, j, previous, hysteresis):
-    """Algorithm 1's cost (m) of node j for robot i: the distance, `hysteresis` less for its previous node."""
-    dx, dy = robot_xy[i, 0] - node_xy[j, 0], robot_xy[i, 1] - node_xy[j, 1]
-    return math.sqrt(dx * dx + dy * dy) - (hysteresis if hysteresis > 0.0 and previous[i] == j else 0.0)
-
-
-@jit
-def _scan_cell(robot_xy, node_xy, i, previous, hysteresis, sc, c, best, best_cost):
-    """(best, best_cost) after the free nodes of cell c: the lowest cost, ties to the lower node index."""
-    for m in range(sc.start[c], sc.start[c] + sc.free[c]):
-        j = sc.members[m]
-        cost = _cost(robot_xy, node_xy, i, j, previous, hysteresis)
-        if best < 0 or cost < best_cost or (cost == best_cost and j < best):
-            best, best_cost = j, cost
-    return best, best_cost
-
-
-@jit
-def _nearest_free(robot_xy, node_xy, i, previous, hysteresis, sc, grid):
-    """Robot i's node in Algorithm 1: the free node of least `_cost`, ties to the lower index (-1
-    if none is free). Rings of cells around the robot's cell, outwards; before ring r every node
-    unseen is at least (r - 1) size away, so the search ends once that exceeds the best cost. The
-    previous node, looked at first, often ends it before any ring."""
-    best, best_cost = -1, np.inf
-    p = previous[i]
-    if 0 <= p < sc.taken.shape[0] and sc.cell[p] >= 0 and not sc.taken[p]:
-        best, best_cost = p, _cost(robot_xy, node_xy, i, p, previous, hysteresis)
-    cx, cy = _cell_of(grid, robot_xy[i, 0], robot_xy[i, 1])
-    first = max(0, cx - (grid.gx - 1), -cx, cy - (grid.gy - 1), -cy)  # the nearest ring holding cells
-    last = max(cx, grid.gx - 1 - cx, cy, grid.gy - 1 - cy)  # the farthest
-    for r in range(first, last + 1):
-        if best >= 0 and max(r - 1, 0) * grid.size > best_cost + _SLACK:
-            break
-        for y in range(max(cy - r, 0), min(cy + r, grid.gy - 1) + 1):
-            if y == cy - r or y == cy + r:  # a full row of the ring
-                for x in range(max(cx - r, 0), min(cx + r, grid.gx - 1) + 1):
-                    best, best_cost = _scan_cell(robot_xy, node_xy, i, previous, hysteresis, sc, y * grid.gx + x,
-                                                 best, best_cost)
-            else:  # its two ends
-                for x in (cx - r, cx + r):
-                    if 0 <= x < grid.gx:
-                        best, best_cost = _scan_cell(robot_xy, node_xy, i, previous, hysteresis, sc,
-                                                     y * grid.gx + x, best, best_cost)
-    return best
-
-
-@jit
-def serial_dictatorship(robot_xy, node_xy, node_mask, present, priority, previous, hysteresis, out, sc):
+def serial_dictatorship(robot_xy, node_xy, grid, present, priority, previous, hysteresis, out, work):
     """The paper's Algorithm 1 in one world, into out (N,) int64 (-1: no node): present robots,
     best priority (lowest value) first, take their nearest free node, ties to the lower node
     index; a robot's previous node counts `hysteresis` m nearer (against swap chatter between
-    equidistant nodes). robot_xy (N, >= 2), node_xy (K, 2) m; node_mask (K,), present (N,)
-    bool; priority, previous (N,) int (priorities distinct among present robots); sc `Scratch`."""
-    n = present.shape[0]
+    equidistant nodes). robot_xy (N, >= 2), node_xy (K, 2) m; grid: `node_grid` of the nodes
+    into work (`scratch`); present (N,) bool; priority, previous (N,) int (priorities distinct
+    among present robots).
+
+    Each robot looks at its previous node first, then at the rings of the node grid's cells
+    (`node_grid`) around its own cell, outwards, until the next ring is farther than its best
+    cost: before ring r every node unseen is at least (r - 1) cell sides away. One loop that
+    calls only on numbers: an array handed to a call costs a reference count each way, more
+    than a small world's whole search (hence the grid is built by the caller)."""
     count = 0
-    for i in range(n):  # present robots in priority order (insertion sort: O(N) when slots are in order)
+    for i in range(present.shape[0]):  # present robots in priority order (insertion sort: O(N) when slots are in order)
         out[i] = -1
         if present[i]:
             pos = count
-            while pos > 0 and priority[sc.order[pos - 1]] > priority[i]:
-                sc.order[pos] = sc.order[pos - 1]
+            while pos > 0 and priority[work[ORDER, pos - 1]] > priority[i]:
+                work[ORDER, pos] = work[ORDER, pos - 1]
                 pos -= 1
-            sc.order[pos] = i
+            work[ORDER, pos] = i
             count += 1
-    grid, left = _build_grid(node_xy, node_mask, sc)
-    for r in range(count):
-        if left == 0:  # the rest keep -1
-            break
-        i = sc.order[r]
-        best = _nearest_free(robot_xy, node_xy, i, previous, hysteresis, sc, grid)
-        if best >= 0:
-            out[i] = best
-            _take(best, sc)
+    left = work[START, grid.gx * grid.gy]  # live nodes
+    for q in range(count if left > 0 else 0):
+        i, best, best_cost = work[ORDER, q], -1, np.inf
+        x, y, p = robot_xy[i, 0], robot_xy[i, 1], previous[i]
+        if 0 <= p < node_xy.shape[0] and work[CELL, p] >= 0 and work[TAKEN, p] == 0:
+            best, best_cost = p, _cost(x, y, node_xy[p, 0], node_xy[p, 1], True, hysteresis)
+        # one cell: ring 0, at distance >= 0, is the whole grid wherever the robot is
+        cx, cy = _cell_of(grid, x, y) if grid.gx * grid.gy > 1 else (0, 0)
+        first = max(0, cx - (grid.gx - 1), -cx, cy - (grid.gy - 1), -cy)  # the nearest ring holding cells
+        for r in range(first, max(cx, grid.gx - 1 - cx, cy, grid.gy - 1 - cy) + 1):
+            if best >= 0 and max(r - 1, 0) * grid.size > best_cost + _SLACK:
+                break
+            for ry in range(max(cy - r, 0), min(cy + r, grid.gy - 1) + 1):
+                row = ry == cy - r or ry == cy + r  # a full row of the ring, else its two ends
+                lo, hi = (max(cx - r, 0), min(cx + r, grid.gx - 1) + 1) if row else (0, 2)
+                for t in range(lo, hi):
+                    rx = t if row else cx - r + 2 * r * t
+                    if 0 <= rx < grid.gx:
+                        c = ry * grid.gx + rx
+                        for m in range(work[START, c], work[START, c] + work[FREE, c]):
+                            j = work[MEMBERS, m]
+                            cost = _cost(x, y, node_xy[j, 0], node_xy[j, 1], j == p, hysteresis)
+                            if best < 0 or cost < best_cost or (cost == best_cost and j < best):
+                                best, best_cost = j, cost
+        if best >= 0:  # best is taken: behind the free members of its cell
+            out[i], work[TAKEN, best], c = best, 1, work[CELL, best]
+            last = work[START, c] + work[FREE, c] - 1
+            other = work[MEMBERS, last]
+            work[MEMBERS, work[PLACE, best]], work[MEMBERS, last] = other, best
+            work[PLACE, other], work[PLACE, best] = work[PLACE, best], last
+            work[FREE, c] -= 1
             left -= 1
+            if left == 0:  # the rest keep -1
+                break
 
 
 @jit
 def _priority_all(robot_xy, node_xy, node_mask, present, priority, previous, hysteresis, out):
-    sc = scratch(present.shape[1], node_mask.shape[1])
+    work = scratch(present.shape[1], node_mask.shape[1])
     for b in range(robot_xy.shape[0]):
-        serial_dictatorship(robot_xy[b], node_xy[b], node_mask[b], present[b], priority[b], previous[b], hysteresis,
-                            out[b], sc)
+        grid = node_grid(node_xy[b], node_mask[b], work)
+        serial_dictatorship(robot_xy[b], node_xy[b], grid, present[b], priority[b], previous[b], hysteresis, out[b],
+                            work)
 
 
 def priority_assignment(robot_xy, node_xy, robot_mask, node_mask, priority, previous=None, hysteresis=0.0):

@@ -16,8 +16,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .assignment import node_grid, serial_dictatorship
 from .assignment import scratch as assignment_scratch
-from .assignment import serial_dictatorship
 from .jit import jit
 from .observations import Slots, observe_worlds
 from .rewards import reward_world
@@ -113,11 +113,14 @@ def _physics(actions, contacts, episode, w, s, first, stop):
 
 
 @jit
-def _assign(w, episode, nodes, previous, hysteresis, out, scratch, b):
-    """Algorithm 1 in world b into out (B, N) from the previous assignment (B, N); scratch: the
-    `assignment.Scratch` of N robots and K nodes."""
-    serial_dictatorship(w.pose[b], nodes.pos[b], episode.node_mask[b], episode.present[b], episode.priority[b],
-                        previous[b], hysteresis, out[b], scratch)
+def _assign(pose, node_pos, node_mask, present, priority, previous, hysteresis, out, scratch, b):
+    """Algorithm 1 in world b into out (B, N) from the previous assignment (B, N): robots at pose
+    (B, N, 3), nodes at node_pos (B, K, 2) m, the `Episode`'s node_mask, present and priority;
+    scratch: the work array (`assignment.scratch`) of N robots and K nodes. Arrays come alone,
+    not in their groups: each array of a group handed to this call costs a reference count each
+    way, per world."""
+    grid = node_grid(node_pos[b], node_mask[b], scratch)
+    serial_dictatorship(pose[b], node_pos[b], grid, present[b], priority[b], previous[b], hysteresis, out[b], scratch)
 
 
 @jit
@@ -175,7 +178,8 @@ def run(stages, actions, previous, observed, out, contacts, episode, w, s, first
     if stages & ASSIGN:
         scratch = assignment_scratch(episode.present.shape[1], episode.node_mask.shape[1])
         for b in range(first, stop):
-            _assign(w, episode, out.nodes, previous, s.hysteresis, out.assigned, scratch, b)
+            _assign(w.pose, out.nodes.pos, episode.node_mask, episode.present, episode.priority, previous, s.hysteresis,
+                    out.assigned, scratch, b)
     if stages & AFTER:
         _after_events(observed, out, contacts, episode, w, s, first, stop)
     if stages & OBSERVE:
