@@ -59,18 +59,19 @@ def _cell_of(grid, x, y):
 
 
 @jit
-def node_grid(node_xy, node_mask, work):
-    """The `Grid` of the L live nodes for `serial_dictatorship`, into work (TAKEN cleared, CELL,
+def node_grid(node_xy, node_mask, work, b):
+    """The `Grid` of world b's L live nodes (node_xy (B, K, 2) m, node_mask (B, K)) for
+    `serial_dictatorship`, into work (TAKEN cleared, CELL,
     and a counting sort of the live nodes by cell, in node order: START, FREE, MEMBERS, PLACE). The
     cell side gives about one node per cell: sqrt(area / L) over their bounding box, at least
     its longer side / L (nodes on a line), so there are at most 3 L + 1 cells; up to ONE_CELL
     nodes one cell holds them all (a scan of every free node, as cheap as cells for so few)."""
     x0, y0, x1, y1, live = np.inf, np.inf, -np.inf, -np.inf, 0
-    for j in range(node_mask.shape[0]):
+    for j in range(node_mask.shape[1]):
         work[TAKEN, j], work[CELL, j] = 0, -1
-        if node_mask[j]:
-            x0, x1 = min(x0, node_xy[j, 0]), max(x1, node_xy[j, 0])
-            y0, y1 = min(y0, node_xy[j, 1]), max(y1, node_xy[j, 1])
+        if node_mask[b, j]:
+            x0, x1 = min(x0, node_xy[b, j, 0]), max(x1, node_xy[b, j, 0])
+            y0, y1 = min(y0, node_xy[b, j, 1]), max(y1, node_xy[b, j, 1])
             live += 1
     w, h = x1 - x0, y1 - y0
     size = max(math.sqrt(w * h / live), max(w, h) / live) if live > ONE_CELL else max(w, h) + 1.0
@@ -81,17 +82,17 @@ def node_grid(node_xy, node_mask, work):
     work[START, 0], work[FREE, 0] = 0, 0
     for c in range(1, grid.gx * grid.gy):
         work[FREE, c] = 0
-    for j in range(node_mask.shape[0]):
-        if node_mask[j]:
-            cx, cy = _cell_of(grid, node_xy[j, 0], node_xy[j, 1]) if live > ONE_CELL else (0, 0)
+    for j in range(node_mask.shape[1]):
+        if node_mask[b, j]:
+            cx, cy = _cell_of(grid, node_xy[b, j, 0], node_xy[b, j, 1]) if live > ONE_CELL else (0, 0)
             c = min(max(cy, 0), grid.gy - 1) * grid.gx + min(max(cx, 0), grid.gx - 1)
             work[CELL, j] = c
             work[FREE, c] += 1
     for c in range(grid.gx * grid.gy):
         work[START, c + 1] = work[START, c] + work[FREE, c]
         work[FREE, c] = 0
-    for j in range(node_mask.shape[0]):
-        if node_mask[j]:
+    for j in range(node_mask.shape[1]):
+        if node_mask[b, j]:
             c = work[CELL, j]
             work[PLACE, j] = work[START, c] + work[FREE, c]
             work[MEMBERS, work[PLACE, j]] = j
@@ -108,13 +109,14 @@ def _cost(x, y, node_x, node_y, previous, hysteresis):
 
 
 @jit
-def serial_dictatorship(robot_xy, node_xy, grid, present, priority, previous, hysteresis, out, work):
-    """The paper's Algorithm 1 in one world, into out (N,) int64 (-1: no node): present robots,
+def serial_dictatorship(robot_xy, node_xy, grid, present, priority, previous, hysteresis, out, work, b):
+    """The paper's Algorithm 1 in world b, into out (B, N) int64 (-1: no node): present robots,
     best priority (lowest value) first, take their nearest free node, ties to the lower node
     index; a robot's previous node counts `hysteresis` m nearer (against swap chatter between
-    equidistant nodes). robot_xy (N, >= 2), node_xy (K, 2) m; grid: `node_grid` of the nodes
-    into work (`scratch`); present (N,) bool; priority, previous (N,) int (priorities distinct
-    among present robots).
+    equidistant nodes). robot_xy (B, N, >= 2), node_xy (B, K, 2) m; grid: `node_grid` of world
+    b's nodes into work (`scratch`); present (B, N) bool; priority, previous (B, N) int
+    (priorities distinct among present robots). Whole arrays and b, not views of world b: a view
+    costs a reference count each way, per world.
 
     Each robot looks at its previous node first, then at the rings of the node grid's cells
     (`node_grid`) around its own cell, outwards, until the next ring is farther than its best
@@ -122,11 +124,11 @@ def serial_dictatorship(robot_xy, node_xy, grid, present, priority, previous, hy
     calls only on numbers: an array handed to a call costs a reference count each way, more
     than a small world's whole search (hence the grid is built by the caller)."""
     count = 0
-    for i in range(present.shape[0]):  # present robots in priority order (insertion sort: O(N) when slots are in order)
-        out[i] = -1
-        if present[i]:
+    for i in range(present.shape[1]):  # present robots in priority order (insertion sort: O(N) when slots are in order)
+        out[b, i] = -1
+        if present[b, i]:
             pos = count
-            while pos > 0 and priority[work[ORDER, pos - 1]] > priority[i]:
+            while pos > 0 and priority[b, work[ORDER, pos - 1]] > priority[b, i]:
                 work[ORDER, pos] = work[ORDER, pos - 1]
                 pos -= 1
             work[ORDER, pos] = i
@@ -134,9 +136,9 @@ def serial_dictatorship(robot_xy, node_xy, grid, present, priority, previous, hy
     left = work[START, grid.gx * grid.gy]  # live nodes
     for q in range(count if left > 0 else 0):
         i, best, best_cost = work[ORDER, q], -1, np.inf
-        x, y, p = robot_xy[i, 0], robot_xy[i, 1], previous[i]
-        if 0 <= p < node_xy.shape[0] and work[CELL, p] >= 0 and work[TAKEN, p] == 0:
-            best, best_cost = p, _cost(x, y, node_xy[p, 0], node_xy[p, 1], True, hysteresis)
+        x, y, p = robot_xy[b, i, 0], robot_xy[b, i, 1], previous[b, i]
+        if 0 <= p < node_xy.shape[1] and work[CELL, p] >= 0 and work[TAKEN, p] == 0:
+            best, best_cost = p, _cost(x, y, node_xy[b, p, 0], node_xy[b, p, 1], True, hysteresis)
         # one cell: ring 0, at distance >= 0, is the whole grid wherever the robot is
         cx, cy = _cell_of(grid, x, y) if grid.gx * grid.gy > 1 else (0, 0)
         first = max(0, cx - (grid.gx - 1), -cx, cy - (grid.gy - 1), -cy)  # the nearest ring holding cells
@@ -152,11 +154,11 @@ def serial_dictatorship(robot_xy, node_xy, grid, present, priority, previous, hy
                         c = ry * grid.gx + rx
                         for m in range(work[START, c], work[START, c] + work[FREE, c]):
                             j = work[MEMBERS, m]
-                            cost = _cost(x, y, node_xy[j, 0], node_xy[j, 1], j == p, hysteresis)
+                            cost = _cost(x, y, node_xy[b, j, 0], node_xy[b, j, 1], j == p, hysteresis)
                             if best < 0 or cost < best_cost or (cost == best_cost and j < best):
                                 best, best_cost = j, cost
         if best >= 0:  # best is taken: behind the free members of its cell
-            out[i], work[TAKEN, best], c = best, 1, work[CELL, best]
+            out[b, i], work[TAKEN, best], c = best, 1, work[CELL, best]
             last = work[START, c] + work[FREE, c] - 1
             other = work[MEMBERS, last]
             work[MEMBERS, work[PLACE, best]], work[MEMBERS, last] = other, best
@@ -171,9 +173,8 @@ def serial_dictatorship(robot_xy, node_xy, grid, present, priority, previous, hy
 def _priority_all(robot_xy, node_xy, node_mask, present, priority, previous, hysteresis, out):
     work = scratch(present.shape[1], node_mask.shape[1])
     for b in range(robot_xy.shape[0]):
-        grid = node_grid(node_xy[b], node_mask[b], work)
-        serial_dictatorship(robot_xy[b], node_xy[b], grid, present[b], priority[b], previous[b], hysteresis, out[b],
-                            work)
+        serial_dictatorship(robot_xy, node_xy, node_grid(node_xy, node_mask, work, b), present, priority, previous,
+                            hysteresis, out, work, b)
 
 
 def priority_assignment(robot_xy, node_xy, robot_mask, node_mask, priority, previous=None, hysteresis=0.0):

@@ -113,14 +113,15 @@ def _physics(actions, contacts, episode, w, s, first, stop):
 
 
 @jit
-def _assign(pose, node_pos, node_mask, present, priority, previous, hysteresis, out, scratch, b):
-    """Algorithm 1 in world b into out (B, N) from the previous assignment (B, N): robots at pose
-    (B, N, 3), nodes at node_pos (B, K, 2) m, the `Episode`'s node_mask, present and priority;
-    scratch: the work array (`assignment.scratch`) of N robots and K nodes. Arrays come alone,
-    not in their groups: each array of a group handed to this call costs a reference count each
-    way, per world."""
-    grid = node_grid(node_pos[b], node_mask[b], scratch)
-    serial_dictatorship(pose[b], node_pos[b], grid, present[b], priority[b], previous[b], hysteresis, out[b], scratch)
+def _assign(pose, node_pos, node_mask, present, priority, previous, hysteresis, out, first, stop):
+    """Algorithm 1 in worlds first..stop-1 into out (B, N) from the previous assignment (B, N):
+    robots at pose (B, N, 3), nodes at node_pos (B, K, 2) m, the `Episode`'s node_mask, present
+    and priority. Arrays come whole and alone, not in their groups nor as views of a world: each
+    array handed to a call or view made costs a reference count each way, per world."""
+    scratch = assignment_scratch(present.shape[1], node_mask.shape[1])
+    for b in range(first, stop):
+        grid = node_grid(node_pos, node_mask, scratch, b)
+        serial_dictatorship(pose, node_pos, grid, present, priority, previous, hysteresis, out, scratch, b)
 
 
 @jit
@@ -176,10 +177,8 @@ def run(stages, actions, previous, observed, out, contacts, episode, w, s, first
         if stages & NODES:
             place_nodes(episode.target, episode.offset, out.nodes, b)
     if stages & ASSIGN:
-        scratch = assignment_scratch(episode.present.shape[1], episode.node_mask.shape[1])
-        for b in range(first, stop):
-            _assign(w.pose, out.nodes.pos, episode.node_mask, episode.present, episode.priority, previous, s.hysteresis,
-                    out.assigned, scratch, b)
+        _assign(w.pose, out.nodes.pos, episode.node_mask, episode.present, episode.priority, previous, s.hysteresis,
+                out.assigned, first, stop)
     if stages & AFTER:
         _after_events(observed, out, contacts, episode, w, s, first, stop)
     if stages & OBSERVE:
