@@ -16,7 +16,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .assignment import heard_dictatorship, serial_dictatorship
+from .assignment import heard_dictatorship, node_grid, serial_dictatorship
+from .assignment import scratch as assignment_scratch
 from .jit import jit
 from .observations import Slots, observe_worlds
 from .rewards import reward_world
@@ -119,18 +120,22 @@ def _physics(actions, contacts, episode, w, s, first, stop, u):
 
 
 @jit
-def _assign(w, episode, nodes, previous, hysteresis, out, scratch, b):
-    """Algorithm 1 in world b into out (B, N) from the previous assignment (B, N); scratch:
-    (dist (N, K), order (N,) int64, taken (K,) bool)."""
-    dist, order, taken = scratch
-    _node_distances(w, nodes, dist, b)
-    serial_dictatorship(dist, episode.node_mask[b], episode.present[b], episode.priority[b], previous[b], hysteresis,
-                        out[b], order, taken)
+def _assign(pose, node_pos, node_mask, present, priority, previous, hysteresis, out, first, stop):
+    """Algorithm 1 in worlds first..stop-1 into out (B, N) from the previous assignment (B, N):
+    robots at pose (B, N, 3), nodes at node_pos (B, K, 2) m, the `Episode`'s node_mask, present
+    and priority. Arrays come whole and alone, not in their groups nor as views of a world: each
+    array handed to a call or view made costs a reference count each way, per world."""
+    scratch = assignment_scratch(present.shape[1], node_mask.shape[1])
+    for b in range(first, stop):
+        grid = node_grid(node_pos, node_mask, scratch, b)
+        serial_dictatorship(pose, node_pos, grid, present, priority, previous, hysteresis, out, scratch, b)
 
 
 @jit
 def _assign_heard(w, episode, nodes, previous, hysteresis, out, scratch, b, u):
-    """`_assign` with a comm_range: each robot on the node choices it heard (`Uncertainty` u)."""
+    """Algorithm 1 in world b with a comm_range: each robot on the node choices it heard
+    (`Uncertainty` u), on dense distances (who heard what is per pair anyway); scratch: (dist
+    (N, K), order (N,) int64, taken (K,) bool)."""
     dist, order, taken = scratch
     _node_distances(w, nodes, dist, b)
     heard_dictatorship(dist, episode.node_mask[b], episode.present[b], episode.priority[b], previous[b], hysteresis,
@@ -202,13 +207,14 @@ def run(stages, actions, previous, observed, out, contacts, episode, w, s, first
             if u.heard.shape[1]:
                 hear(w, u, b)
     if stages & ASSIGN:
-        n, k = episode.present.shape[1], episode.node_mask.shape[1]
-        scratch = (np.empty((n, k)), np.empty(n, np.int64), np.empty(k, np.bool_))
-        for b in range(first, stop):
-            if u.heard.shape[1]:
+        if u.heard.shape[1]:
+            n, k = episode.present.shape[1], episode.node_mask.shape[1]
+            scratch = (np.empty((n, k)), np.empty(n, np.int64), np.empty(k, np.bool_))
+            for b in range(first, stop):
                 _assign_heard(w, episode, out.nodes, previous, s.hysteresis, out.assigned, scratch, b, u)
-            else:
-                _assign(w, episode, out.nodes, previous, s.hysteresis, out.assigned, scratch, b)
+        else:
+            _assign(w.pose, out.nodes.pos, episode.node_mask, episode.present, episode.priority, previous,
+                    s.hysteresis, out.assigned, first, stop)
     if stages & AFTER:
         _after_events(observed, out, contacts, episode, w, s, first, stop, u)
     if stages & OBSERVE:
