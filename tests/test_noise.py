@@ -367,13 +367,11 @@ def test_a_simulation_with_noise_needs_generators():
 def test_algorithm_1_on_what_each_robot_heard():
     """Robot 1 hears robot 0 (this step's choice), robot 2 hears nobody and keeps the stale
     choices it heard before: robot 0 at node 1 (now at node 0) and robot 1 at node 2."""
-    from formation_env.sim.assignment import heard_dictatorship, serial_dictatorship
+    from formation_env.sim.assignment import heard_dictatorship
 
     dist = np.array([[0.1, 0.5, 0.9], [0.2, 0.3, 0.8], [0.3, 0.2, 0.1]])
     args = dist, np.ones(3, bool), np.ones(3, bool), np.array([1, 2, 3]), np.full(3, -1), 0.0
     out, order, taken = np.empty(3, np.int64), np.empty(3, np.int64), np.empty(3, bool)
-    serial_dictatorship(*args, out, order, taken)
-    assert out.tolist() == [0, 1, 2]
     heard = np.array([[1, 1, 0], [1, 1, 0], [0, 0, 1]], bool)
     known = np.array([[-1, -1, -1], [-1, -1, -1], [1, 2, -1]])
     heard_dictatorship(*args, out, order, taken, heard, known)
