@@ -171,10 +171,10 @@ def serial_dictatorship(robot_xy, node_xy, grid, present, priority, previous, hy
 
 @jit
 def heard_dictatorship(dist, node_mask, present, priority, previous, hysteresis, out, order, taken, heard, known):
-    """`serial_dictatorship` with a communication range (docs/sensing.md): robot i treats as
-    taken only the nodes it last heard the robots before it choose, heard (N, N) bool (robot i
-    hears robot j now) and known (N, N) int64 (the node i last heard j choose, -1 none; updated
-    here); two robots may then take the same node."""
+    """Algorithm 1 in one world with a communication range (docs/sensing.md), on dense dist
+    (N, K) m: robot i treats as taken only the nodes it last heard the robots before it choose,
+    heard (N, N) bool (robot i hears robot j now), known (N, N) int64 (the node i last heard j
+    choose, -1 none; updated here); two robots may then take the same node. N x K by nature."""
     for r in range(_priority_order(present, priority, out, order)):
         i = order[r]
         taken[:] = False
