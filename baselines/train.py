@@ -1,4 +1,4 @@
-"""Same as `formation-env train` (formation_env/training.py), for a checkout without the CLI on PATH.
+"""Same as `formation-env train` (formation_env/training/train.py), for a checkout without the CLI on PATH.
 
     python baselines/train.py --config baselines/configs/ppo_residual_apf4.toml --out baselines/checkpoints/ppo_residual_apf4
 """

@@ -8,7 +8,7 @@ import formation_env
 from formation_env.evaluation import evaluate
 from formation_env.evaluation.plots import CURVE_PERIOD
 from formation_env.policies import make_policy
-from formation_env.training.train import load_config
+from formation_env.training.train import load_config, make_env, new_model
 
 STILL = np.array([-1.0, 0.0], np.float32)  # v = 0, omega = 0 without allow_reverse
 
@@ -165,3 +165,14 @@ def test_training_config_gamma_per_decision():
         load_config({**base, "algo": {"name": "PPO", "horizon_s": -1}})
     with pytest.raises(ValueError, match=r"\[env\] action_repeat must be an integer >= 1.*got 0"):
         load_config({**base, "env": {"scenario": "random", "action_repeat": 0}})
+
+
+def test_training_config_anneals_the_learning_rate():
+    """[algo] learning_rate_final: SB3 gets a schedule from learning_rate at the start of the
+    budget to learning_rate_final at its end; bad values are named."""
+    base = {"env": {"scenario": "random"}, "algo": {"name": "PPO", "learning_rate": 3e-4, "learning_rate_final": 0.0},
+            "train": {}}
+    rate = new_model(load_config(base)["algo"], make_env({"scenario": "random", "num_worlds": 1}, 0), 0).lr_schedule
+    assert rate(1.0) == pytest.approx(3e-4) and rate(0.5) == pytest.approx(1.5e-4) and rate(0.0) == 0.0
+    with pytest.raises(ValueError, match="learning_rate_final must be a number >= 0.*got -1"):
+        load_config({**base, "algo": {"name": "PPO", "learning_rate_final": -1}})

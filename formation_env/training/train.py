@@ -44,7 +44,7 @@ from ..scenarios.loader import tomllib
 
 TABLES = ("env", "algo", "train")
 POLICY_KEYS = ("net_arch", "log_std_init")  # [algo] keys that configure the network (policy_kwargs)
-OUR_KEYS = ("name", "horizon_s")  # [algo] keys that are not SB3 arguments
+OUR_KEYS = ("name", "horizon_s", "learning_rate_final")  # [algo] keys that are not SB3 arguments
 EVAL_COLUMNS = ("timesteps", "wall_s", "score", "score_ci95", "formation_error_mean", "formation_error_final",
                 "collisions_robot", "collisions_obstacle", "success")
 
@@ -84,7 +84,23 @@ def load_config(path):
         raise ValueError(f"{path}: [env] {err}") from None
     if "horizon_s" in cfg["algo"]:
         cfg = {**cfg, "algo": {**cfg["algo"], "gamma": decision_gamma(cfg, path)}}
+    if "learning_rate_final" in cfg["algo"]:
+        for key in ("learning_rate", "learning_rate_final"):
+            rate = cfg["algo"].get(key, 3e-4)
+            if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not rate >= 0:
+                raise ValueError(f"{path}: [algo] {key} must be a number >= 0 with learning_rate_final, got {rate!r}")
     return cfg
+
+
+class LinearRate:
+    """SB3 learning-rate schedule from `start` to `end` (per gradient step) over the run's budget:
+    SB3 calls it with the share of the budget still to train (1 at the start, 0 at the end)."""
+
+    def __init__(self, start, end):
+        self.start, self.end = float(start), float(end)
+
+    def __call__(self, remaining):
+        return self.end + (self.start - self.end) * remaining
 
 
 def decision_gamma(cfg, path="config"):
@@ -133,6 +149,8 @@ def new_model(algo_cfg, venv, seed, local_size=None):
     with `local_size` (central-critic rows: observation, then state) a `CentralCriticPolicy`."""
     algo = getattr(stable_baselines3, algo_cfg["name"].upper())
     kwargs = {k: v for k, v in algo_cfg.items() if k not in OUR_KEYS and k not in POLICY_KEYS}
+    if "learning_rate_final" in algo_cfg:  # annealed towards the end of the budget
+        kwargs["learning_rate"] = LinearRate(algo_cfg.get("learning_rate", 3e-4), algo_cfg["learning_rate_final"])
     policy_kwargs = {"net_arch": [128, 128], **{k: v for k, v in algo_cfg.items() if k in POLICY_KEYS}}
     policy = "MlpPolicy"
     if local_size is not None:
