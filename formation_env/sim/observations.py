@@ -13,7 +13,8 @@ from typing import NamedTuple
 import numpy as np
 
 from .jit import jit
-from .world import nearest_wall
+from .grid import gather, nearest
+from .world import fresh, nearest_wall, neighbour_scratch
 
 # (name, unit, description) of the fixed head of the vector.
 HEAD = (
@@ -181,12 +182,13 @@ class Slots(NamedTuple):
 
 
 @jit
-def _rank(gap, j):
-    """Place of gap[j] among gap (J,) nearest first, ties to the lower index (a stable sort's
-    order). Counted rather than sorted: no data-dependent branch."""
-    g, rank = gap[j], 0
-    for l in range(len(gap)):
-        rank += (gap[l] < g) | ((gap[l] == g) & (l < j))
+def _rank(gap, body, t, count):
+    """Place of candidate t among the count candidates of gaps gap and body indices body,
+    nearest first, ties to the lower body index (a stable sort's order over all bodies).
+    Counted rather than sorted: no data-dependent branch."""
+    g, j, rank = gap[t], body[t], 0
+    for l in range(count):
+        rank += (gap[l] < g) | ((gap[l] == g) & (body[l] < j))
     return rank
 
 
@@ -219,39 +221,38 @@ def _head(row, w, nodes, node, progress, b, i, c, s):
 
 
 @jit
-def _obstacles(row, w, slots, gap, b, i, c, s):
+def _obstacles(row, w, slots, near, scratch, b, i, c, s):
     """The slots.obstacles nearest obstacles of robot i of world b, by surface gap, into row;
-    those beyond slots.reach m are left out. gap: scratch (M,)."""
+    those beyond slots.reach m are left out (padding). near: `world.fresh`; scratch:
+    `world.neighbour_scratch`."""
     x, y, r = w.pose[b, i, 0], w.pose[b, i, 1], w.radius[b, i]
-    m = w.obstacle_radius.shape[1]
-    for j in range(m):
-        ox, oy = x - w.obstacle_pos[b, j, 0], y - w.obstacle_pos[b, j, 1]
-        g = math.sqrt(ox * ox + oy * oy) - (r + w.obstacle_radius[b, j])
-        gap[j] = g if w.obstacle_mask[b, j] and g <= slots.reach else np.inf  # out of range: as padding
-    for j in range(m):  # each body straight into its slot, if it has one
-        slot = _rank(gap, j)
+    found, gap, best = scratch
+    count = nearest(near[1], x, y, r, -1, slots.obstacles, slots.reach, found, gap, best)
+    for t in range(count):  # each body straight into its slot, if it has one
+        slot = _rank(gap, found, t, count)
         if slot < slots.obstacles:
-            _block(row, slots.obstacle_start + 6 * slot, gap[j] < np.inf, w.obstacle_pos[b, j, 0] - x,
+            j = found[t]
+            _block(row, slots.obstacle_start + 6 * slot, True, w.obstacle_pos[b, j, 0] - x,
                    w.obstacle_pos[b, j, 1] - y, w.obstacle_radius[b, j], w.obstacle_vel[b, j, 0],
                    w.obstacle_vel[b, j, 1], c, s)
+    row[slots.obstacle_start + 6 * min(count, slots.obstacles): slots.obstacle_start + 6 * slots.obstacles] = 0.0
 
 
 @jit
-def _robots(row, w, slots, gap, trig, b, i):
+def _robots(row, w, slots, near, scratch, trig, b, i):
     """The slots.robots nearest other active robots of robot i of world b within slots.reach m
-    into row; trig (2, N): cos and sin of every robot's heading."""
+    into row (padding past them); trig (2, N): cos and sin of every robot's heading."""
     x, y, r = w.pose[b, i, 0], w.pose[b, i, 1], w.radius[b, i]
-    n = w.active.shape[1]
-    for j in range(n):
-        ox, oy = x - w.pose[b, j, 0], y - w.pose[b, j, 1]
-        g = math.sqrt(ox * ox + oy * oy) - (r + w.radius[b, j])
-        gap[j] = g if j != i and w.active[b, j] and g <= slots.reach else np.inf
-    for j in range(n):
-        slot = _rank(gap, j)
+    found, gap, best = scratch
+    count = nearest(near[0], x, y, r, i, slots.robots, slots.reach, found, gap, best)
+    for t in range(count):
+        slot = _rank(gap, found, t, count)
         if slot < slots.robots:
+            j = found[t]
             v = w.velocity[b, j, 0]
-            _block(row, slots.robot_start + 6 * slot, gap[j] < np.inf, w.pose[b, j, 0] - x,
+            _block(row, slots.robot_start + 6 * slot, True, w.pose[b, j, 0] - x,
                    w.pose[b, j, 1] - y, w.radius[b, j], v * trig[0, j], v * trig[1, j], trig[0, i], trig[1, i])
+    row[slots.robot_start + 6 * min(count, slots.robots): slots.robot_start + 6 * slots.robots] = 0.0
 
 
 @jit
@@ -282,20 +283,24 @@ def _ray_box(x, y, ux, uy, arena):
 
 
 @jit
-def _lidar(row, w, slots, b, i, c, s):
+def _lidar(row, w, slots, near, found, b, i, c, s):
     """The lidar readings (m) of robot i of world b, heading (c, s), into row: per beam of
     slots.beam the distance from its centre to the nearest obstacle, other active robot or
-    wall along it, at most slots.lidar_range."""
+    wall along it, at most slots.lidar_range. near: `world.fresh`; found: scratch (N + M,)."""
     x, y = w.pose[b, i, 0], w.pose[b, i, 1]
+    robots, obstacles = near
+    no = gather(obstacles, x, y, slots.lidar_range + obstacles.reach, found)
+    nr = gather(robots, x, y, slots.lidar_range + robots.reach, found[no:])
     for k in range(slots.beam.shape[1]):
         ux, uy = c * slots.beam[0, k] - s * slots.beam[1, k], s * slots.beam[0, k] + c * slots.beam[1, k]
         t = _ray_box(x, y, ux, uy, w.arena[b]) if w.walls else np.inf
-        for j in range(w.obstacle_radius.shape[1]):
-            if w.obstacle_mask[b, j]:
-                t = min(t, _ray_circle(x, y, ux, uy, w.obstacle_pos[b, j, 0], w.obstacle_pos[b, j, 1],
-                                       w.obstacle_radius[b, j]))
-        for j in range(w.active.shape[1]):
-            if j != i and w.active[b, j]:
+        for u in range(no):
+            j = found[u]
+            t = min(t, _ray_circle(x, y, ux, uy, w.obstacle_pos[b, j, 0], w.obstacle_pos[b, j, 1],
+                                   w.obstacle_radius[b, j]))
+        for u in range(no, no + nr):
+            j = found[u]
+            if j != i:
                 t = min(t, _ray_circle(x, y, ux, uy, w.pose[b, j, 0], w.pose[b, j, 1], w.radius[b, j]))
         row[slots.lidar_start + k] = min(t, slots.lidar_range)
 
@@ -318,12 +323,12 @@ def observe_worlds(out, w, nodes, assigned, progress, slots, observed, first, st
     or -1; progress (B,) in [0, 1]. Values are computed in float64, rounded once into out."""
     n, m = w.active.shape[1], w.obstacle_radius.shape[1]
     ko, kr = min(slots.obstacles, m), (min(slots.robots, n) if n > 1 else 0)
-    gap_o, gap_r, headings = np.empty(m), np.empty(n), np.empty((stop - first, 2, n))
+    scratch, headings = neighbour_scratch(w), np.empty((stop - first, 2, n))
     for b in range(first, stop):  # the libm calls in a loop of their own: in the main loop they make it spill
         for i in range(n):
             headings[b - first, 0, i], headings[b - first, 1, i] = math.cos(w.pose[b, i, 2]), math.sin(w.pose[b, i, 2])
     for b in range(first, stop):
-        trig = headings[b - first]
+        trig, near = headings[b - first], fresh(w, b)
         for i in range(n):
             row = out[b, i]
             if not observed[b, i]:
@@ -335,11 +340,11 @@ def observe_worlds(out, w, nodes, assigned, progress, slots, observed, first, st
                 row[slots.robot_start + 6 * kr: slots.robot_start + 6 * slots.robots] = 0.0
             _head(row, w, nodes, assigned[b, i], progress[b], b, i, trig[0, i], trig[1, i])
             if ko:
-                _obstacles(row, w, slots, gap_o, b, i, trig[0, i], trig[1, i])
+                _obstacles(row, w, slots, near, scratch, b, i, trig[0, i], trig[1, i])
             if kr:
-                _robots(row, w, slots, gap_r, trig, b, i)
+                _robots(row, w, slots, near, scratch, trig, b, i)
             if slots.beam.shape[1]:
-                _lidar(row, w, slots, b, i, trig[0, i], trig[1, i])
+                _lidar(row, w, slots, near, scratch[0], b, i, trig[0, i], trig[1, i])
             if slots.walls:
                 _walls(row, w, slots, b, i, trig[0, i], trig[1, i])
 

@@ -21,7 +21,7 @@ from .jit import jit
 from .observations import Slots, observe_worlds
 from .rewards import reward_world
 from .structure import Nodes, move_target, nodes_of, place_nodes
-from .world import Touch, advance, state_of, touch_of
+from .world import Touch, advance, neighbour_scratch, state_of, touch_of
 
 
 class Episode(NamedTuple):
@@ -138,10 +138,11 @@ def _after_events(observed, out, contacts, episode, w, s, first, stop):
     """Worlds first..stop-1 once targets, nodes and assignment are in place: the distance
     errors, the rewards of the observed (B, N) robots and, if out.obs has rows, the
     observations, into `Outputs` out."""
+    scratch = neighbour_scratch(w)
     for b in range(first, stop):
         _errors(w, out.nodes, out.assigned, out.error, b)
         reward_world(out.rewards, w, out.error, out.assigned, contacts.counts, contacts.now.any, episode.controls, s,
-                     observed, b)
+                     observed, scratch, b)
     if out.obs.shape[0]:
         _observe(out, episode, w, s, observed, first, stop)
 

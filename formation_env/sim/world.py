@@ -25,6 +25,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .grid import Grid, build, gather, nearest, obstacle_cells, robot_cells, stale
 from .jit import arc, jit, plain
 
 CONTACT_GAP = 1e-6  # m: bodies closer than this are touching
@@ -40,8 +41,9 @@ def wrap_angle(a):
 class WorldState(NamedTuple):
     """What the world kernels read and write: the `World`'s arrays (shapes there), the wall
     bounds of each robot's centre lo, hi (B, N, 2) m = arena +- radius, the arena (B, 4) m
-    itself, and the resolution settings: walls (an arena exists), passes (projection passes),
-    tol (m, overlap allowance), gap (m, contact distance)."""
+    itself, the resolution settings: walls (an arena exists), passes (projection passes),
+    tol (m, overlap allowance), gap (m, contact distance), and the neighbour `Grid` of every
+    world (rebuilt in place)."""
 
     pose: np.ndarray
     velocity: np.ndarray
@@ -59,6 +61,7 @@ class WorldState(NamedTuple):
     passes: int
     tol: float
     gap: float
+    grid: Grid
 
 
 class Touch(NamedTuple):
@@ -84,7 +87,7 @@ def _untouched(b, n, m):
 @jit
 def state_of(w):
     """w (a `WorldState` or its `plain` tuple) as a `WorldState`."""
-    return WorldState(*w)
+    return WorldState(*w[:-1], Grid(*w[-1]))
 
 
 @jit
@@ -134,34 +137,67 @@ def _wall_depth(w, b, i, x, y):
 
 
 @jit
-def _touching(w, gap, now, b):
-    """OR into now (`Touch`) the pairs of world b whose overlap depth r_i + r_j - |z_i - z_j|
-    (or the wall depth) exceeds -gap m: both robots active, i != j; robot active and obstacle
-    real; an active robot and the arena. Returns (whether it set any, whether a depth > 0)."""
-    n, m = w.active.shape[1], w.obstacle_radius.shape[1]
+def neighbours(w, b, pos):
+    """(robots, obstacles): the `grid.Cells` of world b, its robots at centres pos (N, >= 2) m."""
+    return (robot_cells(w.grid, b, pos, w.radius[b], w.active[b]),
+            obstacle_cells(w.grid, b, w.obstacle_pos[b], w.obstacle_radius[b], w.obstacle_mask[b]))
+
+
+@jit
+def index(w, b):
+    """Rebuild the neighbour grid of world b at its present poses (`grid.build`)."""
+    build(w.grid, b, w.pose[b], w.radius[b], w.active[b], w.obstacle_pos[b], w.obstacle_radius[b], w.obstacle_mask[b])
+
+
+@jit
+def fresh(w, b):
+    """`neighbours` of world b at its poses, its grid rebuilt first if stale (`grid.stale`)."""
+    robots, obstacles = neighbours(w, b, w.pose[b])
+    if stale(robots, obstacles):
+        index(w, b)
+        robots, obstacles = neighbours(w, b, w.pose[b])
+    return robots, obstacles
+
+
+@jit
+def neighbour_scratch(w):
+    """Scratch of the neighbour queries: (found (N + M + 1,) int64 body indices, gap (N + M + 1,)
+    m, best (N + M + 1,) m)."""
+    size = w.active.shape[1] + w.obstacle_radius.shape[1] + 1
+    return np.empty(size, np.int64), np.empty(size), np.empty(size)
+
+
+@jit
+def _touching(w, gap, now, found, b):
+    """OR into now (`Touch`, and its any) the pairs of world b whose overlap depth r_i + r_j -
+    |z_i - z_j| (or the wall depth) exceeds -gap m: both robots active, i != j; robot active and
+    obstacle real; an active robot and the arena. Returns (whether it set any, whether a depth
+    > 0). found: `neighbour_scratch`'s."""
+    robots, obstacles = neighbours(w, b, w.pose[b])
     hit = over = False
-    for i in range(n):
+    for i in range(w.active.shape[1]):
         if not w.active[b, i]:
             continue
         x, y, r = w.pose[b, i, 0], w.pose[b, i, 1], w.radius[b, i]
-        for j in range(i + 1, n):
-            if w.active[b, j]:
+        for t in range(gather(robots, x, y, r + robots.reach + gap, found)):
+            j = found[t]
+            if j > i:
                 dx, dy = x - w.pose[b, j, 0], y - w.pose[b, j, 1]
                 d2, reach = dx * dx + dy * dy, r + w.radius[b, j]
                 if _near(d2, reach + gap) and reach - math.sqrt(d2) > -gap:
-                    now.rr[b, i, j] = now.rr[b, j, i] = hit = True
+                    now.rr[b, i, j] = now.rr[b, j, i] = now.any[b, i] = now.any[b, j] = hit = True
                     over |= reach - math.sqrt(d2) > 0.0
-        for j in range(m):
-            if w.obstacle_mask[b, j]:
-                dx, dy = x - w.obstacle_pos[b, j, 0], y - w.obstacle_pos[b, j, 1]
-                d2, reach = dx * dx + dy * dy, r + w.obstacle_radius[b, j]
-                if _near(d2, reach + gap) and reach - math.sqrt(d2) > -gap:
-                    now.ro[b, i, j] = hit = True
-                    over |= reach - math.sqrt(d2) > 0.0
+        for t in range(gather(obstacles, x, y, r + obstacles.reach + gap, found)):
+            j = found[t]
+            dx, dy = x - w.obstacle_pos[b, j, 0], y - w.obstacle_pos[b, j, 1]
+            d2, reach = dx * dx + dy * dy, r + w.obstacle_radius[b, j]
+            if _near(d2, reach + gap) and reach - math.sqrt(d2) > -gap:
+                now.ro[b, i, j] = now.any[b, i] = hit = True
+                over |= reach - math.sqrt(d2) > 0.0
         if w.walls:
             depth = _wall_depth(w, b, i, x, y)
             if depth > -gap:
-                now.rw[b, i] = hit = True
+                now.rw[b, i] = now.any[b, i] = hit = True
                 over |= depth > 0.0
     return hit, over
 
@@ -176,41 +212,42 @@ def _clear(now, b):
 
 
 @jit
-def _events(now, was, counts, b):
+def _events(w, now, was, counts, found, b):
     """Contact events of world b that started now: counts (B, N, 3) int64 (zeroed) = (robots,
-    obstacles, wall 0/1) of the flags set in now and not in was (`Touch`); sets now.any."""
-    n, m = now.ro.shape[1:]
-    for i in range(n):
-        for j in range(n):
-            if now.rr[b, i, j]:
-                now.any[b, i] = True
-                counts[b, i, 0] += not was.rr[b, i, j]
-        for j in range(m):
-            if now.ro[b, i, j]:
-                now.any[b, i] = True
-                counts[b, i, 1] += not was.ro[b, i, j]
+    obstacles, wall 0/1) of the flags set in now and not in was (`Touch`). The flags were set
+    where the robots are or where they were indexed this step (attempted overlaps)."""
+    robots, obstacles = neighbours(w, b, w.pose[b])
+    for i in range(w.active.shape[1]):
+        if not now.any[b, i]:
+            continue
+        x, y, r = w.pose[b, i, 0], w.pose[b, i, 1], w.radius[b, i]
+        for t in range(gather(robots, x, y, r + robots.reach + w.gap, found)):
+            counts[b, i, 0] += now.rr[b, i, found[t]] and not was.rr[b, i, found[t]]
+        for t in range(gather(obstacles, x, y, r + obstacles.reach + w.gap + robots.slack, found)):
+            counts[b, i, 1] += now.ro[b, i, found[t]] and not was.ro[b, i, found[t]]
         if now.rw[b, i]:
-            now.any[b, i] = True
             counts[b, i, 2] = not was.rw[b, i]
 
 
 @jit
-def _overlaps(w, zx, zy, b, i):
-    """Whether robot i of world b, with robot centres (zx, zy) (N,) m, overlaps a robot, an
-    obstacle or a wall by more than w.tol m."""
+def _overlaps(w, pos, near, found, b, i):
+    """Whether robot i of world b, with robot centres pos (N, >= 2) m and near their
+    (`neighbours`), overlaps a robot, an obstacle or a wall by more than w.tol m."""
     if not w.active[b, i]:
         return False
-    for j in range(len(zx)):
-        if j != i and w.active[b, j]:
-            dx, dy = zx[i] - zx[j], zy[i] - zy[j]
-            if (w.radius[b, i] + w.radius[b, j]) - math.sqrt(dx * dx + dy * dy) > w.tol:
-                return True
-    for j in range(w.obstacle_radius.shape[1]):
-        if w.obstacle_mask[b, j]:
-            dx, dy = zx[i] - w.obstacle_pos[b, j, 0], zy[i] - w.obstacle_pos[b, j, 1]
-            if (w.radius[b, i] + w.obstacle_radius[b, j]) - math.sqrt(dx * dx + dy * dy) > w.tol:
-                return True
-    return w.walls and _wall_depth(w, b, i, zx[i], zy[i]) > w.tol
+    robots, obstacles = near
+    x, y, r = pos[i, 0], pos[i, 1], w.radius[b, i]
+    for t in range(gather(robots, x, y, r + robots.reach, found)):
+        j = found[t]
+        dx, dy = x - pos[j, 0], y - pos[j, 1]
+        if j != i and (r + w.radius[b, j]) - math.sqrt(dx * dx + dy * dy) > w.tol:
+            return True
+    for t in range(gather(obstacles, x, y, r + obstacles.reach, found)):
+        j = found[t]
+        dx, dy = x - w.obstacle_pos[b, j, 0], y - w.obstacle_pos[b, j, 1]
+        if (r + w.obstacle_radius[b, j]) - math.sqrt(dx * dx + dy * dy) > w.tol:
+            return True
+    return w.walls and _wall_depth(w, b, i, x, y) > w.tol
 
 
 @jit
@@ -228,97 +265,121 @@ def _push(ox, oy, reach):
 
 
 @jit
-def _project(w, z, move, b):
-    """One Jacobi pass of world b on centres z (2, N) m, in place, with scratch move (2, N):
+def _pushes(c, x, y, r, skip, found):
+    """(any, px, py): the sum of the pushes (`_push`) of the bodies of `grid.Cells` c (body skip
+    left out) on a robot of radius r m at (x, y) m, in increasing body index; a pair of robots is
+    pushed apart along (lower index - higher index), as from the lower's side."""
+    hits = 0
+    for t in range(gather(c, x, y, r + c.reach, found)):
+        j = found[t]
+        if j != skip and _push(x - c.pos[j, 0], y - c.pos[j, 1], r + c.radius[j])[0]:
+            found[hits] = j
+            hits += 1
+    for t in range(1, hits):  # the all-pairs order: a float sum depends on it
+        j, u = found[t], t
+        while u > 0 and found[u - 1] > j:
+            found[u] = found[u - 1]
+            u -= 1
+        found[u] = j
+    px = py = 0.0
+    for t in range(hits):
+        j = found[t]
+        if j < skip:
+            _, dx, dy = _push(c.pos[j, 0] - x, c.pos[j, 1] - y, c.radius[j] + r)
+            px, py = px - dx, py - dy
+        else:
+            _, dx, dy = _push(x - c.pos[j, 0], y - c.pos[j, 1], r + c.radius[j])
+            px, py = px + dx, py + dy
+    return hits > 0, px, py
+
+
+@jit
+def _project(w, z, move, found, b):
+    """One Jacobi pass of world b on centres z (N, 2) m, in place, with scratch move (N, 2):
     obstacles push robots out (the robot takes the whole correction), then robots push each
     other apart (half each; coincident centres: +x for the lower index), then walls clip.
     Returns whether anything moved."""
-    n, m = z.shape[1], w.obstacle_radius.shape[1]
+    n = z.shape[0]
     busy = False
+    obstacles = obstacle_cells(w.grid, b, w.obstacle_pos[b], w.obstacle_radius[b], w.obstacle_mask[b])
     for i in range(n):
         if w.active[b, i]:
-            for j in range(m):
-                if w.obstacle_mask[b, j]:
-                    hit, px, py = _push(z[0, i] - w.obstacle_pos[b, j, 0], z[1, i] - w.obstacle_pos[b, j, 1],
-                                        w.radius[b, i] + w.obstacle_radius[b, j])
-                    busy |= hit
-                    move[0, i] += px
-                    move[1, i] += py
-            z[0, i] += move[0, i]
-            z[1, i] += move[1, i]
-    move[:] = 0.0
+            hit, px, py = _pushes(obstacles, z[i, 0], z[i, 1], w.radius[b, i], -1, found)
+            busy |= hit
+            z[i, 0] += px
+            z[i, 1] += py
+    robots = robot_cells(w.grid, b, z, w.radius[b], w.active[b])
     for i in range(n):
-        for j in range(i + 1, n):  # each pair once: from j's side the push is exactly the negation
-            if w.active[b, i] and w.active[b, j]:
-                hit, px, py = _push(z[0, i] - z[0, j], z[1, i] - z[1, j], w.radius[b, i] + w.radius[b, j])
-                busy |= hit
-                move[0, i] += px
-                move[1, i] += py
-                move[0, j] -= px
-                move[1, j] -= py
+        if w.active[b, i]:
+            hit, move[i, 0], move[i, 1] = _pushes(robots, z[i, 0], z[i, 1], w.radius[b, i], i, found)
+            busy |= hit
     for i in range(n):
-        z[0, i] += 0.5 * move[0, i]
-        z[1, i] += 0.5 * move[1, i]
+        z[i, 0] += 0.5 * move[i, 0]
+        z[i, 1] += 0.5 * move[i, 1]
         if w.walls:
-            cx, cy = min(max(z[0, i], w.lo[b, i, 0]), w.hi[b, i, 0]), min(max(z[1, i], w.lo[b, i, 1]), w.hi[b, i, 1])
-            busy |= cx != z[0, i] or cy != z[1, i]
-            z[0, i], z[1, i] = cx, cy
+            cx, cy = min(max(z[i, 0], w.lo[b, i, 0]), w.hi[b, i, 0]), min(max(z[i, 1], w.lo[b, i, 1]), w.hi[b, i, 1])
+            busy |= cx != z[i, 0] or cy != z[i, 1]
+            z[i, 0], z[i, 1] = cx, cy
     move[:] = 0.0
     return busy
 
 
 @jit
-def _resolve(w, start, z, move, b):
+def _resolve(w, start, z, move, found, b):
     """Resolve the overlaps of world b in place on its poses: Jacobi projection passes until one
     moves nothing, then robots still overlapping by more than w.tol go back to their start
-    (2, N) m, round after round until none does (each round puts back at least one more robot).
-    z, move: scratch (2, N)."""
-    n = z.shape[1]
+    (N, 2) m, round after round until none does (each round puts back at least one more robot).
+    z, move: scratch (N, 2)."""
+    n = z.shape[0]
     for i in range(n):
-        z[0, i], z[1, i] = w.pose[b, i, 0], w.pose[b, i, 1]
+        z[i, 0], z[i, 1] = w.pose[b, i, 0], w.pose[b, i, 1]
     move[:] = 0.0
     busy = True
     for _ in range(w.passes):
-        busy = _project(w, z, move, b)
+        busy = _project(w, z, move, found, b)
         if not busy:
             break
     while busy:
         busy = False
+        near = neighbours(w, b, z)
         for i in range(n):
-            away = z[0, i] != start[0, i] or z[1, i] != start[1, i]
-            if away and _overlaps(w, z[0], z[1], b, i):
-                move[0, i] = 1.0  # put back after this round's tests
+            away = z[i, 0] != start[i, 0] or z[i, 1] != start[i, 1]
+            if away and _overlaps(w, z, near, found, b, i):
+                move[i, 0] = 1.0  # put back after this round's tests
                 busy = True
         for i in range(n):
-            if move[0, i]:
-                z[0, i], z[1, i] = start[0, i], start[1, i]
-                move[0, i] = 0.0
+            if move[i, 0]:
+                z[i, 0], z[i, 1] = start[i, 0], start[i, 1]
+                move[i, 0] = 0.0
     for i in range(n):
-        w.pose[b, i, 0], w.pose[b, i, 1] = z[0, i], z[1, i]
+        w.pose[b, i, 0], w.pose[b, i, 1] = z[i, 0], z[i, 1]
 
 
 @jit
 def advance(w, controls, dt, was, now, counts, first, stop):
     """Worlds first..stop-1 of `WorldState` w one dt s on: integrate controls (B, N, 2) = (v m/s,
-    omega rad/s), resolve the attempted overlaps, flag the contacts (depth > -w.gap) into now
-    (`Touch`, zeroed) and count into counts (B, N, 3) int64 (zeroed) those not in was. Attempted
-    overlaps count as contacts even when resolved away. Obstacles have moved before this."""
+    omega rad/s), index the neighbours (`index`), resolve the attempted overlaps, flag the
+    contacts (depth > -w.gap) into now (`Touch`, zeroed) and count into counts (B, N, 3) int64
+    (zeroed) those not in was. Attempted overlaps count as contacts even when resolved away.
+    Obstacles have moved before this."""
     n = w.active.shape[1]
-    scratch = np.empty((3, 2, n))
+    scratch = np.empty((3, n, 2))
     start, z, move = scratch[0], scratch[1], scratch[2]
+    found = neighbour_scratch(w)[0]
     for b in range(first, stop):
         w.t[b] += dt
         for i in range(n):
-            start[0, i], start[1, i] = w.pose[b, i, 0], w.pose[b, i, 1]
+            start[i, 0], start[i, 1] = w.pose[b, i, 0], w.pose[b, i, 1]
         _integrate(w, controls, dt, b)
-        touch, clash = _touching(w, w.gap, now, b)
+        index(w, b)
+        touch, clash = _touching(w, w.gap, now, found, b)
         if clash:  # the attempted overlaps alone, then the contacts where the robots end up
             _clear(now, b)
-            _touching(w, 0.0, now, b)
-            _resolve(w, start, z, move, b)
-            _touching(w, w.gap, now, b)
+            _touching(w, 0.0, now, found, b)
+            _resolve(w, start, z, move, found, b)
+            _touching(w, w.gap, now, found, b)
         if touch:
-            _events(now, was, counts, b)
+            _events(w, now, was, counts, found, b)
 
 
 @jit
@@ -331,26 +392,24 @@ def step_world(w, controls, dt, was, now, counts, first, stop):
 def touch_now(w, now):
     """Who touches whom (`Touch` now, zeroed) in every world of w, without counting events."""
     w, now = state_of(w), touch_of(now)
+    found = neighbour_scratch(w)[0]
     for b in range(w.active.shape[0]):
-        _touching(w, w.gap, now, b)
-        for i in range(w.active.shape[1]):
-            now.any[b, i] = now.rw[b, i] or now.rr[b, i].any() or now.ro[b, i].any()
+        index(w, b)
+        _touching(w, w.gap, now, found, b)
 
 
 @jit
-def gaps(w, b, i):
+def gaps(w, near, scratch, b, i):
     """Smallest surface gaps (m) of robot i of world b to another active robot, an obstacle and
-    a wall (+inf where there is none)."""
+    a wall (+inf where there is none). near: `fresh(w, b)`; scratch: `neighbour_scratch(w)`."""
+    robots, obstacles = near
+    found, gap, best = scratch
     x, y, r = w.pose[b, i, 0], w.pose[b, i, 1], w.radius[b, i]
     robot = obstacle = np.inf
-    for j in range(w.active.shape[1]):
-        if j != i and w.active[b, j]:
-            dx, dy = x - w.pose[b, j, 0], y - w.pose[b, j, 1]
-            robot = min(robot, math.sqrt(dx * dx + dy * dy) - (r + w.radius[b, j]))
-    for j in range(w.obstacle_radius.shape[1]):
-        if w.obstacle_mask[b, j]:
-            dx, dy = x - w.obstacle_pos[b, j, 0], y - w.obstacle_pos[b, j, 1]
-            obstacle = min(obstacle, math.sqrt(dx * dx + dy * dy) - (r + w.obstacle_radius[b, j]))
+    for t in range(nearest(robots, x, y, r, i, 1, np.inf, found, gap, best)):
+        robot = min(robot, gap[t])
+    for t in range(nearest(obstacles, x, y, r, -1, 1, np.inf, found, gap, best)):
+        obstacle = min(obstacle, gap[t])
     return robot, obstacle, (-_wall_depth(w, b, i, x, y) if w.walls else np.inf)
 
 
@@ -358,21 +417,24 @@ def gaps(w, b, i):
 def _all_gaps(w, out):
     """gaps of every active robot into out (3, B, N) m (+inf for inactive slots)."""
     w = state_of(w)
+    scratch = neighbour_scratch(w)
     out[:] = np.inf
     for b in range(w.active.shape[0]):
+        near = fresh(w, b)
         for i in range(w.active.shape[1]):
             if w.active[b, i]:
-                out[0, b, i], out[1, b, i], out[2, b, i] = gaps(w, b, i)
+                out[0, b, i], out[1, b, i], out[2, b, i] = gaps(w, near, scratch, b, i)
 
 
 @jit
 def _all_overlaps(w, out):
     """out (B, N) bool: robot overlaps a robot, an obstacle or a wall beyond w.tol."""
     w = state_of(w)
+    found = neighbour_scratch(w)[0]
     for b in range(w.active.shape[0]):
-        zx, zy = w.pose[b, :, 0].copy(), w.pose[b, :, 1].copy()
+        near = fresh(w, b)
         for i in range(w.active.shape[1]):
-            out[b, i] = _overlaps(w, zx, zy, b, i)
+            out[b, i] = _overlaps(w, w.pose[b], near, found, b, i)
 
 
 @dataclass
@@ -421,7 +483,8 @@ class World:
             self._moving = bool(self.obstacle_vel.any())
             self._state = WorldState(self.pose, self.velocity, self.t, self.radius, self.active, self.obstacle_pos,
                                      self.obstacle_vel, self.obstacle_radius, self.obstacle_mask, lo, hi,
-                                     np.ascontiguousarray(self.arena, float), bool(np.isfinite(self.arena).any()), PROJECTION_PASSES, OVERLAP_TOL, CONTACT_GAP)
+                                     np.ascontiguousarray(self.arena, float), bool(np.isfinite(self.arena).any()), PROJECTION_PASSES, OVERLAP_TOL, CONTACT_GAP,
+                                     Grid.empty(*self.shape))
         return self._state
 
     def kernel_args(self):
