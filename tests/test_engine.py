@@ -75,7 +75,7 @@ def test_observation_kernel_writes_every_entry():
     out = np.full((4, 3, sim.layout.size), np.nan, np.float32)
     nodes = Nodes(sim.node_pos, sim.node_vel, sim.node_dir)
     observations.observe_worlds(out, sim.world.kernel_state(), nodes, sim.assigned, np.zeros(4), sim.layout.slots(),
-                                sim.observed, 0, 4)
+                                sim.observed, 0, 4, sim.world.kernel_grid())
     assert np.isfinite(out).all()
     np.testing.assert_array_equal(out, sim.observations())
 

@@ -36,7 +36,7 @@ def observe(layout, robots, obstacles=(), arena=None, active=None):
     nodes = Nodes(np.zeros((1, 1, 2)), np.zeros((1, 1, 2)), np.zeros((1, 1, 2)))
     out = np.full((1, n, layout.size), np.nan)  # float64: the kernel's values before rounding
     observe_worlds(out, world.kernel_state(), nodes, np.full((1, n), -1), np.zeros(1), layout.slots(),
-                   np.ones((1, n), bool), 0, 1)
+                   np.ones((1, n), bool), 0, 1, world.kernel_grid())
     return out[0]
 
 

@@ -2,13 +2,15 @@
 each world (issue 23), shared by the contacts, the overlap projection, the gaps and the
 observations, so that a step costs O(N) rather than O(N^2).
 
-The grid of a world is rebuilt by `build` (a counting sort of the bodies by cell, O(N + M +
-cells)): once a step, after the robots have moved along their arcs, and again only when a query
-finds it stale (`stale`: a body joined or moved too far since). The cells cover the bounding box
-of the bodies of that moment, so a world without walls needs no bounds; cells are squares of side
-twice the largest robot radius (a robot's contacts then lie in the 3 x 3 cells around it), doubled
-until there are at most `CELLS_PER_BODY` cells a body. A world of at most `SINGLE_CELL_BODIES`
-robots and obstacles gets one cell: every query is then the all-pairs search, through the same code.
+The grids of a world (one for its robots, one for its obstacles) are rebuilt by `build` (a
+counting sort of the bodies by cell, O(N + M + cells)): once a step, after the robots have moved
+along their arcs, and again only when a query finds them stale (`stale`: a body joined or moved
+too far since). Each grid covers the bounding box of its bodies of that moment, so a world without
+walls needs no bounds; its cells are squares of side twice its largest radius (a robot's contacts
+with robots then lie in the 3 x 3 cells around it), doubled until there are at most
+`CELLS_PER_BODY` cells a body. A kind with at most `SINGLE_CELL_BODIES` bodies in a world gets one
+cell: its queries are then the all-pairs search, through the same code (a world of 4 robots pays
+no more than that; tests compare the fine grid with the one-cell one).
 
 Queries are exact: they return a superset of the bodies that can matter (`gather`, `nearest`),
 which the caller tests as the all-pairs code did, in the same arithmetic. Bodies may have moved
@@ -31,15 +33,18 @@ MARGIN = 1e-6  # relative widening of every cell bound: rounding in the cell ari
 
 
 class Grid(NamedTuple):
-    """The grids of B worlds: frame (B, 4) = (x0, y0, cell side h, 1 / h) m, m, m, 1/m (nan: never
-    built); shape (B, 2) int64 cells along x, y; reach (B, 2) m the largest radius of the robots,
-    obstacles indexed; per kind (robots of N slots, obstacles of M): start (B, C + 2) int64 where
-    each cell's bodies begin in items (B, J) int64 (cell by cell, by index within a cell), and at
-    (B, J, 2) m where each body was indexed (nan: not indexed)."""
+    """The grids of B worlds, per kind (0: robots of N slots, 1: obstacles of M): frame (B, 2, 4)
+    = (x0, y0, cell side h, 1 / h) m, m, m, 1/m (nan: never built); shape (B, 2, 2) int64 cells
+    along x, y; reach (B, 2) m the largest radius indexed; count (B, 2) int64 bodies indexed;
+    single (1,) int64 the most bodies of a kind that get one cell (`SINGLE_CELL_BODIES`); start
+    (B, C + 2) int64 where each cell's bodies begin in items (B, J) int64 (cell by cell, by index
+    within a cell), and at (B, J, 2) m where each body was indexed (nan: not indexed)."""
 
     frame: np.ndarray
     shape: np.ndarray
     reach: np.ndarray
+    count: np.ndarray
+    single: np.ndarray
     robot_start: np.ndarray
     robot_items: np.ndarray
     robot_at: np.ndarray
@@ -48,19 +53,21 @@ class Grid(NamedTuple):
     obstacle_at: np.ndarray
 
     @classmethod
-    def empty(cls, b, n, m):
-        """Unbuilt grids for b worlds of n robot and m obstacle slots."""
-        cells = CELLS_PER_BODY * (n + m) + 2
-        return cls(np.full((b, 4), np.nan), np.ones((b, 2), np.int64), np.zeros((b, 2)),
-                   np.zeros((b, cells), np.int64), np.zeros((b, n), np.int64), np.full((b, n, 2), np.nan),
-                   np.zeros((b, cells), np.int64), np.zeros((b, m), np.int64), np.full((b, m, 2), np.nan))
+    def empty(cls, b, n, m, single=SINGLE_CELL_BODIES):
+        """Unbuilt grids for b worlds of n robot and m obstacle slots; single: the most bodies of
+        a kind that get one cell (0: always the fine grid; > n + m: always one cell)."""
+        return cls(np.full((b, 2, 4), np.nan), np.ones((b, 2, 2), np.int64), np.zeros((b, 2)),
+                   np.zeros((b, 2), np.int64), np.array([single], np.int64),
+                   np.zeros((b, CELLS_PER_BODY * n + 2), np.int64), np.zeros((b, n), np.int64),
+                   np.full((b, n, 2), np.nan), np.zeros((b, CELLS_PER_BODY * m + 2), np.int64),
+                   np.zeros((b, m), np.int64), np.full((b, m, 2), np.nan))
 
 
 class Cells(NamedTuple):
     """One kind of body of one world as the queries read it: the frame (x0, y0, h, inv = 1 / h,
     nx, ny), that kind's start and items, its bodies' current centres pos (J, >= 2) m, radius (J,)
-    m and valid (J,) bool, reach: its largest indexed radius (m), slack: how far (m, per axis) any
-    valid body is from where it was indexed."""
+    m and valid (J,) bool, reach: its largest indexed radius (m), count: how many are indexed, slack:
+    how far (m, per axis) any valid body is from where it was indexed."""
 
     x0: float
     y0: float
@@ -74,6 +81,7 @@ class Cells(NamedTuple):
     radius: np.ndarray
     valid: np.ndarray
     reach: float
+    count: int
     slack: float
 
 
@@ -121,25 +129,33 @@ def _fill(start, items, at, pos, valid, frame, nx, ny):
 
 
 @jit
+def _index(g, b, kind, pos, radius, valid, start, items, at):
+    """Index the bodies of one kind (0 robots, 1 obstacles) of world b of `Grid` g: centres pos
+    (J, >= 2) m, radius (J,) m, valid (J,) bool; start, items, at: that kind's arrays of world b."""
+    box = np.array([np.inf, np.inf, -np.inf, -np.inf])
+    count, reach = _bounds(pos, radius, valid, box)
+    if count == 0:
+        box[:] = 0.0
+    h = 2.0 * reach if reach > 0.0 else 1.0
+    ex, ey = box[2] - box[0], box[3] - box[1]
+    if count <= g.single[0]:
+        h = max(h, ex, ey)
+    while (math.floor(ex / h) + 1.0) * (math.floor(ey / h) + 1.0) > max(CELLS_PER_BODY * count, 1):
+        h *= 2.0
+    nx, ny = int(math.floor(ex / h)) + 1, int(math.floor(ey / h)) + 1
+    f = g.frame[b, kind]
+    f[0], f[1], f[2], f[3] = box[0], box[1], h, 1.0 / h
+    g.shape[b, kind, 0], g.shape[b, kind, 1], g.reach[b, kind], g.count[b, kind] = nx, ny, reach, count
+    _fill(start, items, at, pos, valid, f, nx, ny)
+
+
+@jit
 def build(g, b, pose, radius, active, obstacle_pos, obstacle_radius, obstacle_mask):
     """Index world b of `Grid` g: the active robots at pose (N, >= 2) m, radius (N,) m, and the
     real obstacles at obstacle_pos (M, 2) m, obstacle_radius (M,) m (module docstring)."""
-    box = np.array([np.inf, np.inf, -np.inf, -np.inf])
-    n, g.reach[b, 0] = _bounds(pose, radius, active, box)
-    m, g.reach[b, 1] = _bounds(obstacle_pos, obstacle_radius, obstacle_mask, box)
-    if n + m == 0:
-        box[:] = 0.0
-    h = 2.0 * g.reach[b, 0] if g.reach[b, 0] > 0.0 else 1.0
-    ex, ey = box[2] - box[0], box[3] - box[1]
-    if n + m <= SINGLE_CELL_BODIES:
-        h = max(h, ex, ey)
-    while (math.floor(ex / h) + 1.0) * (math.floor(ey / h) + 1.0) > max(CELLS_PER_BODY * (n + m), 1):
-        h *= 2.0
-    nx, ny = int(math.floor(ex / h)) + 1, int(math.floor(ey / h)) + 1
-    g.frame[b, 0], g.frame[b, 1], g.frame[b, 2], g.frame[b, 3] = box[0], box[1], h, 1.0 / h
-    g.shape[b, 0], g.shape[b, 1] = nx, ny
-    _fill(g.robot_start[b], g.robot_items[b], g.robot_at[b], pose, active, g.frame[b], nx, ny)
-    _fill(g.obstacle_start[b], g.obstacle_items[b], g.obstacle_at[b], obstacle_pos, obstacle_mask, g.frame[b], nx, ny)
+    _index(g, b, 0, pose, radius, active, g.robot_start[b], g.robot_items[b], g.robot_at[b])
+    _index(g, b, 1, obstacle_pos, obstacle_radius, obstacle_mask, g.obstacle_start[b], g.obstacle_items[b],
+           g.obstacle_at[b])
 
 
 @jit
@@ -158,24 +174,24 @@ def _slack(at, pos, valid):
 @jit
 def robot_cells(g, b, pos, radius, active):
     """The robots of world b as `Cells`, at centres pos (N, >= 2) m."""
-    f = g.frame[b]
-    return Cells(f[0], f[1], f[2], f[3], g.shape[b, 0], g.shape[b, 1], g.robot_start[b], g.robot_items[b], pos, radius,
-                 active, g.reach[b, 0], _slack(g.robot_at[b], pos, active))
+    f, shape = g.frame[b, 0], g.shape[b, 0]
+    return Cells(f[0], f[1], f[2], f[3], shape[0], shape[1], g.robot_start[b], g.robot_items[b], pos, radius, active,
+                 g.reach[b, 0], g.count[b, 0], _slack(g.robot_at[b], pos, active))
 
 
 @jit
 def obstacle_cells(g, b, pos, radius, mask):
     """The obstacles of world b as `Cells`, at centres pos (M, 2) m."""
-    f = g.frame[b]
-    return Cells(f[0], f[1], f[2], f[3], g.shape[b, 0], g.shape[b, 1], g.obstacle_start[b], g.obstacle_items[b], pos,
-                 radius, mask, g.reach[b, 1], _slack(g.obstacle_at[b], pos, mask))
+    f, shape = g.frame[b, 1], g.shape[b, 1]
+    return Cells(f[0], f[1], f[2], f[3], shape[0], shape[1], g.obstacle_start[b], g.obstacle_items[b], pos, radius,
+                 mask, g.reach[b, 1], g.count[b, 1], _slack(g.obstacle_at[b], pos, mask))
 
 
 @jit
 def stale(robots, obstacles):
     """Whether the grid of robots and obstacles (`Cells`) should be rebuilt before queries: never
     built, a body not indexed, or one moved more than `STALE` cells since."""
-    return not max(robots.slack, obstacles.slack) <= STALE * robots.h
+    return not (robots.slack <= STALE * robots.h and obstacles.slack <= STALE * obstacles.h)
 
 
 @jit
@@ -226,29 +242,46 @@ def _keep(best, k, g):
 
 
 @jit
+def _edge(c, x, y, cx, cy):
+    """How far (m, >= 0) the point (x, y) lies inside its cell (cx, cy) of `Cells` c: the
+    distance to the cell's nearest side (0 if it is off the grid)."""
+    fx, fy = x - (c.x0 + cx * c.h), y - (c.y0 + cy * c.h)
+    return max(min(min(fx, c.h - fx), min(fy, c.h - fy)), 0.0)
+
+
+@jit
 def nearest(c, x, y, r, skip, k, limit, out, gap, best):
     """The candidates for the k >= 1 nearest valid bodies of `Cells` c (body `skip` left out) to
     the circle of centre (x, y) m and radius r m by surface gap |centre - (x, y)| - (r + radius) m,
     those above limit m left out: their indices into out and gaps into gap; returns how many.
     Every body with a gap <= limit that is among the k nearest (ties to the lower index) is
-    there. best: scratch (>= k,). Searches ring by ring of cells until no farther cell can hold a
-    body nearer than the k-th found."""
+    there, and none with a gap above the k-th nearest's. best: scratch (>= k,). Searches ring by
+    ring of cells until no farther cell can hold a body as near as the k-th found, or every
+    indexed body has been seen."""
     cx, cy = _axis(x, c.x0, c.inv, c.nx), _axis(y, c.y0, c.inv, c.ny)
+    edge = _edge(c, x, y, cx, cy)
     k = min(k, len(best))  # more than there are bodies: all of them
     best[:k] = np.inf
-    count = 0
+    count = seen = 0
     for s in range(max(cx, c.nx - 1 - cx, cy, c.ny - 1 - cy) + 1):
-        kept = count
-        for t in range(count, _ring(c, cx, cy, s, out, count)):
+        kept, ring = count, _ring(c, cx, cy, s, out, count)
+        seen += ring - count
+        for t in range(count, ring):
             j = out[t]
             ox, oy = x - c.pos[j, 0], y - c.pos[j, 1]
             g = math.sqrt(ox * ox + oy * oy) - (r + c.radius[j])
-            if j != skip and g <= limit:
+            if j != skip and g <= limit and g <= best[k - 1]:
                 out[kept], gap[kept] = j, g
                 kept += 1
                 _keep(best, k, g)
         count = kept
-        # bodies of the rings past s lie more than s cells away along an axis (less the slack)
-        if s * c.h * (1.0 - MARGIN) - c.slack - r - c.reach > min(best[k - 1], limit):
+        # the bodies of the rings past s lie more than s cells and the edge away along an axis
+        if seen >= c.count or (s * c.h + edge) * (1.0 - MARGIN) - MARGIN * c.h - c.slack - r - c.reach > min(
+                best[k - 1], limit):
             break
-    return count
+    kept = 0
+    for t in range(count):  # those found before the k-th nearest was
+        if gap[t] <= best[k - 1]:
+            out[kept], gap[kept] = out[t], gap[t]
+            kept += 1
+    return kept

@@ -315,12 +315,13 @@ def _walls(row, w, slots, b, i, c, s):
 
 
 @jit
-def observe_worlds(out, w, nodes, assigned, progress, slots, observed, first, stop):
+def observe_worlds(out, w, nodes, assigned, progress, slots, observed, first, stop, grid):
     """Observations of worlds first..stop-1 into out (B, N, size) float32 (any contents): per
     robot the head, its nearest obstacles and robots (`Slots`), then its lidar readings and
     nearest wall if the slots have them, all in its own frame; zero
     rows where observed (B, N) is False. w: `WorldState`; nodes: `Nodes`; assigned (B, N) node
-    or -1; progress (B,) in [0, 1]. Values are computed in float64, rounded once into out."""
+    or -1; progress (B,) in [0, 1]; grid: the neighbour `grid.Grid` (`World.kernel_grid`). Values are
+    computed in float64, rounded once into out."""
     n, m = w.active.shape[1], w.obstacle_radius.shape[1]
     ko, kr = min(slots.obstacles, m), (min(slots.robots, n) if n > 1 else 0)
     scratch, headings = neighbour_scratch(w), np.empty((stop - first, 2, n))
@@ -328,7 +329,7 @@ def observe_worlds(out, w, nodes, assigned, progress, slots, observed, first, st
         for i in range(n):
             headings[b - first, 0, i], headings[b - first, 1, i] = math.cos(w.pose[b, i, 2]), math.sin(w.pose[b, i, 2])
     for b in range(first, stop):
-        trig, near = headings[b - first], fresh(w, b)
+        trig, near = headings[b - first], fresh(w, grid, b)
         for i in range(n):
             row = out[b, i]
             if not observed[b, i]:

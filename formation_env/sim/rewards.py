@@ -19,7 +19,7 @@ import math
 import numpy as np
 
 from .jit import jit
-from .world import fresh, gaps
+from .world import gaps
 
 # The length scale of the score's mean-error term (docs/scoring.md): the approach bonus mirrors it
 # so that a return rewards what the score rewards, where the precision bonus mirrors the final one.
@@ -38,13 +38,13 @@ def reward_weights(w):
 
 
 @jit
-def reward_world(out, w, error, assigned, counts, touching, controls, settings, observed, scratch, b):
+def reward_world(out, w, error, assigned, counts, touching, controls, settings, observed, near, scratch, b):
     """The rewards of world b into out (B, N). w: `WorldState`; error (B, N) m; assigned (B, N)
     node or -1; counts (B, N, 3) contact events; touching (B, N) bool; controls (B, N, 2) (v m/s,
     omega rad/s); settings: the Simulation's `Settings` (weights, omega_max, dt, per_second);
-    observed (B, N) bool; scratch: `world.neighbour_scratch(w)`. A term with weight 0 is skipped."""
+    observed (B, N) bool; near: `world.fresh` of world b, scratch: `world.neighbour_scratch(w)`. A term
+    with weight 0 is skipped."""
     k = settings.weights
-    near = fresh(w, b)
     for i in range(out.shape[1]):
         r = -k[0] * error[b, i]
         if k[1]:

@@ -21,7 +21,7 @@ from .jit import jit
 from .observations import Slots, observe_worlds
 from .rewards import reward_world
 from .structure import Nodes, move_target, nodes_of, place_nodes
-from .world import Touch, advance, neighbour_scratch, state_of, touch_of
+from .world import Touch, advance, fresh, grid_of, neighbour_scratch, state_of, touch_of
 
 
 class Episode(NamedTuple):
@@ -85,9 +85,11 @@ def _settings_of(s):
 
 @jit
 def _named(contacts, episode, w, s):
-    """The groups of a kernel called from Python, given as `jit.plain` tuples or named already."""
+    """The groups of a kernel called from Python, given as `jit.plain` tuples or named already;
+    w: (`WorldState`, `grid.Grid`) (`World.kernel_args`), returned as two."""
     was, now, counts = contacts
-    return Contacts(touch_of(was), touch_of(now), counts), Episode(*episode), state_of(w), _settings_of(s)
+    return Contacts(touch_of(was), touch_of(now), counts), Episode(*episode), state_of(w[0]), grid_of(w[1]), \
+        _settings_of(s)
 
 
 @jit
@@ -96,10 +98,10 @@ def _outputs_of(out):
 
 
 @jit
-def _physics(actions, contacts, episode, w, s, first, stop):
+def _physics(actions, contacts, episode, w, g, s, first, stop):
     """Worlds first..stop-1: actions (B, N, 2) in [-1, 1] scaled to controls (v = a0 v_max, or
     (a0 + 1) v_max / 2 forward only; omega = a1 omega_max; zero for absent slots), the world
-    step (`world.advance`, obstacles already moved), step_count + 1."""
+    step (`world.advance`, obstacles already moved, neighbours into `grid.Grid` g), step_count + 1."""
     half = 0.5 * s.v_max
     for b in range(first, stop):
         for i in range(episode.present.shape[1]):
@@ -108,7 +110,7 @@ def _physics(actions, contacts, episode, w, s, first, stop):
             episode.controls[b, i, 0] = (a0 * s.v_max if s.allow_reverse else (a0 + 1.0) * half) if on else 0.0
             episode.controls[b, i, 1] = a1 * s.omega_max if on else 0.0
         episode.step_count[b] += 1
-    advance(w, episode.controls, s.dt, contacts.was, contacts.now, contacts.counts, first, stop)
+    advance(w, g, episode.controls, s.dt, contacts.was, contacts.now, contacts.counts, first, stop)
 
 
 @jit
@@ -134,29 +136,29 @@ def _errors(w, nodes, assigned, error, b):
 
 
 @jit
-def _after_events(observed, out, contacts, episode, w, s, first, stop):
+def _after_events(observed, out, contacts, episode, w, g, s, first, stop):
     """Worlds first..stop-1 once targets, nodes and assignment are in place: the distance
     errors, the rewards of the observed (B, N) robots and, if out.obs has rows, the
-    observations, into `Outputs` out."""
+    observations, into `Outputs` out. g: the neighbour `grid.Grid`."""
     scratch = neighbour_scratch(w)
     for b in range(first, stop):
         _errors(w, out.nodes, out.assigned, out.error, b)
         reward_world(out.rewards, w, out.error, out.assigned, contacts.counts, contacts.now.any, episode.controls, s,
-                     observed, scratch, b)
+                     observed, fresh(w, g, b), scratch, b)
     if out.obs.shape[0]:
-        _observe(out, episode, w, s, observed, first, stop)
+        _observe(out, episode, w, g, s, observed, first, stop)
 
 
 PHYSICS, TARGETS, NODES, ASSIGN, AFTER, OBSERVE = 1, 2, 4, 8, 16, 32  # the stages `run` runs, as bits
 
 
 @jit
-def _observe(out, episode, w, s, observed, first, stop):
+def _observe(out, episode, w, g, s, observed, first, stop):
     """The observations of worlds first..stop-1 into out.obs, from out's nodes and assignment."""
     progress = np.empty(stop)
     for b in range(first, stop):
         progress[b] = min(episode.step_count[b] / s.max_cycles, 1.0)
-    observe_worlds(out.obs, w, out.nodes, out.assigned, progress, s.slots, observed, first, stop)
+    observe_worlds(out.obs, w, out.nodes, out.assigned, progress, s.slots, observed, first, stop, g)
 
 
 @jit
@@ -168,10 +170,10 @@ def run(stages, actions, previous, observed, out, contacts, episode, w, s, first
     from PHYSICS to AFTER in one call; one with events PHYSICS, the events, then the rest; a reset
     NODES and ASSIGN, then AFTER; `observations()` OBSERVE. The groups come as `jit.plain`
     tuples (or named)."""
-    contacts, episode, w, s = _named(contacts, episode, w, s)
+    contacts, episode, w, g, s = _named(contacts, episode, w, s)
     out = _outputs_of(out)
     if stages & PHYSICS:
-        _physics(actions, contacts, episode, w, s, first, stop)
+        _physics(actions, contacts, episode, w, g, s, first, stop)
     for b in range(first, stop):
         if stages & TARGETS:
             move_target(episode.target, s.dt, b)
@@ -183,6 +185,6 @@ def run(stages, actions, previous, observed, out, contacts, episode, w, s, first
         for b in range(first, stop):
             _assign(w, episode, out.nodes, previous, s.hysteresis, out.assigned, scratch, b)
     if stages & AFTER:
-        _after_events(observed, out, contacts, episode, w, s, first, stop)
+        _after_events(observed, out, contacts, episode, w, g, s, first, stop)
     if stages & OBSERVE:
-        _observe(out, episode, w, s, observed, first, stop)
+        _observe(out, episode, w, g, s, observed, first, stop)

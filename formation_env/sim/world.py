@@ -25,7 +25,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .grid import Grid, build, gather, nearest, obstacle_cells, robot_cells, stale
+from .grid import SINGLE_CELL_BODIES, Grid, build, gather, nearest, obstacle_cells, robot_cells, stale
 from .jit import arc, jit, plain
 
 CONTACT_GAP = 1e-6  # m: bodies closer than this are touching
@@ -41,9 +41,9 @@ def wrap_angle(a):
 class WorldState(NamedTuple):
     """What the world kernels read and write: the `World`'s arrays (shapes there), the wall
     bounds of each robot's centre lo, hi (B, N, 2) m = arena +- radius, the arena (B, 4) m
-    itself, the resolution settings: walls (an arena exists), passes (projection passes),
-    tol (m, overlap allowance), gap (m, contact distance), and the neighbour `Grid` of every
-    world (rebuilt in place)."""
+    itself, and the resolution settings: walls (an arena exists), passes (projection passes),
+    tol (m, overlap allowance), gap (m, contact distance). The neighbour `grid.Grid` travels
+    beside it: every array a kernel's argument group holds costs each call that takes it."""
 
     pose: np.ndarray
     velocity: np.ndarray
@@ -61,7 +61,6 @@ class WorldState(NamedTuple):
     passes: int
     tol: float
     gap: float
-    grid: Grid
 
 
 class Touch(NamedTuple):
@@ -87,7 +86,13 @@ def _untouched(b, n, m):
 @jit
 def state_of(w):
     """w (a `WorldState` or its `plain` tuple) as a `WorldState`."""
-    return WorldState(*w[:-1], Grid(*w[-1]))
+    return WorldState(*w)
+
+
+@jit
+def grid_of(g):
+    """g (a `grid.Grid` or its `plain` tuple) as a `grid.Grid`."""
+    return Grid(*g)
 
 
 @jit
@@ -137,25 +142,26 @@ def _wall_depth(w, b, i, x, y):
 
 
 @jit
-def neighbours(w, b, pos):
-    """(robots, obstacles): the `grid.Cells` of world b, its robots at centres pos (N, >= 2) m."""
-    return (robot_cells(w.grid, b, pos, w.radius[b], w.active[b]),
-            obstacle_cells(w.grid, b, w.obstacle_pos[b], w.obstacle_radius[b], w.obstacle_mask[b]))
+def neighbours(w, g, b, pos):
+    """(robots, obstacles): the `grid.Cells` of world b in `grid.Grid` g, its robots at centres
+    pos (N, >= 2) m."""
+    return (robot_cells(g, b, pos, w.radius[b], w.active[b]),
+            obstacle_cells(g, b, w.obstacle_pos[b], w.obstacle_radius[b], w.obstacle_mask[b]))
 
 
 @jit
-def index(w, b):
-    """Rebuild the neighbour grid of world b at its present poses (`grid.build`)."""
-    build(w.grid, b, w.pose[b], w.radius[b], w.active[b], w.obstacle_pos[b], w.obstacle_radius[b], w.obstacle_mask[b])
+def index(w, g, b):
+    """Rebuild the neighbour grid g of world b at its present poses (`grid.build`)."""
+    build(g, b, w.pose[b], w.radius[b], w.active[b], w.obstacle_pos[b], w.obstacle_radius[b], w.obstacle_mask[b])
 
 
 @jit
-def fresh(w, b):
+def fresh(w, g, b):
     """`neighbours` of world b at its poses, its grid rebuilt first if stale (`grid.stale`)."""
-    robots, obstacles = neighbours(w, b, w.pose[b])
+    robots, obstacles = neighbours(w, g, b, w.pose[b])
     if stale(robots, obstacles):
-        index(w, b)
-        robots, obstacles = neighbours(w, b, w.pose[b])
+        index(w, g, b)
+        robots, obstacles = neighbours(w, g, b, w.pose[b])
     return robots, obstacles
 
 
@@ -168,12 +174,12 @@ def neighbour_scratch(w):
 
 
 @jit
-def _touching(w, gap, now, found, b):
+def _touching(w, g, gap, now, found, b):
     """OR into now (`Touch`, and its any) the pairs of world b whose overlap depth r_i + r_j -
     |z_i - z_j| (or the wall depth) exceeds -gap m: both robots active, i != j; robot active and
     obstacle real; an active robot and the arena. Returns (whether it set any, whether a depth
     > 0). found: `neighbour_scratch`'s."""
-    robots, obstacles = neighbours(w, b, w.pose[b])
+    robots, obstacles = neighbours(w, g, b, w.pose[b])
     hit = over = False
     for i in range(w.active.shape[1]):
         if not w.active[b, i]:
@@ -212,11 +218,11 @@ def _clear(now, b):
 
 
 @jit
-def _events(w, now, was, counts, found, b):
+def _events(w, g, now, was, counts, found, b):
     """Contact events of world b that started now: counts (B, N, 3) int64 (zeroed) = (robots,
     obstacles, wall 0/1) of the flags set in now and not in was (`Touch`). The flags were set
     where the robots are or where they were indexed this step (attempted overlaps)."""
-    robots, obstacles = neighbours(w, b, w.pose[b])
+    robots, obstacles = neighbours(w, g, b, w.pose[b])
     for i in range(w.active.shape[1]):
         if not now.any[b, i]:
             continue
@@ -294,21 +300,21 @@ def _pushes(c, x, y, r, skip, found):
 
 
 @jit
-def _project(w, z, move, found, b):
+def _project(w, g, z, move, found, b):
     """One Jacobi pass of world b on centres z (N, 2) m, in place, with scratch move (N, 2):
     obstacles push robots out (the robot takes the whole correction), then robots push each
     other apart (half each; coincident centres: +x for the lower index), then walls clip.
     Returns whether anything moved."""
     n = z.shape[0]
     busy = False
-    obstacles = obstacle_cells(w.grid, b, w.obstacle_pos[b], w.obstacle_radius[b], w.obstacle_mask[b])
+    obstacles = obstacle_cells(g, b, w.obstacle_pos[b], w.obstacle_radius[b], w.obstacle_mask[b])
     for i in range(n):
         if w.active[b, i]:
             hit, px, py = _pushes(obstacles, z[i, 0], z[i, 1], w.radius[b, i], -1, found)
             busy |= hit
             z[i, 0] += px
             z[i, 1] += py
-    robots = robot_cells(w.grid, b, z, w.radius[b], w.active[b])
+    robots = robot_cells(g, b, z, w.radius[b], w.active[b])
     for i in range(n):
         if w.active[b, i]:
             hit, move[i, 0], move[i, 1] = _pushes(robots, z[i, 0], z[i, 1], w.radius[b, i], i, found)
@@ -325,7 +331,7 @@ def _project(w, z, move, found, b):
 
 
 @jit
-def _resolve(w, start, z, move, found, b):
+def _resolve(w, g, start, z, move, found, b):
     """Resolve the overlaps of world b in place on its poses: Jacobi projection passes until one
     moves nothing, then robots still overlapping by more than w.tol go back to their start
     (N, 2) m, round after round until none does (each round puts back at least one more robot).
@@ -336,12 +342,12 @@ def _resolve(w, start, z, move, found, b):
     move[:] = 0.0
     busy = True
     for _ in range(w.passes):
-        busy = _project(w, z, move, found, b)
+        busy = _project(w, g, z, move, found, b)
         if not busy:
             break
     while busy:
         busy = False
-        near = neighbours(w, b, z)
+        near = neighbours(w, g, b, z)
         for i in range(n):
             away = z[i, 0] != start[i, 0] or z[i, 1] != start[i, 1]
             if away and _overlaps(w, z, near, found, b, i):
@@ -356,9 +362,9 @@ def _resolve(w, start, z, move, found, b):
 
 
 @jit
-def advance(w, controls, dt, was, now, counts, first, stop):
+def advance(w, g, controls, dt, was, now, counts, first, stop):
     """Worlds first..stop-1 of `WorldState` w one dt s on: integrate controls (B, N, 2) = (v m/s,
-    omega rad/s), index the neighbours (`index`), resolve the attempted overlaps, flag the
+    omega rad/s), index the neighbours into `grid.Grid` g (`index`), resolve the attempted overlaps, flag the
     contacts (depth > -w.gap) into now (`Touch`, zeroed) and count into counts (B, N, 3) int64
     (zeroed) those not in was. Attempted overlaps count as contacts even when resolved away.
     Obstacles have moved before this."""
@@ -371,37 +377,37 @@ def advance(w, controls, dt, was, now, counts, first, stop):
         for i in range(n):
             start[i, 0], start[i, 1] = w.pose[b, i, 0], w.pose[b, i, 1]
         _integrate(w, controls, dt, b)
-        index(w, b)
-        touch, clash = _touching(w, w.gap, now, found, b)
+        index(w, g, b)
+        touch, clash = _touching(w, g, w.gap, now, found, b)
         if clash:  # the attempted overlaps alone, then the contacts where the robots end up
             _clear(now, b)
-            _touching(w, 0.0, now, found, b)
-            _resolve(w, start, z, move, found, b)
-            _touching(w, w.gap, now, found, b)
+            _touching(w, g, 0.0, now, found, b)
+            _resolve(w, g, start, z, move, found, b)
+            _touching(w, g, w.gap, now, found, b)
         if touch:
-            _events(w, now, was, counts, found, b)
+            _events(w, g, now, was, counts, found, b)
 
 
 @jit
 def step_world(w, controls, dt, was, now, counts, first, stop):
-    """`advance`, called from Python: w, was and now as `plain` tuples (or named)."""
-    advance(state_of(w), controls, dt, touch_of(was), touch_of(now), counts, first, stop)
+    """`advance`, called from Python: w (`World.kernel_args`), was and now as `plain` tuples."""
+    advance(state_of(w[0]), grid_of(w[1]), controls, dt, touch_of(was), touch_of(now), counts, first, stop)
 
 
 @jit
 def touch_now(w, now):
     """Who touches whom (`Touch` now, zeroed) in every world of w, without counting events."""
-    w, now = state_of(w), touch_of(now)
+    w, g, now = state_of(w[0]), grid_of(w[1]), touch_of(now)
     found = neighbour_scratch(w)[0]
     for b in range(w.active.shape[0]):
-        index(w, b)
-        _touching(w, w.gap, now, found, b)
+        index(w, g, b)
+        _touching(w, g, w.gap, now, found, b)
 
 
 @jit
 def gaps(w, near, scratch, b, i):
     """Smallest surface gaps (m) of robot i of world b to another active robot, an obstacle and
-    a wall (+inf where there is none). near: `fresh(w, b)`; scratch: `neighbour_scratch(w)`."""
+    a wall (+inf where there is none). near: `fresh` of world b; scratch: `neighbour_scratch(w)`."""
     robots, obstacles = near
     found, gap, best = scratch
     x, y, r = w.pose[b, i, 0], w.pose[b, i, 1], w.radius[b, i]
@@ -416,11 +422,11 @@ def gaps(w, near, scratch, b, i):
 @jit
 def _all_gaps(w, out):
     """gaps of every active robot into out (3, B, N) m (+inf for inactive slots)."""
-    w = state_of(w)
+    w, g = state_of(w[0]), grid_of(w[1])
     scratch = neighbour_scratch(w)
     out[:] = np.inf
     for b in range(w.active.shape[0]):
-        near = fresh(w, b)
+        near = fresh(w, g, b)
         for i in range(w.active.shape[1]):
             if w.active[b, i]:
                 out[0, b, i], out[1, b, i], out[2, b, i] = gaps(w, near, scratch, b, i)
@@ -429,10 +435,10 @@ def _all_gaps(w, out):
 @jit
 def _all_overlaps(w, out):
     """out (B, N) bool: robot overlaps a robot, an obstacle or a wall beyond w.tol."""
-    w = state_of(w)
+    w, g = state_of(w[0]), grid_of(w[1])
     found = neighbour_scratch(w)[0]
     for b in range(w.active.shape[0]):
-        near = fresh(w, b)
+        near = fresh(w, g, b)
         for i in range(w.active.shape[1]):
             out[b, i] = _overlaps(w, w.pose[b], near, found, b, i)
 
@@ -449,6 +455,8 @@ class World:
 
     Code that writes radius, obstacle_radius, obstacle_mask, obstacle_vel or arena outside
     `step` calls `invalidate()` (Simulation does on reset): the wall bounds are kept.
+    single_cell: the most robots (or obstacles) a world indexes in one cell (`grid.Grid.empty`;
+    set it, then `invalidate()`, to compare the fine grid with the all-pairs one-cell search).
     """
 
     pose: np.ndarray
@@ -461,6 +469,7 @@ class World:
     obstacle_mask: np.ndarray
     arena: np.ndarray
     t: np.ndarray
+    single_cell: int = SINGLE_CELL_BODIES
 
     def __post_init__(self):
         self.touch = Touch.zeros(*self.shape)
@@ -483,14 +492,19 @@ class World:
             self._moving = bool(self.obstacle_vel.any())
             self._state = WorldState(self.pose, self.velocity, self.t, self.radius, self.active, self.obstacle_pos,
                                      self.obstacle_vel, self.obstacle_radius, self.obstacle_mask, lo, hi,
-                                     np.ascontiguousarray(self.arena, float), bool(np.isfinite(self.arena).any()), PROJECTION_PASSES, OVERLAP_TOL, CONTACT_GAP,
-                                     Grid.empty(*self.shape))
+                                     np.ascontiguousarray(self.arena, float), bool(np.isfinite(self.arena).any()), PROJECTION_PASSES, OVERLAP_TOL, CONTACT_GAP)
+            self._grid = Grid.empty(*self.shape, self.single_cell)
         return self._state
 
+    def kernel_grid(self):
+        """The neighbour `grid.Grid` of this world (the same object until `invalidate`)."""
+        self.kernel_state()
+        return self._grid
+
     def kernel_args(self):
-        """`kernel_state()` as the `plain` tuple kernels called from Python take."""
+        """(`kernel_state()`, `kernel_grid()`) as the `plain` tuples kernels called from Python take."""
         if self._state is None or self._plain is None:
-            self._plain = plain(self.kernel_state())
+            self._plain = plain(self.kernel_state()), plain(self._grid)
         return self._plain
 
     @property
