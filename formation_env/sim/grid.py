@@ -24,7 +24,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .jit import jit
+from .jit import inline
 
 SINGLE_CELL_BODIES = 24  # robots + obstacles of a world up to which it gets one cell (all-pairs)
 CELLS_PER_BODY = 4  # at most this many cells a body: a far-flung body cannot blow up the grid
@@ -85,7 +85,7 @@ class Cells(NamedTuple):
     slack: float
 
 
-@jit
+@inline
 def _axis(v, origin, inv, n):
     """The cell (0..n-1) along one axis of coordinate v m, clamped to the grid (nan: 0)."""
     c = math.floor((v - origin) * inv)
@@ -94,7 +94,7 @@ def _axis(v, origin, inv, n):
     return int(min(c, n - 1.0))
 
 
-@jit
+@inline
 def _bounds(pos, radius, valid, box):
     """Widen box (x_lo, y_lo, x_hi, y_hi) m to the finite centres of the valid bodies; returns
     (how many, their largest radius m)."""
@@ -108,7 +108,7 @@ def _bounds(pos, radius, valid, box):
     return count, reach
 
 
-@jit
+@inline
 def _fill(start, items, at, pos, valid, frame, nx, ny):
     """Counting sort of the valid finite bodies by cell into start, items (`Grid`); where each was
     indexed into at (nan for the others)."""
@@ -128,7 +128,7 @@ def _fill(start, items, at, pos, valid, frame, nx, ny):
             start[c] += 1
 
 
-@jit
+@inline
 def _index(g, b, kind, pos, radius, valid, start, items, at):
     """Index the bodies of one kind (0 robots, 1 obstacles) of world b of `Grid` g: centres pos
     (J, >= 2) m, radius (J,) m, valid (J,) bool; start, items, at: that kind's arrays of world b."""
@@ -138,18 +138,19 @@ def _index(g, b, kind, pos, radius, valid, start, items, at):
         box[:] = 0.0
     h = 2.0 * reach if reach > 0.0 else 1.0
     ex, ey = box[2] - box[0], box[3] - box[1]
-    if count <= g.single[0]:
-        h = max(h, ex, ey)
-    while (math.floor(ex / h) + 1.0) * (math.floor(ey / h) + 1.0) > max(CELLS_PER_BODY * count, 1):
-        h *= 2.0
-    nx, ny = int(math.floor(ex / h)) + 1, int(math.floor(ey / h)) + 1
+    if count <= g.single[0]:  # one cell, the bodies on its far sides clamped into it
+        h, nx, ny = max(h, ex, ey), 1, 1
+    else:
+        while (math.floor(ex / h) + 1.0) * (math.floor(ey / h) + 1.0) > CELLS_PER_BODY * count:
+            h *= 2.0
+        nx, ny = int(math.floor(ex / h)) + 1, int(math.floor(ey / h)) + 1
     f = g.frame[b, kind]
     f[0], f[1], f[2], f[3] = box[0], box[1], h, 1.0 / h
     g.shape[b, kind, 0], g.shape[b, kind, 1], g.reach[b, kind], g.count[b, kind] = nx, ny, reach, count
     _fill(start, items, at, pos, valid, f, nx, ny)
 
 
-@jit
+@inline
 def build(g, b, pose, radius, active, obstacle_pos, obstacle_radius, obstacle_mask):
     """Index world b of `Grid` g: the active robots at pose (N, >= 2) m, radius (N,) m, and the
     real obstacles at obstacle_pos (M, 2) m, obstacle_radius (M,) m (module docstring)."""
@@ -158,7 +159,7 @@ def build(g, b, pose, radius, active, obstacle_pos, obstacle_radius, obstacle_ma
            g.obstacle_at[b])
 
 
-@jit
+@inline
 def _slack(at, pos, valid):
     """How far (m, per axis) the valid finite bodies at pos are from where they were indexed at;
     inf if one was not indexed."""
@@ -171,7 +172,7 @@ def _slack(at, pos, valid):
     return slack
 
 
-@jit
+@inline
 def robot_cells(g, b, pos, radius, active):
     """The robots of world b as `Cells`, at centres pos (N, >= 2) m."""
     f, shape = g.frame[b, 0], g.shape[b, 0]
@@ -179,7 +180,7 @@ def robot_cells(g, b, pos, radius, active):
                  g.reach[b, 0], g.count[b, 0], _slack(g.robot_at[b], pos, active))
 
 
-@jit
+@inline
 def obstacle_cells(g, b, pos, radius, mask):
     """The obstacles of world b as `Cells`, at centres pos (M, 2) m."""
     f, shape = g.frame[b, 1], g.shape[b, 1]
@@ -187,14 +188,14 @@ def obstacle_cells(g, b, pos, radius, mask):
                  mask, g.reach[b, 1], g.count[b, 1], _slack(g.obstacle_at[b], pos, mask))
 
 
-@jit
+@inline
 def stale(robots, obstacles):
     """Whether the grid of robots and obstacles (`Cells`) should be rebuilt before queries: never
     built, a body not indexed, or one moved more than `STALE` cells since."""
     return not (robots.slack <= STALE * robots.h and obstacles.slack <= STALE * obstacles.h)
 
 
-@jit
+@inline
 def _box(c, x_lo, x_hi, y_lo, y_hi, out, count):
     """Append to out from count the valid bodies of `Cells` c in the cells x_lo..x_hi, y_lo..y_hi
     that exist; returns the new count."""
@@ -209,7 +210,7 @@ def _box(c, x_lo, x_hi, y_lo, y_hi, out, count):
     return count
 
 
-@jit
+@inline
 def gather(c, x, y, reach, out):
     """Every valid body of `Cells` c whose centre may be within reach m of (x, y) (and some
     farther), into out; returns how many."""
@@ -218,7 +219,7 @@ def gather(c, x, y, reach, out):
                 _axis(y - pad, c.y0, c.inv, c.ny), _axis(y + pad, c.y0, c.inv, c.ny), out, 0)
 
 
-@jit
+@inline
 def _ring(c, cx, cy, s, out, count):
     """Append the bodies of the cells at Chebyshev distance s from cell (cx, cy) (`_box`)."""
     if s == 0:
@@ -229,7 +230,7 @@ def _ring(c, cx, cy, s, out, count):
     return _box(c, cx + s, cx + s, cy - s + 1, cy + s - 1, out, count)
 
 
-@jit
+@inline
 def _keep(best, k, g):
     """Insert g into best[:k], sorted ascending, dropping its largest."""
     if not g < best[k - 1]:
@@ -241,7 +242,7 @@ def _keep(best, k, g):
     best[t] = g
 
 
-@jit
+@inline
 def _edge(c, x, y, cx, cy):
     """How far (m, >= 0) the point (x, y) lies inside its cell (cx, cy) of `Cells` c: the
     distance to the cell's nearest side (0 if it is off the grid)."""
@@ -249,7 +250,7 @@ def _edge(c, x, y, cx, cy):
     return max(min(min(fx, c.h - fx), min(fy, c.h - fy)), 0.0)
 
 
-@jit
+@inline
 def nearest(c, x, y, r, skip, k, limit, out, gap, best):
     """The candidates for the k >= 1 nearest valid bodies of `Cells` c (body `skip` left out) to
     the circle of centre (x, y) m and radius r m by surface gap |centre - (x, y)| - (r + radius) m,

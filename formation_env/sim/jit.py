@@ -74,6 +74,13 @@ def jit(fn):
     return numba.njit(**OPTIONS)(fn)
 
 
+def inline(fn):
+    """fn compiled with numba under `OPTIONS`, its body put into every caller at numba's level
+    (inline="always"): for small helpers that take or return groups of arrays, each array of
+    which costs a call that passes it (reference counts) some 10 ns otherwise."""
+    return numba.njit(inline="always", **OPTIONS)(fn)
+
+
 @jit
 def wrap(a):
     """Angle a (rad) wrapped to (-pi, pi]."""

@@ -12,7 +12,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .jit import jit
+from .jit import inline, jit
 from .grid import gather, nearest
 from .world import fresh, nearest_wall, neighbour_scratch
 
@@ -181,7 +181,7 @@ class Slots(NamedTuple):
     wall_start: int
 
 
-@jit
+@inline
 def _rank(gap, body, t, count):
     """Place of candidate t among the count candidates of gaps gap and body indices body,
     nearest first, ties to the lower body index (a stable sort's order over all bodies).
@@ -220,7 +220,7 @@ def _head(row, w, nodes, node, progress, b, i, c, s):
     row[10], row[11] = (vx * c + vy * s) * keep, (vy * c - vx * s) * keep
 
 
-@jit
+@inline
 def _obstacles(row, w, slots, near, scratch, b, i, c, s):
     """The slots.obstacles nearest obstacles of robot i of world b, by surface gap, into row;
     those beyond slots.reach m are left out (padding). near: `world.fresh`; scratch:
@@ -238,7 +238,7 @@ def _obstacles(row, w, slots, near, scratch, b, i, c, s):
     row[slots.obstacle_start + 6 * min(count, slots.obstacles): slots.obstacle_start + 6 * slots.obstacles] = 0.0
 
 
-@jit
+@inline
 def _robots(row, w, slots, near, scratch, trig, b, i):
     """The slots.robots nearest other active robots of robot i of world b within slots.reach m
     into row (padding past them); trig (2, N): cos and sin of every robot's heading."""
@@ -282,7 +282,7 @@ def _ray_box(x, y, ux, uy, arena):
     return max(t, 0.0)
 
 
-@jit
+@inline
 def _lidar(row, w, slots, near, found, b, i, c, s):
     """The lidar readings (m) of robot i of world b, heading (c, s), into row: per beam of
     slots.beam the distance from its centre to the nearest obstacle, other active robot or

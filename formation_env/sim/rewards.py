@@ -19,7 +19,6 @@ import math
 import numpy as np
 
 from .jit import jit
-from .world import gaps
 
 # The length scale of the score's mean-error term (docs/scoring.md): the approach bonus mirrors it
 # so that a return rewards what the score rewards, where the precision bonus mirrors the final one.
@@ -38,12 +37,12 @@ def reward_weights(w):
 
 
 @jit
-def reward_world(out, w, error, assigned, counts, touching, controls, settings, observed, near, scratch, b):
+def reward_world(out, w, error, assigned, counts, touching, controls, settings, observed, gaps, b):
     """The rewards of world b into out (B, N). w: `WorldState`; error (B, N) m; assigned (B, N)
     node or -1; counts (B, N, 3) contact events; touching (B, N) bool; controls (B, N, 2) (v m/s,
     omega rad/s); settings: the Simulation's `Settings` (weights, omega_max, dt, per_second);
-    observed (B, N) bool; near: `world.fresh` of world b, scratch: `world.neighbour_scratch(w)`. A term
-    with weight 0 is skipped."""
+    observed (B, N) bool; gaps (3, B, N) m: `world.world_gaps` of world b (read only with a proximity
+    weight). A term with weight 0 is skipped."""
     k = settings.weights
     for i in range(out.shape[1]):
         r = -k[0] * error[b, i]
@@ -58,8 +57,7 @@ def reward_world(out, w, error, assigned, counts, touching, controls, settings, 
         if k[8] and assigned[b, i] >= 0:
             r += k[8] * math.exp(-error[b, i] / APPROACH_SCALE)
         if k[5] and w.active[b, i]:
-            robot, obstacle, wall = gaps(w, near, scratch, b, i)
-            nearest = min(robot, min(obstacle, wall))
+            nearest = min(gaps[0, b, i], min(gaps[1, b, i], gaps[2, b, i]))
             r -= k[5] * min(max(1.0 - nearest / k[7], 0.0), 1.0)
         if settings.per_second:
             r *= settings.dt

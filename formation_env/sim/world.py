@@ -26,7 +26,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .grid import SINGLE_CELL_BODIES, Grid, build, gather, nearest, obstacle_cells, robot_cells, stale
-from .jit import arc, jit, plain
+from .jit import arc, inline, jit, plain
 
 CONTACT_GAP = 1e-6  # m: bodies closer than this are touching
 OVERLAP_TOL = 1e-9  # m: rounding allowance when checking that nothing overlaps
@@ -141,7 +141,7 @@ def _wall_depth(w, b, i, x, y):
     return -nearest_wall(w, b, i, x, y)[0]  # exact: a - b is -(b - a) in IEEE arithmetic
 
 
-@jit
+@inline
 def neighbours(w, g, b, pos):
     """(robots, obstacles): the `grid.Cells` of world b in `grid.Grid` g, its robots at centres
     pos (N, >= 2) m."""
@@ -149,20 +149,19 @@ def neighbours(w, g, b, pos):
             obstacle_cells(g, b, w.obstacle_pos[b], w.obstacle_radius[b], w.obstacle_mask[b]))
 
 
-@jit
+@inline
 def index(w, g, b):
     """Rebuild the neighbour grid g of world b at its present poses (`grid.build`)."""
     build(g, b, w.pose[b], w.radius[b], w.active[b], w.obstacle_pos[b], w.obstacle_radius[b], w.obstacle_mask[b])
 
 
-@jit
+@inline
 def fresh(w, g, b):
     """`neighbours` of world b at its poses, its grid rebuilt first if stale (`grid.stale`)."""
     robots, obstacles = neighbours(w, g, b, w.pose[b])
     if stale(robots, obstacles):
         index(w, g, b)
-        robots, obstacles = neighbours(w, g, b, w.pose[b])
-    return robots, obstacles
+    return neighbours(w, g, b, w.pose[b])
 
 
 @jit
@@ -173,7 +172,7 @@ def neighbour_scratch(w):
     return np.empty(size, np.int64), np.empty(size), np.empty(size)
 
 
-@jit
+@inline
 def _touching(w, g, gap, now, found, b):
     """OR into now (`Touch`, and its any) the pairs of world b whose overlap depth r_i + r_j -
     |z_i - z_j| (or the wall depth) exceeds -gap m: both robots active, i != j; robot active and
@@ -217,7 +216,7 @@ def _clear(now, b):
     now.any[b] = False
 
 
-@jit
+@inline
 def _events(w, g, now, was, counts, found, b):
     """Contact events of world b that started now: counts (B, N, 3) int64 (zeroed) = (robots,
     obstacles, wall 0/1) of the flags set in now and not in was (`Touch`). The flags were set
@@ -235,7 +234,7 @@ def _events(w, g, now, was, counts, found, b):
             counts[b, i, 2] = not was.rw[b, i]
 
 
-@jit
+@inline
 def _overlaps(w, pos, near, found, b, i):
     """Whether robot i of world b, with robot centres pos (N, >= 2) m and near their
     (`neighbours`), overlaps a robot, an obstacle or a wall by more than w.tol m."""
@@ -270,7 +269,7 @@ def _push(ox, oy, reach):
     return True, depth, 0.0
 
 
-@jit
+@inline
 def _pushes(c, x, y, r, skip, found):
     """(any, px, py): the sum of the pushes (`_push`) of the bodies of `grid.Cells` c (body skip
     left out) on a robot of radius r m at (x, y) m, in increasing body index; a pair of robots is
@@ -404,7 +403,7 @@ def touch_now(w, now):
         _touching(w, g, w.gap, now, found, b)
 
 
-@jit
+@inline
 def gaps(w, near, scratch, b, i):
     """Smallest surface gaps (m) of robot i of world b to another active robot, an obstacle and
     a wall (+inf where there is none). near: `fresh` of world b; scratch: `neighbour_scratch(w)`."""
@@ -420,16 +419,23 @@ def gaps(w, near, scratch, b, i):
 
 
 @jit
+def world_gaps(w, g, scratch, out, b):
+    """`gaps` of every active robot of world b into out[:, b] (3, B, N) m, +inf for inactive
+    slots. g: the neighbour `grid.Grid`; scratch: `neighbour_scratch(w)`."""
+    near = fresh(w, g, b)
+    out[:, b] = np.inf
+    for i in range(w.active.shape[1]):
+        if w.active[b, i]:
+            out[0, b, i], out[1, b, i], out[2, b, i] = gaps(w, near, scratch, b, i)
+
+
+@jit
 def _all_gaps(w, out):
     """gaps of every active robot into out (3, B, N) m (+inf for inactive slots)."""
     w, g = state_of(w[0]), grid_of(w[1])
     scratch = neighbour_scratch(w)
-    out[:] = np.inf
     for b in range(w.active.shape[0]):
-        near = fresh(w, g, b)
-        for i in range(w.active.shape[1]):
-            if w.active[b, i]:
-                out[0, b, i], out[1, b, i], out[2, b, i] = gaps(w, near, scratch, b, i)
+        world_gaps(w, g, scratch, out, b)
 
 
 @jit
@@ -455,8 +461,9 @@ class World:
 
     Code that writes radius, obstacle_radius, obstacle_mask, obstacle_vel or arena outside
     `step` calls `invalidate()` (Simulation does on reset): the wall bounds are kept.
-    single_cell: the most robots (or obstacles) a world indexes in one cell (`grid.Grid.empty`;
-    set it, then `invalidate()`, to compare the fine grid with the all-pairs one-cell search).
+    single_cell: the most robots (or obstacles) a world indexes in one cell (`grid.Grid.empty`):
+    0 always indexes the fine grid, a huge number always one cell (the all-pairs search), which
+    is how the tests compare the two.
     """
 
     pose: np.ndarray
@@ -469,7 +476,7 @@ class World:
     obstacle_mask: np.ndarray
     arena: np.ndarray
     t: np.ndarray
-    single_cell: int = SINGLE_CELL_BODIES
+    single_cell = SINGLE_CELL_BODIES  # a setting of the class, not a field: tests switch it for all worlds
 
     def __post_init__(self):
         self.touch = Touch.zeros(*self.shape)
