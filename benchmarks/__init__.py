@@ -157,9 +157,11 @@ def bench_reset(b, n, m, repeats):
     return {"B": b, "N": n, "M": m, "reset_s": t, "us_per_world": t / b * 1e6}
 
 
-def memory_per_world(b, n, m):
-    """Bytes per world held by the Simulation and its World arrays after a reset and a step."""
-    env = formation_env.vector_env("random", num_worlds=b, seed=0, num_robots=n, num_obstacles=m)
+def memory_per_world(b, n, m, scenario=None):
+    """Bytes per world held by the Simulation and its World arrays (the neighbour grid, world._grid,
+    too) after a reset and a step, of `random` with n robots and m obstacles or of `scenario`."""
+    env = formation_env.vector_env(scenario or "random", num_worlds=b, seed=0,
+                                   **({} if scenario else {"num_robots": n, "num_obstacles": m}))
     env.reset()
     env.step(np.zeros((b, n, 2), np.float32))
     sim = env.sim
@@ -438,6 +440,9 @@ def run(quick=False, tiny=False, peers=True, log=print):
         log(f"  reset B={r['B']} N={r['N']} M={r['M']}: {r['reset_s']:.3f} s ({r['us_per_world']:.0f} us/world)")
     res["memory"] = memory_per_world(p["mem_b"], 4, 4)
     log(f"  memory B={p['mem_b']} 4x4: {res['memory']['bytes_per_world']:.0f} bytes/world")
+    from .swarm import swarm_table  # issue 23; it uses memory_per_world from here
+
+    res["swarm"] = swarm_table(quick, peers, log, sizes=[(1, 32)] if tiny else None)
 
     res["floor"] = {"parallel": bench_floor_parallel(4, 4, p["par_steps"], reps),
                     "vector": [bench_floor_vector(p["floor_b"], n, m, p["vec_steps"], reps) for n, m in p["vec_nm"]]}

@@ -28,7 +28,8 @@ ROOT = Path(__file__).resolve().parents[1]
 def rollouts(steps=900, vector_steps=300):
     """{case: trace} from the formation_env on sys.path (parallel and vector rollouts). 900
     parallel steps reach past the bundled scenarios' events (breakdown's leave and reshape at
-    step 600, paper_diamond's join and reshape at step 800)."""
+    step 600, paper_diamond's join and reshape at step 800); the swarm worlds (`swarm.swarm_scenario`)
+    are large enough for the neighbour grid to have many cells."""
     import formation_env
 
     out = {"_package": formation_env.__file__}
@@ -57,6 +58,17 @@ def rollouts(steps=900, vector_steps=300):
             o, r, _, _, info = venv.step(rng.uniform(-1, 1, (b, n, 2)))
             trace.append((o, r, info["collisions"], info["node"], venv.sim.world.pose.copy()))
         out[f"vector {b}x{n}x{m} arena={arena}"] = trace
+    from .swarm import swarm_scenario  # worlds of many cells of the neighbour grid (issue 23)
+
+    for n, m in ((100, 12), (300, 20)):
+        venv = formation_env.vector_env(swarm_scenario(n, m), num_worlds=2, seed=9)
+        venv.reset()
+        rng = np.random.default_rng(3)
+        trace = []
+        for _ in range(vector_steps // 2):
+            o, r, _, _, info = venv.step(rng.uniform(-1, 1, (2, n, 2)))
+            trace.append((o, r, info["collisions"], info["node"], venv.sim.world.pose.copy()))
+        out[f"vector swarm 2x{n}x{m}"] = trace
     return out
 
 

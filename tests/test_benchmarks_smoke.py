@@ -26,6 +26,8 @@ def test_quick_benchmark_writes_well_formed_json(tmp_path):
     for row in res["vector"] + res["scaling"]:
         assert {"B", "N", "M", "ms_per_step", "agent_steps_per_s"} <= set(row) and row["agent_steps_per_s"] > 0
     assert res["memory"]["bytes_per_world"] > 0
+    for row in res["swarm"]:  # issue 23's table; navground is a peer, off here
+        assert row["env_steps_per_s"] > 0 and row["bytes_per_world"] > 0 and "navground_steps_per_s" not in row
     assert res["peers"] == {"skipped": "peers disabled (--no-peers)"}
     for row in res["reference_policy"]:
         assert row["robot_steps_per_s"] > 0 and row["env_plus_reference_robot_steps_per_s"] > 0

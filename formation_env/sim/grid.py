@@ -95,17 +95,18 @@ def _axis(v, origin, inv, n):
 
 
 @inline
-def _bounds(pos, radius, valid, box):
-    """Widen box (x_lo, y_lo, x_hi, y_hi) m to the finite centres of the valid bodies; returns
-    (how many, their largest radius m)."""
-    count, reach = 0, 0.0
+def _bounds(pos, radius, valid):
+    """(how many, largest radius m, x_lo, y_lo, x_hi, y_hi m) of the valid bodies with finite
+    centres: their number, radius and bounding box (0 without any)."""
+    count, reach, x_lo, y_lo, x_hi, y_hi = 0, 0.0, np.inf, np.inf, -np.inf, -np.inf
     for j in range(len(valid)):
         if valid[j] and math.isfinite(pos[j, 0]) and math.isfinite(pos[j, 1]):
             count += 1
             reach = max(reach, radius[j])
-            box[0], box[1] = min(box[0], pos[j, 0]), min(box[1], pos[j, 1])
-            box[2], box[3] = max(box[2], pos[j, 0]), max(box[3], pos[j, 1])
-    return count, reach
+            x_lo, y_lo, x_hi, y_hi = min(x_lo, pos[j, 0]), min(y_lo, pos[j, 1]), max(x_hi, pos[j, 0]), max(y_hi, pos[j, 1])
+    if count == 0:
+        return 0, 0.0, 0.0, 0.0, 0.0, 0.0
+    return count, reach, x_lo, y_lo, x_hi, y_hi
 
 
 @inline
@@ -113,7 +114,8 @@ def _fill(start, items, at, pos, valid, frame, nx, ny):
     """Counting sort of the valid finite bodies by cell into start, items (`Grid`); where each was
     indexed into at (nan for the others)."""
     x0, y0, inv = frame[0], frame[1], frame[3]
-    start[:nx * ny + 2] = 0
+    for c in range(nx * ny + 2):
+        start[c] = 0
     for j in range(len(valid)):
         at[j, 0] = at[j, 1] = np.nan
         if valid[j] and math.isfinite(pos[j, 0]) and math.isfinite(pos[j, 1]):
@@ -132,12 +134,9 @@ def _fill(start, items, at, pos, valid, frame, nx, ny):
 def _index(g, b, kind, pos, radius, valid, start, items, at):
     """Index the bodies of one kind (0 robots, 1 obstacles) of world b of `Grid` g: centres pos
     (J, >= 2) m, radius (J,) m, valid (J,) bool; start, items, at: that kind's arrays of world b."""
-    box = np.array([np.inf, np.inf, -np.inf, -np.inf])
-    count, reach = _bounds(pos, radius, valid, box)
-    if count == 0:
-        box[:] = 0.0
+    count, reach, x_lo, y_lo, x_hi, y_hi = _bounds(pos, radius, valid)
     h = 2.0 * reach if reach > 0.0 else 1.0
-    ex, ey = box[2] - box[0], box[3] - box[1]
+    ex, ey = x_hi - x_lo, y_hi - y_lo
     if count <= g.single[0]:  # one cell, the bodies on its far sides clamped into it
         h, nx, ny = max(h, ex, ey), 1, 1
     else:
@@ -145,7 +144,7 @@ def _index(g, b, kind, pos, radius, valid, start, items, at):
             h *= 2.0
         nx, ny = int(math.floor(ex / h)) + 1, int(math.floor(ey / h)) + 1
     f = g.frame[b, kind]
-    f[0], f[1], f[2], f[3] = box[0], box[1], h, 1.0 / h
+    f[0], f[1], f[2], f[3] = x_lo, y_lo, h, 1.0 / h
     g.shape[b, kind, 0], g.shape[b, kind, 1], g.reach[b, kind], g.count[b, kind] = nx, ny, reach, count
     _fill(start, items, at, pos, valid, f, nx, ny)
 
@@ -262,7 +261,8 @@ def nearest(c, x, y, r, skip, k, limit, out, gap, best):
     cx, cy = _axis(x, c.x0, c.inv, c.nx), _axis(y, c.y0, c.inv, c.ny)
     edge = _edge(c, x, y, cx, cy)
     k = min(k, len(best))  # more than there are bodies: all of them
-    best[:k] = np.inf
+    for t in range(k):  # a loop, not a slice: a view costs reference counts
+        best[t] = np.inf
     count = seen = 0
     for s in range(max(cx, c.nx - 1 - cx, cy, c.ny - 1 - cy) + 1):
         kept, ring = count, _ring(c, cx, cy, s, out, count)

@@ -235,7 +235,8 @@ def _obstacles(row, w, slots, near, scratch, b, i, c, s):
             _block(row, slots.obstacle_start + 6 * slot, True, w.obstacle_pos[b, j, 0] - x,
                    w.obstacle_pos[b, j, 1] - y, w.obstacle_radius[b, j], w.obstacle_vel[b, j, 0],
                    w.obstacle_vel[b, j, 1], c, s)
-    row[slots.obstacle_start + 6 * min(count, slots.obstacles): slots.obstacle_start + 6 * slots.obstacles] = 0.0
+    for at in range(slots.obstacle_start + 6 * min(count, slots.obstacles), slots.obstacle_start + 6 * slots.obstacles):
+        row[at] = 0.0  # padding
 
 
 @inline
@@ -252,7 +253,8 @@ def _robots(row, w, slots, near, scratch, trig, b, i):
             v = w.velocity[b, j, 0]
             _block(row, slots.robot_start + 6 * slot, True, w.pose[b, j, 0] - x,
                    w.pose[b, j, 1] - y, w.radius[b, j], v * trig[0, j], v * trig[1, j], trig[0, i], trig[1, i])
-    row[slots.robot_start + 6 * min(count, slots.robots): slots.robot_start + 6 * slots.robots] = 0.0
+    for at in range(slots.robot_start + 6 * min(count, slots.robots), slots.robot_start + 6 * slots.robots):
+        row[at] = 0.0  # padding
 
 
 @jit
