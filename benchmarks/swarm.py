@@ -80,7 +80,7 @@ def navground_world(n, num_obstacles=None):
     agent = ("  - kinematics: {{type: 2WDiff, wheel_axis: 0.2, max_speed: {v}}}\n    behavior: {{type: Dummy}}\n"
              "    task: {{type: Waypoints, waypoints: [[{gx}, {y}]], tolerance: 0.1}}\n    position: [{x}, {y}]\n"
              "    orientation: 0\n    radius: {r}\n    control_period: {dt}\n")
-    text = "agents:\n" + "".join(agent.format(v=sc.v_max, gx=r.x + 50.0, x=r.x, y=r.y, r=r.radius, dt=sc.dt) for r in sc.robots)
+    text = "agents:\n" + "".join(agent.format(v=sc.v_max, gx=r.x[0] + 50.0, x=r.x[0], y=r.y[0], r=r.radius, dt=sc.dt) for r in sc.robots)
     if sc.obstacles:
         text += "obstacles:\n" + "".join(f"  - position: [{o.x}, {o.y}]\n    radius: {o.radius}\n" for o in sc.obstacles)
     return sim.load_world(text), sc.dt
