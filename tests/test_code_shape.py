@@ -28,7 +28,7 @@ def test_no_function_has_more_than_12_parameters():
 
 
 def test_the_package_stays_within_its_line_budget():
-    assert sum(len(p.read_text().splitlines()) for p in FILES) <= 9183  # 0.2.0 left it at 6,973 (#20); #21 and #25 brought it to 7,628, #22 (features, mixtures, imitation, central critic, curves) to 8,423; #24 items 1-3 (sensing range, lidar, walls) added 192 to 8,634 and raised the budget by as much; #23 (neighbour grid) added 391 to 9,025 and raised it by as much; new capabilities pay for their lines here
+    assert sum(len(p.read_text().splitlines()) for p in FILES) <= 9206  # 0.2.0 left it at 6,973 (#20); #21 and #25 brought it to 7,628, #22 (features, mixtures, imitation, central critic, curves) to 8,423; #24 items 1-3 (sensing range, lidar, walls) added 192 to 8,634 and raised the budget by as much; #23 (neighbour grid) added 414 to 9,048 and raised it by as much; new capabilities pay for their lines here
 
 
 def _imports():

@@ -250,14 +250,38 @@ def _edge(c, x, y, cx, cy):
 
 
 @inline
+def _gap(c, j, x, y, r):
+    """Surface gap (m) of body j of `Cells` c to the circle of centre (x, y) m and radius r m, in
+    the all-pairs code's arithmetic."""
+    ox, oy = x - c.pos[j, 0], y - c.pos[j, 1]
+    return math.sqrt(ox * ox + oy * oy) - (r + c.radius[j])
+
+
+@inline
+def _every(c, x, y, r, skip, limit, out, gap):
+    """`nearest` in a grid of one cell: every valid body (not skip) with a gap <= limit m."""
+    count = 0
+    for j in range(len(c.valid)):
+        if c.valid[j] and j != skip:
+            g = _gap(c, j, x, y, r)
+            if g <= limit:
+                out[count], gap[count] = j, g
+                count += 1
+    return count
+
+
+@inline
 def nearest(c, x, y, r, skip, k, limit, out, gap, best):
     """The candidates for the k >= 1 nearest valid bodies of `Cells` c (body `skip` left out) to
     the circle of centre (x, y) m and radius r m by surface gap |centre - (x, y)| - (r + radius) m,
     those above limit m left out: their indices into out and gaps into gap; returns how many.
     Every body with a gap <= limit that is among the k nearest (ties to the lower index) is
-    there, and none with a gap above the k-th nearest's. best: scratch (>= k,). Searches ring by
+    there, and (unless the grid has one cell) none with a gap above the k-th nearest's. best:
+    scratch (>= k,). Searches ring by
     ring of cells until no farther cell can hold a body as near as the k-th found, or every
     indexed body has been seen."""
+    if c.nx * c.ny == 1:  # one cell: all its bodies are candidates, as the ranking after takes them
+        return _every(c, x, y, r, skip, limit, out, gap)
     cx, cy = _axis(x, c.x0, c.inv, c.nx), _axis(y, c.y0, c.inv, c.ny)
     edge = _edge(c, x, y, cx, cy)
     k = min(k, len(best))  # more than there are bodies: all of them
@@ -269,8 +293,7 @@ def nearest(c, x, y, r, skip, k, limit, out, gap, best):
         seen += ring - count
         for t in range(count, ring):
             j = out[t]
-            ox, oy = x - c.pos[j, 0], y - c.pos[j, 1]
-            g = math.sqrt(ox * ox + oy * oy) - (r + c.radius[j])
+            g = _gap(c, j, x, y, r)
             if j != skip and g <= limit and g <= best[k - 1]:
                 out[kept], gap[kept] = j, g
                 kept += 1
