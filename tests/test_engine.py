@@ -9,9 +9,10 @@ import numpy as np
 import pytest
 
 import formation_env
-from formation_env.sim import observations, rewards, simulation, step, structure, world
+from formation_env.sim import assignment, observations, rewards, simulation, step, structure, uncertainty, world
 from formation_env.sim.simulation import Simulation
 from formation_env.sim.structure import Nodes
+from formation_env.sim.uncertainty import exact
 
 CASES = [("paper_diamond", {}, 900), ("breakdown", {}, 700),
          ("random", {"num_robots": 6, "num_obstacles": 8, "arena": (-1.3, 4.0, -1.5, 1.5)}, 300),
@@ -75,14 +76,14 @@ def test_observation_kernel_writes_every_entry():
     out = np.full((4, 3, sim.layout.size), np.nan, np.float32)
     nodes = Nodes(sim.node_pos, sim.node_vel, sim.node_dir)
     observations.observe_worlds(out, sim.world.kernel_state(), nodes, sim.assigned, np.zeros(4), sim.layout.slots(),
-                                sim.observed, 0, 4, sim.world.kernel_grid())
+                                sim.observed, 0, 4, sim.world.kernel_grid(), exact(4))
     assert np.isfinite(out).all()
     np.testing.assert_array_equal(out, sim.observations())
 
 
 def test_every_stage_is_compiled():
     stages = [world.step_world, world.touch_now, structure.place_nodes, observations.observe_worlds, rewards.reward_world,
-              step.run]
+              step.run, uncertainty.actuate, uncertainty.hear, assignment.heard_dictatorship]
     assert all(isinstance(fn, numba.core.registry.CPUDispatcher) for fn in stages)
     assert simulation.run is step.run
 

@@ -10,6 +10,7 @@ import formation_env
 from formation_env.sim.grid import SINGLE_CELL_BODIES
 from formation_env.sim.observations import ObservationLayout, observe_worlds
 from formation_env.sim.structure import Nodes
+from formation_env.sim.uncertainty import exact
 from formation_env.sim.world import World
 
 ONE_CELL, FINE = 10 ** 9, 0  # World.single_cell: the all-pairs search, the finest grid at any size
@@ -39,7 +40,7 @@ def _observe(world, layout):
     nodes = Nodes(np.zeros((b, 1, 2)), np.zeros((b, 1, 2)), np.zeros((b, 1, 2)))
     out = np.full((b, n, layout.size), np.nan)
     observe_worlds(out, world.kernel_state(), nodes, np.full((b, n), -1), np.zeros(b), layout.slots(), world.active, 0,
-                   b, world.kernel_grid())
+                   b, world.kernel_grid(), exact(b))
     return out
 
 

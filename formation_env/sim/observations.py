@@ -14,6 +14,7 @@ import numpy as np
 
 from .jit import inline, jit
 from .grid import gather, nearest
+from .uncertainty import NOISE_HEAD, believed, jitter, range_noise
 from .world import fresh, nearest_wall, neighbour_scratch
 
 # (name, unit, description) of the fixed head of the vector.
@@ -207,11 +208,12 @@ def _block(row, at, valid, x, y, radius, vx, vy, c, s):
 
 
 @jit
-def _head(row, w, nodes, node, progress, b, i, c, s):
-    """The head fields of robot i of world b into row; node: its node index or -1."""
+def _head(row, w, nodes, node, progress, b, i, me):
+    """The head fields of robot i of world b into row, seen from the pose me (x m, y m, cos,
+    sin) it believes it has; node: its node index or -1."""
     keep = 1.0 if node >= 0 else 0.0
-    k = max(node, 0)  # node 0 stands in, then zeroed
-    dx, dy = nodes.pos[b, k, 0] - w.pose[b, i, 0], nodes.pos[b, k, 1] - w.pose[b, i, 1]
+    k, c, s = max(node, 0), me[2], me[3]  # node 0 stands in, then zeroed
+    dx, dy = nodes.pos[b, k, 0] - me[0], nodes.pos[b, k, 1] - me[1]
     ux, uy, vx, vy = nodes.dir[b, k, 0], nodes.dir[b, k, 1], nodes.vel[b, k, 0], nodes.vel[b, k, 1]
     row[0], row[1], row[2], row[3] = w.velocity[b, i, 0], w.velocity[b, i, 1], w.radius[b, i], progress
     row[4], row[5] = keep, node
@@ -221,10 +223,10 @@ def _head(row, w, nodes, node, progress, b, i, c, s):
 
 
 @inline
-def _obstacles(row, w, slots, near, scratch, b, i, c, s):
-    """The slots.obstacles nearest obstacles of robot i of world b, by surface gap, into row;
-    those beyond slots.reach m are left out (padding). near: `world.fresh`; scratch:
-    `world.neighbour_scratch`."""
+def _obstacles(row, w, slots, near, scratch, b, i, me, u):
+    """The slots.obstacles nearest obstacles of robot i of world b, by surface gap, into row,
+    seen from its believed pose me with observation noise (`Uncertainty` u); those beyond
+    slots.reach m are left out (padding). near: `world.fresh`; scratch: `world.neighbour_scratch`."""
     x, y, r = w.pose[b, i, 0], w.pose[b, i, 1], w.radius[b, i]
     found, gap, best = scratch
     count = nearest(near[1], x, y, r, -1, slots.obstacles, slots.reach, found, gap, best)
@@ -232,17 +234,20 @@ def _obstacles(row, w, slots, near, scratch, b, i, c, s):
         slot = _rank(gap, found, t, count)
         if slot < slots.obstacles:
             j = found[t]
-            _block(row, slots.obstacle_start + 6 * slot, True, w.obstacle_pos[b, j, 0] - x,
-                   w.obstacle_pos[b, j, 1] - y, w.obstacle_radius[b, j], w.obstacle_vel[b, j, 0],
-                   w.obstacle_vel[b, j, 1], c, s)
+            ex, ey = jitter(u, b, i, NOISE_HEAD + 2 * slot)
+            _block(row, slots.obstacle_start + 6 * slot, True, w.obstacle_pos[b, j, 0] - me[0] + ex,
+                   w.obstacle_pos[b, j, 1] - me[1] + ey, w.obstacle_radius[b, j], w.obstacle_vel[b, j, 0],
+                   w.obstacle_vel[b, j, 1], me[2], me[3])
     for at in range(slots.obstacle_start + 6 * min(count, slots.obstacles), slots.obstacle_start + 6 * slots.obstacles):
         row[at] = 0.0  # padding
 
 
 @inline
-def _robots(row, w, slots, near, scratch, trig, b, i):
+def _robots(row, w, slots, near, scratch, trig, b, i, me, u):
     """The slots.robots nearest other active robots of robot i of world b within slots.reach m
-    into row (padding past them); trig (2, N): cos and sin of every robot's heading."""
+    into row (padding past them): their position and velocity, or those i last heard if it does
+    not hear them now (`Uncertainty` u), seen from its believed pose me with observation noise;
+    trig (2, N): cos and sin of every robot's heading."""
     x, y, r = w.pose[b, i, 0], w.pose[b, i, 1], w.radius[b, i]
     found, gap, best = scratch
     count = nearest(near[0], x, y, r, i, slots.robots, slots.reach, found, gap, best)
@@ -250,9 +255,14 @@ def _robots(row, w, slots, near, scratch, trig, b, i):
         slot = _rank(gap, found, t, count)
         if slot < slots.robots:
             j = found[t]
-            v = w.velocity[b, j, 0]
-            _block(row, slots.robot_start + 6 * slot, True, w.pose[b, j, 0] - x,
-                   w.pose[b, j, 1] - y, w.radius[b, j], v * trig[0, j], v * trig[1, j], trig[0, i], trig[1, i])
+            if u.heard.shape[1] and not u.heard[b, i, j]:
+                px, py, vx, vy = u.state[b, i, j, 0], u.state[b, i, j, 1], u.state[b, i, j, 2], u.state[b, i, j, 3]
+            else:
+                v = w.velocity[b, j, 0]
+                px, py, vx, vy = w.pose[b, j, 0], w.pose[b, j, 1], v * trig[0, j], v * trig[1, j]
+            ex, ey = jitter(u, b, i, NOISE_HEAD + 2 * (slots.obstacles + slot))
+            _block(row, slots.robot_start + 6 * slot, True, px - me[0] + ex, py - me[1] + ey,
+                   w.radius[b, j], vx, vy, me[2], me[3])
     for at in range(slots.robot_start + 6 * min(count, slots.robots), slots.robot_start + 6 * slots.robots):
         row[at] = 0.0  # padding
 
@@ -285,10 +295,13 @@ def _ray_box(x, y, ux, uy, arena):
 
 
 @inline
-def _lidar(row, w, slots, near, found, b, i, c, s):
+def _lidar(row, w, slots, near, found, b, i, c, s, u):
     """The lidar readings (m) of robot i of world b, heading (c, s), into row: per beam of
     slots.beam the distance from its centre to the nearest obstacle, other active robot or
-    wall along it, at most slots.lidar_range. near: `world.fresh`; found: scratch (N + M,)."""
+    wall along it, at most slots.lidar_range, with its range noise (`range_noise`). The
+    lidar is on the robot: its true pose, not the believed one. near: `world.fresh`; found:
+    scratch (N + M,)."""
+    first = NOISE_HEAD + 2 * (slots.obstacles + slots.robots)
     x, y = w.pose[b, i, 0], w.pose[b, i, 1]
     robots, obstacles = near
     no = gather(obstacles, x, y, slots.lidar_range + obstacles.reach, found)
@@ -296,42 +309,50 @@ def _lidar(row, w, slots, near, found, b, i, c, s):
     for k in range(slots.beam.shape[1]):
         ux, uy = c * slots.beam[0, k] - s * slots.beam[1, k], s * slots.beam[0, k] + c * slots.beam[1, k]
         t = _ray_box(x, y, ux, uy, w.arena[b]) if w.walls else np.inf
-        for u in range(no):
-            j = found[u]
+        for q in range(no):
+            j = found[q]
             t = min(t, _ray_circle(x, y, ux, uy, w.obstacle_pos[b, j, 0], w.obstacle_pos[b, j, 1],
                                    w.obstacle_radius[b, j]))
-        for u in range(no, no + nr):
-            j = found[u]
+        for q in range(no, no + nr):
+            j = found[q]
             if j != i:
                 t = min(t, _ray_circle(x, y, ux, uy, w.pose[b, j, 0], w.pose[b, j, 1], w.radius[b, j]))
-        row[slots.lidar_start + k] = min(t, slots.lidar_range)
+        row[slots.lidar_start + k] = range_noise(u, b, i, first + k, min(t, slots.lidar_range), slots.lidar_range)
 
 
 @jit
-def _walls(row, w, slots, b, i, c, s):
-    """The WALL fields of robot i of world b, heading (c, s), into row: the surface gap (m) to
-    the nearest wall, floored at 0, and the direction to it in the robot frame."""
-    gap, nx, ny = nearest_wall(w, b, i, w.pose[b, i, 0], w.pose[b, i, 1])
-    at = slots.wall_start
+def _walls(row, w, slots, b, i, me):
+    """The WALL fields of robot i of world b into row: the surface gap (m) to the nearest wall,
+    floored at 0, and the direction to it, from the pose me (x m, y m, cos, sin) it believes it
+    has (the arena is a map it knows)."""
+    gap, nx, ny = nearest_wall(w, b, i, me[0], me[1])
+    at, c, s = slots.wall_start, me[2], me[3]
     row[at], row[at + 1], row[at + 2] = max(gap, 0.0), nx * c + ny * s, ny * c - nx * s
 
 
 @jit
-def observe_worlds(out, w, nodes, assigned, progress, slots, observed, first, stop, grid):
+def observe_worlds(out, w, nodes, assigned, progress, slots, observed, first, stop, grid, u):
     """Observations of worlds first..stop-1 into out (B, N, size) float32 (any contents): per
     robot the head, its nearest obstacles and robots (`Slots`), then its lidar readings and
-    nearest wall if the slots have them, all in its own frame; zero
+    nearest wall if the slots have them, all in its own frame (as it believes it is, with the
+    noise and last heard values of `Uncertainty` u); zero
     rows where observed (B, N) is False. w: `WorldState`; nodes: `Nodes`; assigned (B, N) node
     or -1; progress (B,) in [0, 1]; grid: the neighbour `grid.Grid` (`World.kernel_grid`). Values are
     computed in float64, rounded once into out."""
     n, m = w.active.shape[1], w.obstacle_radius.shape[1]
     ko, kr = min(slots.obstacles, m), (min(slots.robots, n) if n > 1 else 0)
-    scratch, headings = neighbour_scratch(w), np.empty((stop - first, 2, n))
+    # per robot: cos, sin of its heading, then with pose noise the pose it believes it has (x, y, cos, sin)
+    posed = u.noise.shape[2] > 0 and (u.sigma[2] > 0.0 or u.sigma[3] > 0.0)
+    scratch, frames = neighbour_scratch(w), np.empty((stop - first, 6 if posed else 2, n))
     for b in range(first, stop):  # the libm calls in a loop of their own: in the main loop they make it spill
+        f = frames[b - first]
         for i in range(n):
-            headings[b - first, 0, i], headings[b - first, 1, i] = math.cos(w.pose[b, i, 2]), math.sin(w.pose[b, i, 2])
+            f[0, i], f[1, i] = math.cos(w.pose[b, i, 2]), math.sin(w.pose[b, i, 2])
+            if posed:
+                f[2, i], f[3, i], theta = believed(w, u, b, i)
+                f[4, i], f[5, i] = math.cos(theta), math.sin(theta)
     for b in range(first, stop):
-        trig, near = headings[b - first], fresh(w, grid, b)
+        trig, near = frames[b - first], fresh(w, grid, b)
         for i in range(n):
             row = out[b, i]
             if not observed[b, i]:
@@ -341,15 +362,17 @@ def observe_worlds(out, w, nodes, assigned, progress, slots, observed, first, st
                 row[slots.obstacle_start + 6 * ko: slots.obstacle_start + 6 * slots.obstacles] = 0.0
             if kr < slots.robots:
                 row[slots.robot_start + 6 * kr: slots.robot_start + 6 * slots.robots] = 0.0
-            _head(row, w, nodes, assigned[b, i], progress[b], b, i, trig[0, i], trig[1, i])
+            me = (trig[2, i], trig[3, i], trig[4, i], trig[5, i]) if posed else (w.pose[b, i, 0], w.pose[b, i, 1],
+                                                                                 trig[0, i], trig[1, i])
+            _head(row, w, nodes, assigned[b, i], progress[b], b, i, me)
             if ko:
-                _obstacles(row, w, slots, near, scratch, b, i, trig[0, i], trig[1, i])
+                _obstacles(row, w, slots, near, scratch, b, i, me, u)
             if kr:
-                _robots(row, w, slots, near, scratch, trig, b, i)
+                _robots(row, w, slots, near, scratch, trig, b, i, me, u)
             if slots.beam.shape[1]:
-                _lidar(row, w, slots, near, scratch[0], b, i, trig[0, i], trig[1, i])
+                _lidar(row, w, slots, near, scratch[0], b, i, trig[0, i], trig[1, i], u)
             if slots.walls:
-                _walls(row, w, slots, b, i, trig[0, i], trig[1, i])
+                _walls(row, w, slots, b, i, me)
 
 
 def observation_bounds(layout, scenario):
