@@ -101,12 +101,15 @@ def compare(a, b):
 
 def export(rev, dest):
     """formation_env of git revision `rev` into dest (a folder), with the working tree's bundled
-    scenario files: they are data, so that only code differs."""
+    scenario files in place of its own: they are data, so that only code differs (scenarios it
+    does not have are left out: it may not read their fields)."""
     data = subprocess.run(["git", "archive", rev, "formation_env"], cwd=ROOT, check=True, capture_output=True).stdout
     with tarfile.open(fileobj=BytesIO(data)) as tar:
         tar.extractall(dest)
     for toml in (ROOT / "formation_env" / "scenarios" / "data").glob("*.toml"):
-        (Path(dest) / "formation_env" / "scenarios" / "data" / toml.name).write_bytes(toml.read_bytes())
+        target = Path(dest) / "formation_env" / "scenarios" / "data" / toml.name
+        if target.exists():
+            target.write_bytes(toml.read_bytes())
 
 
 def _run(path, out):

@@ -134,6 +134,8 @@ def _fill(start, items, at, pos, valid, frame, nx, ny):
 def _index(g, b, kind, pos, radius, valid, start, items, at):
     """Index the bodies of one kind (0 robots, 1 obstacles) of world b of `Grid` g: centres pos
     (J, >= 2) m, radius (J,) m, valid (J,) bool; start, items, at: that kind's arrays of world b."""
+    if len(valid) <= g.single[0]:  # one cell of every slot, which `_cells` stands for unbuilt
+        return
     count, reach, x_lo, y_lo, x_hi, y_hi = _bounds(pos, radius, valid)
     h = 2.0 * reach if reach > 0.0 else 1.0
     ex, ey = x_hi - x_lo, y_hi - y_lo
@@ -172,19 +174,27 @@ def _slack(at, pos, valid):
 
 
 @inline
+def _cells(g, b, kind, start, items, at, pos, radius, valid):
+    """One kind (0 robots, 1 obstacles) of world b as `Cells`, at centres pos (J, >= 2) m; start,
+    items, at: that kind's arrays of world b. At most g.single slots: the one cell of them all,
+    never built (no frame, no sort, nothing moved: its queries run over the slots in order)."""
+    if len(valid) <= g.single[0]:
+        return Cells(0.0, 0.0, np.inf, 0.0, 1, 1, start, items, pos, radius, valid, 0.0, len(valid), 0.0)
+    f, shape = g.frame[b, kind], g.shape[b, kind]
+    return Cells(f[0], f[1], f[2], f[3], shape[0], shape[1], start, items, pos, radius, valid, g.reach[b, kind],
+                 g.count[b, kind], _slack(at, pos, valid))
+
+
+@inline
 def robot_cells(g, b, pos, radius, active):
     """The robots of world b as `Cells`, at centres pos (N, >= 2) m."""
-    f, shape = g.frame[b, 0], g.shape[b, 0]
-    return Cells(f[0], f[1], f[2], f[3], shape[0], shape[1], g.robot_start[b], g.robot_items[b], pos, radius, active,
-                 g.reach[b, 0], g.count[b, 0], _slack(g.robot_at[b], pos, active))
+    return _cells(g, b, 0, g.robot_start[b], g.robot_items[b], g.robot_at[b], pos, radius, active)
 
 
 @inline
 def obstacle_cells(g, b, pos, radius, mask):
     """The obstacles of world b as `Cells`, at centres pos (M, 2) m."""
-    f, shape = g.frame[b, 1], g.shape[b, 1]
-    return Cells(f[0], f[1], f[2], f[3], shape[0], shape[1], g.obstacle_start[b], g.obstacle_items[b], pos, radius,
-                 mask, g.reach[b, 1], g.count[b, 1], _slack(g.obstacle_at[b], pos, mask))
+    return _cells(g, b, 1, g.obstacle_start[b], g.obstacle_items[b], g.obstacle_at[b], pos, radius, mask)
 
 
 @inline
@@ -213,6 +223,13 @@ def _box(c, x_lo, x_hi, y_lo, y_hi, out, count):
 def gather(c, x, y, reach, out):
     """Every valid body of `Cells` c whose centre may be within reach m of (x, y) (and some
     farther), into out; returns how many."""
+    if c.nx * c.ny == 1:  # one cell: every valid body, in index order as the cell lists them
+        count = 0
+        for j in range(len(c.valid)):
+            if c.valid[j]:
+                out[count] = j
+                count += 1
+        return count
     pad = (reach + c.slack) * (1.0 + MARGIN) + MARGIN * c.h
     return _box(c, _axis(x - pad, c.x0, c.inv, c.nx), _axis(x + pad, c.x0, c.inv, c.nx),
                 _axis(y - pad, c.y0, c.inv, c.ny), _axis(y + pad, c.y0, c.inv, c.ny), out, 0)
