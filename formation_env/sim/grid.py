@@ -174,13 +174,16 @@ def _slack(at, pos, valid):
 
 
 @inline
-def _cells(g, b, kind, start, items, at, pos, radius, valid):
-    """One kind (0 robots, 1 obstacles) of world b as `Cells`, at centres pos (J, >= 2) m; start,
-    items, at: that kind's arrays of world b. At most g.single slots: the one cell of them all,
-    never built (no frame, no sort, nothing moved: its queries run over the slots in order)."""
+def _cells(g, b, kind, pos, radius, valid):
+    """One kind (0 robots, 1 obstacles) of world b of `Grid` g as `Cells`, at centres pos (J, >= 2)
+    m. At most g.single slots: the one cell of them all, never built (no frame, no sort, nothing
+    moved: its queries run over the slots in order, and read none of its arrays, views of which
+    cost reference counts)."""
     if len(valid) <= g.single[0]:
-        return Cells(0.0, 0.0, np.inf, 0.0, 1, 1, start, items, pos, radius, valid, 0.0, len(valid), 0.0)
+        return Cells(0.0, 0.0, np.inf, 0.0, 1, 1, g.single, g.single, pos, radius, valid, 0.0, len(valid), 0.0)
     f, shape = g.frame[b, kind], g.shape[b, kind]
+    start, items, at = ((g.robot_start[b], g.robot_items[b], g.robot_at[b]) if kind == 0 else
+                        (g.obstacle_start[b], g.obstacle_items[b], g.obstacle_at[b]))
     return Cells(f[0], f[1], f[2], f[3], shape[0], shape[1], start, items, pos, radius, valid, g.reach[b, kind],
                  g.count[b, kind], _slack(at, pos, valid))
 
@@ -188,13 +191,13 @@ def _cells(g, b, kind, start, items, at, pos, radius, valid):
 @inline
 def robot_cells(g, b, pos, radius, active):
     """The robots of world b as `Cells`, at centres pos (N, >= 2) m."""
-    return _cells(g, b, 0, g.robot_start[b], g.robot_items[b], g.robot_at[b], pos, radius, active)
+    return _cells(g, b, 0, pos, radius, active)
 
 
 @inline
 def obstacle_cells(g, b, pos, radius, mask):
     """The obstacles of world b as `Cells`, at centres pos (M, 2) m."""
-    return _cells(g, b, 1, g.obstacle_start[b], g.obstacle_items[b], g.obstacle_at[b], pos, radius, mask)
+    return _cells(g, b, 1, pos, radius, mask)
 
 
 @inline
@@ -224,9 +227,9 @@ def gather(c, x, y, reach, out):
     """Every valid body of `Cells` c whose centre may be within reach m of (x, y) (and some
     farther), into out; returns how many."""
     if c.nx * c.ny == 1:  # one cell: every valid body, in index order as the cell lists them
-        count = 0
-        for j in range(len(c.valid)):
-            if c.valid[j]:
+        count, valid = 0, c.valid
+        for j in range(len(valid)):
+            if valid[j]:
                 out[count] = j
                 count += 1
         return count
@@ -277,10 +280,11 @@ def _gap(c, j, x, y, r):
 @inline
 def _every(c, x, y, r, skip, limit, out, gap):
     """`nearest` in a grid of one cell: every valid body (not skip) with a gap <= limit m."""
-    count = 0
-    for j in range(len(c.valid)):
-        if c.valid[j] and j != skip:
-            g = _gap(c, j, x, y, r)
+    count, pos, radius, valid = 0, c.pos, c.radius, c.valid  # taken out once: not c's arrays each body
+    for j in range(len(valid)):
+        if valid[j] and j != skip:
+            ox, oy = x - pos[j, 0], y - pos[j, 1]
+            g = math.sqrt(ox * ox + oy * oy) - (r + radius[j])  # `_gap`'s arithmetic
             if g <= limit:
                 out[count], gap[count] = j, g
                 count += 1

@@ -223,13 +223,14 @@ def _head(row, w, nodes, node, progress, b, i, me):
 
 
 @inline
-def _obstacles(row, w, slots, near, scratch, b, i, me, u):
+def _obstacles(row, w, slots, cells, scratch, b, i, me, u):
     """The slots.obstacles nearest obstacles of robot i of world b, by surface gap, into row,
     seen from its believed pose me with observation noise (`Uncertainty` u); those beyond
-    slots.reach m are left out (padding). near: `world.fresh`; scratch: `world.neighbour_scratch`."""
+    slots.reach m are left out (padding). cells: its obstacles' `grid.Cells`; scratch: (found,
+    gap, best) of `world.neighbour_scratch`."""
     x, y, r = w.pose[b, i, 0], w.pose[b, i, 1], w.radius[b, i]
     found, gap, best = scratch
-    count = nearest(near[1], x, y, r, -1, slots.obstacles, slots.reach, found, gap, best)
+    count = nearest(cells, x, y, r, -1, slots.obstacles, slots.reach, found, gap, best)
     for t in range(count):  # each body straight into its slot, if it has one
         slot = _rank(gap, found, t, count)
         if slot < slots.obstacles:
@@ -243,14 +244,14 @@ def _obstacles(row, w, slots, near, scratch, b, i, me, u):
 
 
 @inline
-def _robots(row, w, slots, near, scratch, trig, b, i, me, u):
+def _robots(row, w, slots, cells, scratch, trig, b, i, me, u):
     """The slots.robots nearest other active robots of robot i of world b within slots.reach m
     into row (padding past them): their position and velocity, or those i last heard if it does
     not hear them now (`Uncertainty` u), seen from its believed pose me with observation noise;
-    trig (2, N): cos and sin of every robot's heading."""
+    trig (2, N): cos and sin of every robot's heading; cells: the robots' `grid.Cells`."""
     x, y, r = w.pose[b, i, 0], w.pose[b, i, 1], w.radius[b, i]
     found, gap, best = scratch
-    count = nearest(near[0], x, y, r, i, slots.robots, slots.reach, found, gap, best)
+    count = nearest(cells, x, y, r, i, slots.robots, slots.reach, found, gap, best)
     for t in range(count):
         slot = _rank(gap, found, t, count)
         if slot < slots.robots:
@@ -295,15 +296,14 @@ def _ray_box(x, y, ux, uy, arena):
 
 
 @inline
-def _lidar(row, w, slots, near, found, b, i, c, s, u):
+def _lidar(row, w, slots, robots, obstacles, found, b, i, c, s, u):
     """The lidar readings (m) of robot i of world b, heading (c, s), into row: per beam of
     slots.beam the distance from its centre to the nearest obstacle, other active robot or
     wall along it, at most slots.lidar_range, with its range noise (`range_noise`). The
-    lidar is on the robot: its true pose, not the believed one. near: `world.fresh`; found:
-    scratch (N + M,)."""
+    lidar is on the robot: its true pose, not the believed one. robots, obstacles: their
+    `grid.Cells`; found: scratch (N + M,)."""
     first = NOISE_HEAD + 2 * (slots.obstacles + slots.robots)
     x, y = w.pose[b, i, 0], w.pose[b, i, 1]
-    robots, obstacles = near
     no = gather(obstacles, x, y, slots.lidar_range + obstacles.reach, found)
     nr = gather(robots, x, y, slots.lidar_range + robots.reach, found[no:])
     for k in range(slots.beam.shape[1]):
@@ -344,6 +344,7 @@ def observe_worlds(out, w, nodes, assigned, progress, slots, observed, first, st
     # per robot: cos, sin of its heading, then with pose noise the pose it believes it has (x, y, cos, sin)
     posed = u.noise.shape[2] > 0 and (u.sigma[2] > 0.0 or u.sigma[3] > 0.0)
     scratch, frames = neighbour_scratch(w), np.empty((stop - first, 6 if posed else 2, n))
+    found, gap, best = scratch  # unpacked once: a tuple of arrays handed on costs reference counts
     for b in range(first, stop):  # the libm calls in a loop of their own: in the main loop they make it spill
         f = frames[b - first]
         for i in range(n):
@@ -352,7 +353,7 @@ def observe_worlds(out, w, nodes, assigned, progress, slots, observed, first, st
                 f[2, i], f[3, i], theta = believed(w, u, b, i)
                 f[4, i], f[5, i] = math.cos(theta), math.sin(theta)
     for b in range(first, stop):
-        trig, near = frames[b - first], fresh(w, grid, b)
+        trig, (robots, obstacles) = frames[b - first], fresh(w, grid, b)
         for i in range(n):
             row = out[b, i]
             if not observed[b, i]:
@@ -366,11 +367,11 @@ def observe_worlds(out, w, nodes, assigned, progress, slots, observed, first, st
                                                                                  trig[0, i], trig[1, i])
             _head(row, w, nodes, assigned[b, i], progress[b], b, i, me)
             if ko:
-                _obstacles(row, w, slots, near, scratch, b, i, me, u)
+                _obstacles(row, w, slots, obstacles, (found, gap, best), b, i, me, u)
             if kr:
-                _robots(row, w, slots, near, scratch, trig, b, i, me, u)
+                _robots(row, w, slots, robots, (found, gap, best), trig, b, i, me, u)
             if slots.beam.shape[1]:
-                _lidar(row, w, slots, near, scratch[0], b, i, trig[0, i], trig[1, i], u)
+                _lidar(row, w, slots, robots, obstacles, found, b, i, trig[0, i], trig[1, i], u)
             if slots.walls:
                 _walls(row, w, slots, b, i, me)
 

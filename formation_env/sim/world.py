@@ -151,17 +151,21 @@ def neighbours(w, g, b, pos):
 
 @inline
 def index(w, g, b):
-    """Rebuild the neighbour grid g of world b at its present poses (`grid.build`)."""
-    build(g, b, w.pose[b], w.radius[b], w.active[b], w.obstacle_pos[b], w.obstacle_radius[b], w.obstacle_mask[b])
+    """Rebuild the neighbour grid g of world b at its present poses (`grid.build`); a grid of one
+    cell of every slot (`grid.Cells`) has nothing to build, not even the views of the world."""
+    if max(w.active.shape[1], w.obstacle_mask.shape[1]) > g.single[0]:
+        build(g, b, w.pose[b], w.radius[b], w.active[b], w.obstacle_pos[b], w.obstacle_radius[b],
+              w.obstacle_mask[b])
 
 
 @inline
 def fresh(w, g, b):
     """`neighbours` of world b at its poses, its grid rebuilt first if stale (`grid.stale`)."""
-    robots, obstacles = neighbours(w, g, b, w.pose[b])
-    if stale(robots, obstacles):
+    near = neighbours(w, g, b, w.pose[b])
+    if stale(near[0], near[1]):
         index(w, g, b)
-    return neighbours(w, g, b, w.pose[b])
+        near = neighbours(w, g, b, w.pose[b])
+    return near
 
 
 @jit
