@@ -13,9 +13,9 @@ from typing import NamedTuple
 import numpy as np
 
 from .jit import inline, jit
-from .grid import gather, nearest
+from .grid import every, every_within, gather, nearest, one_cell, reach_of, refresh
 from .uncertainty import NOISE_HEAD, believed, jitter, range_noise
-from .world import fresh, nearest_wall, neighbour_scratch
+from .world import nearest_wall, neighbour_scratch, neighbours
 
 # (name, unit, description) of the fixed head of the vector.
 HEAD = (
@@ -222,15 +222,12 @@ def _head(row, w, nodes, node, progress, b, i, me):
     row[10], row[11] = (vx * c + vy * s) * keep, (vy * c - vx * s) * keep
 
 
-@inline
-def _obstacles(row, w, slots, cells, scratch, b, i, me, u):
+@jit
+def _obstacles(row, w, slots, found, gap, count, b, i, me, u):
     """The slots.obstacles nearest obstacles of robot i of world b, by surface gap, into row,
     seen from its believed pose me with observation noise (`Uncertainty` u); those beyond
-    slots.reach m are left out (padding). cells: its obstacles' `grid.Cells`; scratch: (found,
-    gap, best) of `world.neighbour_scratch`."""
-    x, y, r = w.pose[b, i, 0], w.pose[b, i, 1], w.radius[b, i]
-    found, gap, best = scratch
-    count = nearest(cells, x, y, r, -1, slots.obstacles, slots.reach, found, gap, best)
+    slots.reach m are left out (padding). found, gap: the count candidates of `grid.nearest`
+    (obstacle indices, gaps m)."""
     for t in range(count):  # each body straight into its slot, if it has one
         slot = _rank(gap, found, t, count)
         if slot < slots.obstacles:
@@ -243,15 +240,13 @@ def _obstacles(row, w, slots, cells, scratch, b, i, me, u):
         row[at] = 0.0  # padding
 
 
-@inline
-def _robots(row, w, slots, cells, scratch, trig, b, i, me, u):
+@jit
+def _robots(row, w, slots, found, gap, count, trig, b, i, me, u):
     """The slots.robots nearest other active robots of robot i of world b within slots.reach m
     into row (padding past them): their position and velocity, or those i last heard if it does
     not hear them now (`Uncertainty` u), seen from its believed pose me with observation noise;
-    trig (2, N): cos and sin of every robot's heading; cells: the robots' `grid.Cells`."""
-    x, y, r = w.pose[b, i, 0], w.pose[b, i, 1], w.radius[b, i]
-    found, gap, best = scratch
-    count = nearest(cells, x, y, r, i, slots.robots, slots.reach, found, gap, best)
+    trig (2, N): cos and sin of every robot's heading; found, gap: the count candidates of
+    `grid.nearest` (robot indices, gaps m)."""
     for t in range(count):
         slot = _rank(gap, found, t, count)
         if slot < slots.robots:
@@ -295,17 +290,15 @@ def _ray_box(x, y, ux, uy, arena):
     return max(t, 0.0)
 
 
-@inline
-def _lidar(row, w, slots, robots, obstacles, found, b, i, c, s, u):
+@jit
+def _lidar(row, w, slots, found, no, nr, b, i, c, s, u):
     """The lidar readings (m) of robot i of world b, heading (c, s), into row: per beam of
     slots.beam the distance from its centre to the nearest obstacle, other active robot or
     wall along it, at most slots.lidar_range, with its range noise (`range_noise`). The
-    lidar is on the robot: its true pose, not the believed one. robots, obstacles: their
-    `grid.Cells`; found: scratch (N + M,)."""
+    lidar is on the robot: its true pose, not the believed one. found: the candidates of
+    `grid.gather`, no obstacles then nr robots."""
     first = NOISE_HEAD + 2 * (slots.obstacles + slots.robots)
     x, y = w.pose[b, i, 0], w.pose[b, i, 1]
-    no = gather(obstacles, x, y, slots.lidar_range + obstacles.reach, found)
-    nr = gather(robots, x, y, slots.lidar_range + robots.reach, found[no:])
     for k in range(slots.beam.shape[1]):
         ux, uy = c * slots.beam[0, k] - s * slots.beam[1, k], s * slots.beam[0, k] + c * slots.beam[1, k]
         t = _ray_box(x, y, ux, uy, w.arena[b]) if w.walls else np.inf
@@ -345,6 +338,7 @@ def observe_worlds(out, w, nodes, assigned, progress, slots, observed, first, st
     posed = u.noise.shape[2] > 0 and (u.sigma[2] > 0.0 or u.sigma[3] > 0.0)
     scratch, frames = neighbour_scratch(w), np.empty((stop - first, 6 if posed else 2, n))
     found, gap, best = scratch  # unpacked once: a tuple of arrays handed on costs reference counts
+    robots, obstacles = neighbours(w, grid)
     for b in range(first, stop):  # the libm calls in a loop of their own: in the main loop they make it spill
         f = frames[b - first]
         for i in range(n):
@@ -352,8 +346,10 @@ def observe_worlds(out, w, nodes, assigned, progress, slots, observed, first, st
             if posed:
                 f[2, i], f[3, i], theta = believed(w, u, b, i)
                 f[4, i], f[5, i] = math.cos(theta), math.sin(theta)
+    refresh(robots, first, stop)
+    refresh(obstacles, first, stop)
     for b in range(first, stop):
-        trig, (robots, obstacles) = frames[b - first], fresh(w, grid, b)
+        trig = frames[b - first]
         for i in range(n):
             row = out[b, i]
             if not observed[b, i]:
@@ -366,12 +362,21 @@ def observe_worlds(out, w, nodes, assigned, progress, slots, observed, first, st
             me = (trig[2, i], trig[3, i], trig[4, i], trig[5, i]) if posed else (w.pose[b, i, 0], w.pose[b, i, 1],
                                                                                  trig[0, i], trig[1, i])
             _head(row, w, nodes, assigned[b, i], progress[b], b, i, me)
+            x, y, r = w.pose[b, i, 0], w.pose[b, i, 1], w.radius[b, i]
             if ko:
-                _obstacles(row, w, slots, obstacles, (found, gap, best), b, i, me, u)
+                near = every_within(obstacles, b, x, y, r, -1, slots.reach, found, gap) if one_cell(
+                    obstacles, b) else nearest(obstacles, b, x, y, r, -1, slots.obstacles, slots.reach, found, gap, best)
+                _obstacles(row, w, slots, found, gap, near, b, i, me, u)
             if kr:
-                _robots(row, w, slots, robots, (found, gap, best), trig, b, i, me, u)
+                near = every_within(robots, b, x, y, r, i, slots.reach, found, gap) if one_cell(robots, b) else nearest(
+                    robots, b, x, y, r, i, slots.robots, slots.reach, found, gap, best)
+                _robots(row, w, slots, found, gap, near, trig, b, i, me, u)
             if slots.beam.shape[1]:
-                _lidar(row, w, slots, robots, obstacles, found, b, i, trig[0, i], trig[1, i], u)
+                reach = slots.lidar_range + reach_of(obstacles, b)
+                no = every(obstacles, b, found) if one_cell(obstacles, b) else gather(obstacles, b, x, y, reach, found)
+                rest, reach = found[no:], slots.lidar_range + reach_of(robots, b)
+                nr = every(robots, b, rest) if one_cell(robots, b) else gather(robots, b, x, y, reach, rest)
+                _lidar(row, w, slots, found, no, nr, b, i, trig[0, i], trig[1, i], u)
             if slots.walls:
                 _walls(row, w, slots, b, i, me)
 

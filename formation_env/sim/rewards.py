@@ -41,7 +41,7 @@ def reward_world(out, w, error, assigned, counts, touching, controls, settings, 
     """The rewards of world b into out (B, N). w: `WorldState`; error (B, N) m; assigned (B, N)
     node or -1; counts (B, N, 3) contact events; touching (B, N) bool; controls (B, N, 2) (v m/s,
     omega rad/s); settings: the Simulation's `Settings` (weights, omega_max, dt, per_second);
-    observed (B, N) bool; gaps (3, B, N) m: `world.world_gaps` of world b (read only with a proximity
+    observed (B, N) bool; gaps (3, B, N) m: `world.gaps` of world b (read only with a proximity
     weight). A term with weight 0 is skipped."""
     k = settings.weights
     for i in range(out.shape[1]):

@@ -23,7 +23,7 @@ from .observations import Slots, observe_worlds
 from .rewards import reward_world
 from .structure import Nodes, move_target, nodes_of, place_nodes
 from .uncertainty import actuate, commanded, hear, uncertainty_of
-from .world import Touch, advance, grid_of, neighbour_scratch, state_of, touch_of, world_gaps
+from .world import Touch, advance, gaps, grid_of, neighbour_scratch, neighbours, state_of, touch_of
 
 
 class Episode(NamedTuple):
@@ -166,13 +166,14 @@ def _after_events(observed, out, contacts, episode, w, g, s, first, stop, u):
     """Worlds first..stop-1 once targets, nodes and assignment are in place: the distance
     errors, the rewards of the observed (B, N) robots and, if out.obs has rows, the
     observations, into `Outputs` out. g: the neighbour `grid.Grid`."""
-    scratch, gaps = neighbour_scratch(w), np.empty((3, stop, w.active.shape[1]))
+    near = np.empty((3, stop, w.active.shape[1]))
+    if s.weights[5]:  # the proximity term's gaps
+        robots, obstacles = neighbours(w, g)
+        gaps(w, robots, obstacles, neighbour_scratch(w), near, first, stop)
     for b in range(first, stop):
         _errors(w, out.nodes, out.assigned, out.error, b)
-        if s.weights[5]:  # the proximity term's gaps
-            world_gaps(w, g, scratch, gaps, b)
         reward_world(out.rewards, w, out.error, out.assigned, contacts.counts, contacts.now.any, episode.controls, s,
-                     observed, gaps, b)
+                     observed, near, b)
     if out.obs.shape[0]:
         _observe(out, episode, w, g, s, observed, first, stop, u)
 

@@ -25,7 +25,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .grid import SINGLE_CELL_BODIES, Grid, build, gather, nearest, obstacle_cells, robot_cells, stale
+from .grid import (SINGLE_CELL_BODIES, Grid, every, every_within, gather, index, measure, nearest, obstacle_cells,
+                   one_cell, reach_of, refresh, robot_cells, slack_of)
 from .jit import arc, inline, jit, plain
 
 CONTACT_GAP = 1e-6  # m: bodies closer than this are touching
@@ -142,30 +143,11 @@ def _wall_depth(w, b, i, x, y):
 
 
 @inline
-def neighbours(w, g, b, pos):
-    """(robots, obstacles): the `grid.Cells` of world b in `grid.Grid` g, its robots at centres
-    pos (N, >= 2) m."""
-    return (robot_cells(g, b, pos, w.radius[b], w.active[b]),
-            obstacle_cells(g, b, w.obstacle_pos[b], w.obstacle_radius[b], w.obstacle_mask[b]))
-
-
-@inline
-def index(w, g, b):
-    """Rebuild the neighbour grid g of world b at its present poses (`grid.build`); a grid of one
-    cell of every slot (`grid.Cells`) has nothing to build, not even the views of the world."""
-    if max(w.active.shape[1], w.obstacle_mask.shape[1]) > g.single[0]:
-        build(g, b, w.pose[b], w.radius[b], w.active[b], w.obstacle_pos[b], w.obstacle_radius[b],
-              w.obstacle_mask[b])
-
-
-@inline
-def fresh(w, g, b):
-    """`neighbours` of world b at its poses, its grid rebuilt first if stale (`grid.stale`)."""
-    near = neighbours(w, g, b, w.pose[b])
-    if stale(near[0], near[1]):
-        index(w, g, b)
-        near = neighbours(w, g, b, w.pose[b])
-    return near
+def neighbours(w, g):
+    """(robots, obstacles): the `grid.Cells` of every world of `WorldState` w in `grid.Grid` g,
+    made once a kernel call (whole arrays: the queries take the world index)."""
+    return (robot_cells(g, w.pose, w.radius, w.active),
+            obstacle_cells(g, w.obstacle_pos, w.obstacle_radius, w.obstacle_mask))
 
 
 @jit
@@ -176,39 +158,44 @@ def neighbour_scratch(w):
     return np.empty(size, np.int64), np.empty(size), np.empty(size)
 
 
-@inline
-def _touching(w, g, gap, now, found, b):
-    """OR into now (`Touch`, and its any) the pairs of world b whose overlap depth r_i + r_j -
-    |z_i - z_j| (or the wall depth) exceeds -gap m: both robots active, i != j; robot active and
-    obstacle real; an active robot and the arena. Returns (whether it set any, whether a depth
-    > 0). found: `neighbour_scratch`'s."""
-    robots, obstacles = neighbours(w, g, b, w.pose[b])
-    hit = over = False
-    for i in range(w.active.shape[1]):
-        if not w.active[b, i]:
-            continue
-        x, y, r = w.pose[b, i, 0], w.pose[b, i, 1], w.radius[b, i]
-        for t in range(gather(robots, x, y, r + robots.reach + gap, found)):
-            j = found[t]
-            if j > i:
-                dx, dy = x - w.pose[b, j, 0], y - w.pose[b, j, 1]
-                d2, reach = dx * dx + dy * dy, r + w.radius[b, j]
+@jit
+def _touching(w, robots, obstacles, gap, now, found, hit, over, first, stop):
+    """OR into now (`Touch`, and its any) the pairs of worlds first..stop-1 whose overlap depth
+    r_i + r_j - |z_i - z_j| (or the wall depth) exceeds -gap m: both robots active, i != j; robot
+    active and obstacle real; an active robot and the arena. Sets hit[b] (B,) bool: world b has
+    such a pair, and over[b]: one of them has a depth > 0. robots, obstacles: `neighbours`,
+    indexed this step; found: `neighbour_scratch`'s."""
+    measure(robots, first, stop)
+    for b in range(first, stop):
+        hit[b] = over[b] = False
+        for i in range(w.active.shape[1]):
+            if not w.active[b, i]:
+                continue
+            x, y, r = w.pose[b, i, 0], w.pose[b, i, 1], w.radius[b, i]
+            near = every(robots, b, found) if one_cell(robots, b) else gather(
+                robots, b, x, y, r + reach_of(robots, b) + gap, found)
+            for t in range(near):
+                j = found[t]
+                if j > i:
+                    dx, dy = x - w.pose[b, j, 0], y - w.pose[b, j, 1]
+                    d2, reach = dx * dx + dy * dy, r + w.radius[b, j]
+                    if _near(d2, reach + gap) and reach - math.sqrt(d2) > -gap:
+                        now.rr[b, i, j] = now.rr[b, j, i] = now.any[b, i] = now.any[b, j] = hit[b] = True
+                        over[b] |= reach - math.sqrt(d2) > 0.0
+            near = every(obstacles, b, found) if one_cell(obstacles, b) else gather(
+                obstacles, b, x, y, r + reach_of(obstacles, b) + gap, found)
+            for t in range(near):
+                j = found[t]
+                dx, dy = x - w.obstacle_pos[b, j, 0], y - w.obstacle_pos[b, j, 1]
+                d2, reach = dx * dx + dy * dy, r + w.obstacle_radius[b, j]
                 if _near(d2, reach + gap) and reach - math.sqrt(d2) > -gap:
-                    now.rr[b, i, j] = now.rr[b, j, i] = now.any[b, i] = now.any[b, j] = hit = True
-                    over |= reach - math.sqrt(d2) > 0.0
-        for t in range(gather(obstacles, x, y, r + obstacles.reach + gap, found)):
-            j = found[t]
-            dx, dy = x - w.obstacle_pos[b, j, 0], y - w.obstacle_pos[b, j, 1]
-            d2, reach = dx * dx + dy * dy, r + w.obstacle_radius[b, j]
-            if _near(d2, reach + gap) and reach - math.sqrt(d2) > -gap:
-                now.ro[b, i, j] = now.any[b, i] = hit = True
-                over |= reach - math.sqrt(d2) > 0.0
-        if w.walls:
-            depth = _wall_depth(w, b, i, x, y)
-            if depth > -gap:
-                now.rw[b, i] = now.any[b, i] = hit = True
-                over |= depth > 0.0
-    return hit, over
+                    now.ro[b, i, j] = now.any[b, i] = hit[b] = True
+                    over[b] |= reach - math.sqrt(d2) > 0.0
+            if w.walls:
+                depth = _wall_depth(w, b, i, x, y)
+                if depth > -gap:
+                    now.rw[b, i] = now.any[b, i] = hit[b] = True
+                    over[b] |= depth > 0.0
 
 
 @jit
@@ -220,38 +207,49 @@ def _clear(now, b):
     now.any[b] = False
 
 
-@inline
-def _events(w, g, now, was, counts, found, b):
-    """Contact events of world b that started now: counts (B, N, 3) int64 (zeroed) = (robots,
-    obstacles, wall 0/1) of the flags set in now and not in was (`Touch`). The flags were set
-    where the robots are or where they were indexed this step (attempted overlaps)."""
-    robots, obstacles = neighbours(w, g, b, w.pose[b])
-    for i in range(w.active.shape[1]):
-        if not now.any[b, i]:
+@jit
+def _events(w, robots, obstacles, now, was, counts, found, touched, first, stop):
+    """Contact events of worlds first..stop-1 with touched[b] (B,) bool that started now: counts
+    (B, N, 3) int64 (zeroed) = (robots, obstacles, wall 0/1) of the flags set in now and not in
+    was (`Touch`). The flags were set where the robots are or where they were indexed this step
+    (attempted overlaps): the robots' slack widens the search for obstacles."""
+    measure(robots, first, stop)
+    for b in range(first, stop):
+        if not touched[b]:
             continue
-        x, y, r = w.pose[b, i, 0], w.pose[b, i, 1], w.radius[b, i]
-        for t in range(gather(robots, x, y, r + robots.reach + w.gap, found)):
-            counts[b, i, 0] += now.rr[b, i, found[t]] and not was.rr[b, i, found[t]]
-        for t in range(gather(obstacles, x, y, r + obstacles.reach + w.gap + robots.slack, found)):
-            counts[b, i, 1] += now.ro[b, i, found[t]] and not was.ro[b, i, found[t]]
-        if now.rw[b, i]:
-            counts[b, i, 2] = not was.rw[b, i]
+        for i in range(w.active.shape[1]):
+            if not now.any[b, i]:
+                continue
+            x, y, r = w.pose[b, i, 0], w.pose[b, i, 1], w.radius[b, i]
+            near = every(robots, b, found) if one_cell(robots, b) else gather(
+                robots, b, x, y, r + reach_of(robots, b) + w.gap, found)
+            for t in range(near):
+                counts[b, i, 0] += now.rr[b, i, found[t]] and not was.rr[b, i, found[t]]
+            near = every(obstacles, b, found) if one_cell(obstacles, b) else gather(
+                obstacles, b, x, y, r + reach_of(obstacles, b) + w.gap + slack_of(robots, b), found)
+            for t in range(near):
+                counts[b, i, 1] += now.ro[b, i, found[t]] and not was.ro[b, i, found[t]]
+            if now.rw[b, i]:
+                counts[b, i, 2] = not was.rw[b, i]
 
 
 @inline
-def _overlaps(w, pos, near, found, b, i):
-    """Whether robot i of world b, with robot centres pos (N, >= 2) m and near their
-    (`neighbours`), overlaps a robot, an obstacle or a wall by more than w.tol m."""
+def _overlaps(w, robots, obstacles, found, b, i):
+    """Whether robot i of world b overlaps a robot, an obstacle or a wall by more than w.tol m;
+    robots, obstacles: `neighbours`, fit for queries."""
     if not w.active[b, i]:
         return False
-    robots, obstacles = near
-    x, y, r = pos[i, 0], pos[i, 1], w.radius[b, i]
-    for t in range(gather(robots, x, y, r + robots.reach, found)):
+    x, y, r = w.pose[b, i, 0], w.pose[b, i, 1], w.radius[b, i]
+    near = every(robots, b, found) if one_cell(robots, b) else gather(robots, b, x, y, r + reach_of(robots, b),
+                                                                      found)
+    for t in range(near):
         j = found[t]
-        dx, dy = x - pos[j, 0], y - pos[j, 1]
+        dx, dy = x - w.pose[b, j, 0], y - w.pose[b, j, 1]
         if j != i and (r + w.radius[b, j]) - math.sqrt(dx * dx + dy * dy) > w.tol:
             return True
-    for t in range(gather(obstacles, x, y, r + obstacles.reach, found)):
+    near = every(obstacles, b, found) if one_cell(obstacles, b) else gather(
+        obstacles, b, x, y, r + reach_of(obstacles, b), found)
+    for t in range(near):
         j = found[t]
         dx, dy = x - w.obstacle_pos[b, j, 0], y - w.obstacle_pos[b, j, 1]
         if (r + w.obstacle_radius[b, j]) - math.sqrt(dx * dx + dy * dy) > w.tol:
@@ -274,14 +272,16 @@ def _push(ox, oy, reach):
 
 
 @inline
-def _pushes(c, x, y, r, skip, found):
-    """(any, px, py): the sum of the pushes (`_push`) of the bodies of `grid.Cells` c (body skip
-    left out) on a robot of radius r m at (x, y) m, in increasing body index; a pair of robots is
-    pushed apart along (lower index - higher index), as from the lower's side."""
+def _pushes(c, b, x, y, r, skip, found):
+    """(any, px, py): the sum of the pushes (`_push`) of the bodies of world b of `grid.Cells` c
+    (body skip left out) on a robot of radius r m at (x, y) m, in increasing body index; a pair
+    of robots is pushed apart along (lower index - higher index), as from the lower's side."""
     hits = 0
-    for t in range(gather(c, x, y, r + c.reach, found)):
+    pos, radius = c.pos, c.radius
+    near = every(c, b, found) if one_cell(c, b) else gather(c, b, x, y, r + reach_of(c, b), found)
+    for t in range(near):
         j = found[t]
-        if j != skip and _push(x - c.pos[j, 0], y - c.pos[j, 1], r + c.radius[j])[0]:
+        if j != skip and _push(x - pos[b, j, 0], y - pos[b, j, 1], r + radius[b, j])[0]:
             found[hits] = j
             hits += 1
     for t in range(1, hits):  # the all-pairs order: a float sum depends on it
@@ -294,101 +294,100 @@ def _pushes(c, x, y, r, skip, found):
     for t in range(hits):
         j = found[t]
         if j < skip:
-            _, dx, dy = _push(c.pos[j, 0] - x, c.pos[j, 1] - y, c.radius[j] + r)
+            _, dx, dy = _push(pos[b, j, 0] - x, pos[b, j, 1] - y, radius[b, j] + r)
             px, py = px - dx, py - dy
         else:
-            _, dx, dy = _push(x - c.pos[j, 0], y - c.pos[j, 1], r + c.radius[j])
+            _, dx, dy = _push(x - pos[b, j, 0], y - pos[b, j, 1], r + radius[b, j])
             px, py = px + dx, py + dy
     return hits > 0, px, py
 
 
 @jit
-def _project(w, g, z, move, found, b):
-    """One Jacobi pass of world b on centres z (N, 2) m, in place, with scratch move (N, 2):
+def _project(w, robots, obstacles, move, found, b):
+    """One Jacobi pass of world b on its robots' centres, in place, with scratch move (N, 2):
     obstacles push robots out (the robot takes the whole correction), then robots push each
     other apart (half each; coincident centres: +x for the lower index), then walls clip.
     Returns whether anything moved."""
-    n = z.shape[0]
+    n = w.active.shape[1]
     busy = False
-    obstacles = obstacle_cells(g, b, w.obstacle_pos[b], w.obstacle_radius[b], w.obstacle_mask[b])
     for i in range(n):
         if w.active[b, i]:
-            hit, px, py = _pushes(obstacles, z[i, 0], z[i, 1], w.radius[b, i], -1, found)
+            hit, px, py = _pushes(obstacles, b, w.pose[b, i, 0], w.pose[b, i, 1], w.radius[b, i], -1, found)
             busy |= hit
-            z[i, 0] += px
-            z[i, 1] += py
-    robots = robot_cells(g, b, z, w.radius[b], w.active[b])
+            w.pose[b, i, 0] += px
+            w.pose[b, i, 1] += py
+    measure(robots, b, b + 1)
     for i in range(n):
         if w.active[b, i]:
-            hit, move[i, 0], move[i, 1] = _pushes(robots, z[i, 0], z[i, 1], w.radius[b, i], i, found)
+            hit, move[i, 0], move[i, 1] = _pushes(robots, b, w.pose[b, i, 0], w.pose[b, i, 1], w.radius[b, i], i,
+                                                  found)
             busy |= hit
     for i in range(n):
-        z[i, 0] += 0.5 * move[i, 0]
-        z[i, 1] += 0.5 * move[i, 1]
+        x, y = w.pose[b, i, 0] + 0.5 * move[i, 0], w.pose[b, i, 1] + 0.5 * move[i, 1]
         if w.walls:
-            cx, cy = min(max(z[i, 0], w.lo[b, i, 0]), w.hi[b, i, 0]), min(max(z[i, 1], w.lo[b, i, 1]), w.hi[b, i, 1])
-            busy |= cx != z[i, 0] or cy != z[i, 1]
-            z[i, 0], z[i, 1] = cx, cy
+            cx, cy = min(max(x, w.lo[b, i, 0]), w.hi[b, i, 0]), min(max(y, w.lo[b, i, 1]), w.hi[b, i, 1])
+            busy |= cx != x or cy != y
+            x, y = cx, cy
+        w.pose[b, i, 0], w.pose[b, i, 1] = x, y
     move[:] = 0.0
     return busy
 
 
 @jit
-def _resolve(w, g, start, z, move, found, b):
+def _resolve(w, robots, obstacles, start, move, found, b):
     """Resolve the overlaps of world b in place on its poses: Jacobi projection passes until one
     moves nothing, then robots still overlapping by more than w.tol go back to their start
     (N, 2) m, round after round until none does (each round puts back at least one more robot).
-    z, move: scratch (N, 2)."""
-    n = z.shape[0]
-    for i in range(n):
-        z[i, 0], z[i, 1] = w.pose[b, i, 0], w.pose[b, i, 1]
+    move: scratch (N, 2)."""
+    n = w.active.shape[1]
     move[:] = 0.0
     busy = True
     for _ in range(w.passes):
-        busy = _project(w, g, z, move, found, b)
+        busy = _project(w, robots, obstacles, move, found, b)
         if not busy:
             break
     while busy:
         busy = False
-        near = neighbours(w, g, b, z)
+        measure(robots, b, b + 1)
         for i in range(n):
-            away = z[i, 0] != start[i, 0] or z[i, 1] != start[i, 1]
-            if away and _overlaps(w, z, near, found, b, i):
+            away = w.pose[b, i, 0] != start[i, 0] or w.pose[b, i, 1] != start[i, 1]
+            if away and _overlaps(w, robots, obstacles, found, b, i):
                 move[i, 0] = 1.0  # put back after this round's tests
                 busy = True
         for i in range(n):
             if move[i, 0]:
-                z[i, 0], z[i, 1] = start[i, 0], start[i, 1]
+                w.pose[b, i, 0], w.pose[b, i, 1] = start[i, 0], start[i, 1]
                 move[i, 0] = 0.0
-    for i in range(n):
-        w.pose[b, i, 0], w.pose[b, i, 1] = z[i, 0], z[i, 1]
 
 
 @jit
 def advance(w, g, controls, dt, was, now, counts, first, stop):
     """Worlds first..stop-1 of `WorldState` w one dt s on: integrate controls (B, N, 2) = (v m/s,
-    omega rad/s), index the neighbours into `grid.Grid` g (`index`), resolve the attempted overlaps, flag the
-    contacts (depth > -w.gap) into now (`Touch`, zeroed) and count into counts (B, N, 3) int64
-    (zeroed) those not in was. Attempted overlaps count as contacts even when resolved away.
-    Obstacles have moved before this."""
+    omega rad/s), index the neighbours into `grid.Grid` g, resolve the attempted overlaps, flag
+    the contacts (depth > -w.gap) into now (`Touch`, zeroed) and count into counts (B, N, 3)
+    int64 (zeroed) those not in was. Attempted overlaps count as contacts even when resolved
+    away. Obstacles have moved before this."""
     n = w.active.shape[1]
-    scratch = np.empty((3, n, 2))
-    start, z, move = scratch[0], scratch[1], scratch[2]
+    start, move = np.empty((stop - first, n, 2)), np.empty((n, 2))
+    touch, clash = np.empty(stop, np.bool_), np.empty(stop, np.bool_)
     found = neighbour_scratch(w)[0]
+    robots, obstacles = neighbours(w, g)
     for b in range(first, stop):
         w.t[b] += dt
         for i in range(n):
-            start[i, 0], start[i, 1] = w.pose[b, i, 0], w.pose[b, i, 1]
+            start[b - first, i, 0], start[b - first, i, 1] = w.pose[b, i, 0], w.pose[b, i, 1]
         _integrate(w, controls, dt, b)
-        index(w, g, b)
-        touch, clash = _touching(w, g, w.gap, now, found, b)
-        if clash:  # the attempted overlaps alone, then the contacts where the robots end up
+    index(robots, first, stop)
+    index(obstacles, first, stop)
+    _touching(w, robots, obstacles, w.gap, now, found, touch, clash, first, stop)
+    for b in range(first, stop):
+        if clash[b]:  # the attempted overlaps alone, then the contacts where the robots end up
             _clear(now, b)
-            _touching(w, g, 0.0, now, found, b)
-            _resolve(w, g, start, z, move, found, b)
-            _touching(w, g, w.gap, now, found, b)
-        if touch:
-            _events(w, g, now, was, counts, found, b)
+            _touching(w, robots, obstacles, 0.0, now, found, touch, clash, b, b + 1)
+            _resolve(w, robots, obstacles, start[b - first], move, found, b)
+            _touching(w, robots, obstacles, w.gap, now, found, touch, clash, b, b + 1)
+            touch[b] = True
+    _events(w, robots, obstacles, now, was, counts, found, touch, first, stop)
 
 
 @jit
@@ -401,45 +400,47 @@ def step_world(w, controls, dt, was, now, counts, first, stop):
 def touch_now(w, now):
     """Who touches whom (`Touch` now, zeroed) in every world of w, without counting events."""
     w, g, now = state_of(w[0]), grid_of(w[1]), touch_of(now)
-    found = neighbour_scratch(w)[0]
-    for b in range(w.active.shape[0]):
-        index(w, g, b)
-        _touching(w, g, w.gap, now, found, b)
-
-
-@inline
-def gaps(w, near, scratch, b, i):
-    """Smallest surface gaps (m) of robot i of world b to another active robot, an obstacle and
-    a wall (+inf where there is none). near: `fresh` of world b; scratch: `neighbour_scratch(w)`."""
-    robots, obstacles = near
-    found, gap, best = scratch
-    x, y, r = w.pose[b, i, 0], w.pose[b, i, 1], w.radius[b, i]
-    robot = obstacle = np.inf
-    for t in range(nearest(robots, x, y, r, i, 1, np.inf, found, gap, best)):
-        robot = min(robot, gap[t])
-    for t in range(nearest(obstacles, x, y, r, -1, 1, np.inf, found, gap, best)):
-        obstacle = min(obstacle, gap[t])
-    return robot, obstacle, (-_wall_depth(w, b, i, x, y) if w.walls else np.inf)
+    robots, obstacles = neighbours(w, g)
+    b = w.active.shape[0]
+    index(robots, 0, b)
+    index(obstacles, 0, b)
+    _touching(w, robots, obstacles, w.gap, now, neighbour_scratch(w)[0], np.empty(b, np.bool_), np.empty(b, np.bool_),
+              0, b)
 
 
 @jit
-def world_gaps(w, g, scratch, out, b):
-    """`gaps` of every active robot of world b into out[:, b] (3, B, N) m, +inf for inactive
-    slots. g: the neighbour `grid.Grid`; scratch: `neighbour_scratch(w)`."""
-    near = fresh(w, g, b)
-    out[:, b] = np.inf
-    for i in range(w.active.shape[1]):
-        if w.active[b, i]:
-            out[0, b, i], out[1, b, i], out[2, b, i] = gaps(w, near, scratch, b, i)
+def gaps(w, robots, obstacles, scratch, out, first, stop):
+    """Smallest surface gaps (m) of every active robot of worlds first..stop-1 to another active
+    robot, an obstacle and a wall into out (3, B, N) (+inf where there is none, and for inactive
+    slots). robots, obstacles: `neighbours` (refreshed here: `grid.refresh`); scratch:
+    `neighbour_scratch(w)`."""
+    found, gap, best = scratch
+    refresh(robots, first, stop)
+    refresh(obstacles, first, stop)
+    for b in range(first, stop):
+        for i in range(w.active.shape[1]):
+            out[0, b, i] = out[1, b, i] = out[2, b, i] = np.inf
+            if not w.active[b, i]:
+                continue
+            x, y, r = w.pose[b, i, 0], w.pose[b, i, 1], w.radius[b, i]
+            near = every_within(robots, b, x, y, r, i, np.inf, found, gap) if one_cell(robots, b) else nearest(
+                robots, b, x, y, r, i, 1, np.inf, found, gap, best)
+            for t in range(near):
+                out[0, b, i] = min(out[0, b, i], gap[t])
+            near = every_within(obstacles, b, x, y, r, -1, np.inf, found, gap) if one_cell(obstacles, b) else nearest(
+                obstacles, b, x, y, r, -1, 1, np.inf, found, gap, best)
+            for t in range(near):
+                out[1, b, i] = min(out[1, b, i], gap[t])
+            if w.walls:
+                out[2, b, i] = -_wall_depth(w, b, i, x, y)
 
 
 @jit
 def _all_gaps(w, out):
     """gaps of every active robot into out (3, B, N) m (+inf for inactive slots)."""
     w, g = state_of(w[0]), grid_of(w[1])
-    scratch = neighbour_scratch(w)
-    for b in range(w.active.shape[0]):
-        world_gaps(w, g, scratch, out, b)
+    robots, obstacles = neighbours(w, g)
+    gaps(w, robots, obstacles, neighbour_scratch(w), out, 0, w.active.shape[0])
 
 
 @jit
@@ -447,10 +448,12 @@ def _all_overlaps(w, out):
     """out (B, N) bool: robot overlaps a robot, an obstacle or a wall beyond w.tol."""
     w, g = state_of(w[0]), grid_of(w[1])
     found = neighbour_scratch(w)[0]
+    robots, obstacles = neighbours(w, g)
+    refresh(robots, 0, w.active.shape[0])
+    refresh(obstacles, 0, w.active.shape[0])
     for b in range(w.active.shape[0]):
-        near = fresh(w, g, b)
         for i in range(w.active.shape[1]):
-            out[b, i] = _overlaps(w, w.pose[b], near, found, b, i)
+            out[b, i] = _overlaps(w, robots, obstacles, found, b, i)
 
 
 @dataclass
