@@ -66,13 +66,36 @@ class Grid(NamedTuple):
 
     @classmethod
     def empty(cls, b, n, m, single=SINGLE_CELL_BODIES):
-        """Unbuilt grids for b worlds of n robot and m obstacle slots; single: the most slots of
-        a kind that get one cell (0: always the fine grid; >= n and m: always one cell)."""
-        return cls(np.full((b, 2, 4), np.nan), np.ones((b, 2, 2), np.int64), np.zeros((b, 2)), np.zeros((b, 2), np.int64),
-                   np.zeros((b, 2)), np.array([single], np.int64),
-                   np.zeros((b, CELLS_PER_BODY * n + 2), np.int64), np.zeros((b, n), np.int64),
-                   np.full((b, n, 2), np.nan), np.zeros((b, CELLS_PER_BODY * m + 2), np.int64),
-                   np.zeros((b, m), np.int64), np.full((b, m, 2), np.nan))
+        """(unbuilt grids for b worlds of n robot and m obstacle slots, `packed`: what kernels
+        take of them). single: the most slots of a kind that get one cell (0: always the fine
+        grid; >= n and m: always one cell)."""
+        c_n, c_m = CELLS_PER_BODY * n + 2, CELLS_PER_BODY * m + 2
+        floats = np.full(b * (8 + 4 + 2 * n + 2 * m), np.nan)
+        ints = np.zeros(1 + b * (4 + 2 + c_n + n + c_m + m), np.int64)
+        ints[0] = single
+        packed = (floats, ints, b, n, m)
+        grid = getattr(unpack, "py_func", unpack)(packed)  # plain Python under NUMBA_DISABLE_JIT
+        grid.shape[:] = 1
+        grid.reach[:] = grid.slack[:] = 0.0
+        return grid, packed
+
+
+def unpack(packed):
+    """The `Grid` of packed = (floats, ints, b, n, m): views into two flat arrays, so that a
+    kernel called from Python unboxes two arrays rather than twelve (each costs the call)."""
+    floats, ints, b, n, m = packed
+    c_n, c_m = CELLS_PER_BODY * n + 2, CELLS_PER_BODY * m + 2
+    f = (0, 8 * b, 10 * b, 12 * b, (12 + 2 * n) * b, (12 + 2 * n + 2 * m) * b)
+    i = (1, 1 + 4 * b, 1 + 6 * b, 1 + (6 + c_n) * b, 1 + (6 + c_n + n) * b, 1 + (6 + c_n + n + c_m) * b,
+         1 + (6 + c_n + n + c_m + m) * b)
+    return Grid(floats[f[0]:f[1]].reshape((b, 2, 4)), ints[i[0]:i[1]].reshape((b, 2, 2)),
+                floats[f[1]:f[2]].reshape((b, 2)), ints[i[1]:i[2]].reshape((b, 2)), floats[f[2]:f[3]].reshape((b, 2)),
+                ints[0:1], ints[i[2]:i[3]].reshape((b, c_n)), ints[i[3]:i[4]].reshape((b, n)),
+                floats[f[3]:f[4]].reshape((b, n, 2)), ints[i[4]:i[5]].reshape((b, c_m)), ints[i[5]:i[6]].reshape((b, m)),
+                floats[f[4]:f[5]].reshape((b, m, 2)))
+
+
+unpack = inline(unpack)
 
 
 class Cells(NamedTuple):

@@ -26,7 +26,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .grid import (SINGLE_CELL_BODIES, Grid, every, every_within, gather, index, measure, nearest, obstacle_cells,
-                   one_cell, reach_of, refresh, robot_cells, slack_of)
+                   one_cell, reach_of, refresh, robot_cells, slack_of, unpack)
 from .jit import arc, inline, jit, plain
 
 CONTACT_GAP = 1e-6  # m: bodies closer than this are touching
@@ -91,9 +91,9 @@ def state_of(w):
 
 
 @jit
-def grid_of(g):
-    """g (a `grid.Grid` or its `plain` tuple) as a `grid.Grid`."""
-    return Grid(*g)
+def grid_of(packed):
+    """The `grid.Grid` of its packed form (`World.kernel_args`, `grid.unpack`)."""
+    return unpack(packed)
 
 
 @jit
@@ -368,9 +368,9 @@ def advance(w, g, controls, dt, was, now, counts, first, stop):
     int64 (zeroed) those not in was. Attempted overlaps count as contacts even when resolved
     away. Obstacles have moved before this."""
     n = w.active.shape[1]
-    start, move = np.empty((stop - first, n, 2)), np.empty((n, 2))
-    touch, clash = np.empty(stop, np.bool_), np.empty(stop, np.bool_)
-    found = neighbour_scratch(w)[0]
+    scratch, flags = np.empty((stop - first + 1, n, 2)), np.empty((2, stop), np.bool_)  # one allocation each
+    start, move, touch, clash = scratch[1:], scratch[0], flags[0], flags[1]
+    found = np.empty(n + w.obstacle_radius.shape[1] + 1, np.int64)  # `neighbour_scratch`'s first
     robots, obstacles = neighbours(w, g)
     for b in range(first, stop):
         w.t[b] += dt
@@ -507,7 +507,7 @@ class World:
             self._state = WorldState(self.pose, self.velocity, self.t, self.radius, self.active, self.obstacle_pos,
                                      self.obstacle_vel, self.obstacle_radius, self.obstacle_mask, lo, hi,
                                      np.ascontiguousarray(self.arena, float), bool(np.isfinite(self.arena).any()), PROJECTION_PASSES, OVERLAP_TOL, CONTACT_GAP)
-            self._grid = Grid.empty(*self.shape, self.single_cell)
+            self._grid, self._packed = Grid.empty(*self.shape, self.single_cell)
         return self._state
 
     def kernel_grid(self):
@@ -516,9 +516,9 @@ class World:
         return self._grid
 
     def kernel_args(self):
-        """(`kernel_state()`, `kernel_grid()`) as the `plain` tuples kernels called from Python take."""
+        """(`kernel_state()` as a `plain` tuple, the packed `kernel_grid()` (`grid.unpack`)): what kernels called from Python take."""
         if self._state is None or self._plain is None:
-            self._plain = plain(self.kernel_state()), plain(self._grid)
+            self._plain = plain(self.kernel_state()), self._packed
         return self._plain
 
     @property
