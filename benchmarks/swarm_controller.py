@@ -55,7 +55,7 @@ def _assign_ms(sim, states):
         out = (nodes, np.empty((b, n), np.int64), *empty)
         t = time.perf_counter()
         run(ASSIGN, sim._controls, previous, sim.observed, out, contacts, episode, sim.world.kernel_args(), settings, 0,
-            b)
+            b, sim._u)
         took += time.perf_counter() - t
     return took / len(states) * 1e3
 
