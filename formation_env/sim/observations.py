@@ -12,9 +12,10 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .jit import jit
+from .jit import inline, jit
+from .grid import every, every_within, gather, nearest, one_cell, reach_of, refresh
 from .uncertainty import NOISE_HEAD, believed, jitter, range_noise
-from .world import nearest_wall
+from .world import nearest_wall, neighbour_scratch, neighbours
 
 # (name, unit, description) of the fixed head of the vector.
 HEAD = (
@@ -181,13 +182,14 @@ class Slots(NamedTuple):
     wall_start: int
 
 
-@jit
-def _rank(gap, j):
-    """Place of gap[j] among gap (J,) nearest first, ties to the lower index (a stable sort's
-    order). Counted rather than sorted: no data-dependent branch."""
-    g, rank = gap[j], 0
-    for l in range(len(gap)):
-        rank += (gap[l] < g) | ((gap[l] == g) & (l < j))
+@inline
+def _rank(gap, body, t, count):
+    """Place of candidate t among the count candidates of gaps gap and body indices body,
+    nearest first, ties to the lower body index (a stable sort's order over all bodies).
+    Counted rather than sorted: no data-dependent branch."""
+    g, j, rank = gap[t], body[t], 0
+    for l in range(count):
+        rank += (gap[l] < g) | ((gap[l] == g) & (body[l] < j))
     return rank
 
 
@@ -221,48 +223,44 @@ def _head(row, w, nodes, node, progress, b, i, me):
 
 
 @jit
-def _obstacles(row, w, slots, gap, b, i, me, u):
+def _obstacles(row, w, slots, found, gap, count, b, i, me, u):
     """The slots.obstacles nearest obstacles of robot i of world b, by surface gap, into row,
     seen from its believed pose me with observation noise (`Uncertainty` u); those beyond
-    slots.reach m are left out. gap: scratch (M,)."""
-    x, y, r = w.pose[b, i, 0], w.pose[b, i, 1], w.radius[b, i]
-    m = w.obstacle_radius.shape[1]
-    for j in range(m):
-        ox, oy = x - w.obstacle_pos[b, j, 0], y - w.obstacle_pos[b, j, 1]
-        g = math.sqrt(ox * ox + oy * oy) - (r + w.obstacle_radius[b, j])
-        gap[j] = g if w.obstacle_mask[b, j] and g <= slots.reach else np.inf  # out of range: as padding
-    for j in range(m):  # each body straight into its slot, if it has one
-        slot = _rank(gap, j)
+    slots.reach m are left out (padding). found, gap: the count candidates of `grid.nearest`
+    (obstacle indices, gaps m)."""
+    for t in range(count):  # each body straight into its slot, if it has one
+        slot = _rank(gap, found, t, count)
         if slot < slots.obstacles:
+            j = found[t]
             ex, ey = jitter(u, b, i, NOISE_HEAD + 2 * slot)
-            _block(row, slots.obstacle_start + 6 * slot, gap[j] < np.inf, w.obstacle_pos[b, j, 0] - me[0] + ex,
+            _block(row, slots.obstacle_start + 6 * slot, True, w.obstacle_pos[b, j, 0] - me[0] + ex,
                    w.obstacle_pos[b, j, 1] - me[1] + ey, w.obstacle_radius[b, j], w.obstacle_vel[b, j, 0],
                    w.obstacle_vel[b, j, 1], me[2], me[3])
+    for at in range(slots.obstacle_start + 6 * min(count, slots.obstacles), slots.obstacle_start + 6 * slots.obstacles):
+        row[at] = 0.0  # padding
 
 
 @jit
-def _robots(row, w, slots, gap, trig, b, i, me, u):
+def _robots(row, w, slots, found, gap, count, trig, b, i, me, u):
     """The slots.robots nearest other active robots of robot i of world b within slots.reach m
-    into row: their position and velocity, or those i last heard if it does not hear them now
-    (`Uncertainty` u), seen from its believed pose me with observation noise; trig (2, N): cos
-    and sin of every robot's heading."""
-    x, y, r = w.pose[b, i, 0], w.pose[b, i, 1], w.radius[b, i]
-    n = w.active.shape[1]
-    for j in range(n):
-        ox, oy = x - w.pose[b, j, 0], y - w.pose[b, j, 1]
-        g = math.sqrt(ox * ox + oy * oy) - (r + w.radius[b, j])
-        gap[j] = g if j != i and w.active[b, j] and g <= slots.reach else np.inf
-    for j in range(n):
-        slot = _rank(gap, j)
+    into row (padding past them): their position and velocity, or those i last heard if it does
+    not hear them now (`Uncertainty` u), seen from its believed pose me with observation noise;
+    trig (2, N): cos and sin of every robot's heading; found, gap: the count candidates of
+    `grid.nearest` (robot indices, gaps m)."""
+    for t in range(count):
+        slot = _rank(gap, found, t, count)
         if slot < slots.robots:
+            j = found[t]
             if u.heard.shape[1] and not u.heard[b, i, j]:
                 px, py, vx, vy = u.state[b, i, j, 0], u.state[b, i, j, 1], u.state[b, i, j, 2], u.state[b, i, j, 3]
             else:
                 v = w.velocity[b, j, 0]
                 px, py, vx, vy = w.pose[b, j, 0], w.pose[b, j, 1], v * trig[0, j], v * trig[1, j]
             ex, ey = jitter(u, b, i, NOISE_HEAD + 2 * (slots.obstacles + slot))
-            _block(row, slots.robot_start + 6 * slot, gap[j] < np.inf, px - me[0] + ex, py - me[1] + ey,
+            _block(row, slots.robot_start + 6 * slot, True, px - me[0] + ex, py - me[1] + ey,
                    w.radius[b, j], vx, vy, me[2], me[3])
+    for at in range(slots.robot_start + 6 * min(count, slots.robots), slots.robot_start + 6 * slots.robots):
+        row[at] = 0.0  # padding
 
 
 @jit
@@ -293,22 +291,24 @@ def _ray_box(x, y, ux, uy, arena):
 
 
 @jit
-def _lidar(row, w, slots, b, i, c, s, u):
+def _lidar(row, w, slots, found, no, nr, b, i, c, s, u):
     """The lidar readings (m) of robot i of world b, heading (c, s), into row: per beam of
     slots.beam the distance from its centre to the nearest obstacle, other active robot or
     wall along it, at most slots.lidar_range, with its range noise (`range_noise`). The
-    lidar is on the robot: its true pose, not the believed one."""
+    lidar is on the robot: its true pose, not the believed one. found: the candidates of
+    `grid.gather`, no obstacles then nr robots."""
     first = NOISE_HEAD + 2 * (slots.obstacles + slots.robots)
     x, y = w.pose[b, i, 0], w.pose[b, i, 1]
     for k in range(slots.beam.shape[1]):
         ux, uy = c * slots.beam[0, k] - s * slots.beam[1, k], s * slots.beam[0, k] + c * slots.beam[1, k]
         t = _ray_box(x, y, ux, uy, w.arena[b]) if w.walls else np.inf
-        for j in range(w.obstacle_radius.shape[1]):
-            if w.obstacle_mask[b, j]:
-                t = min(t, _ray_circle(x, y, ux, uy, w.obstacle_pos[b, j, 0], w.obstacle_pos[b, j, 1],
-                                       w.obstacle_radius[b, j]))
-        for j in range(w.active.shape[1]):
-            if j != i and w.active[b, j]:
+        for q in range(no):
+            j = found[q]
+            t = min(t, _ray_circle(x, y, ux, uy, w.obstacle_pos[b, j, 0], w.obstacle_pos[b, j, 1],
+                                   w.obstacle_radius[b, j]))
+        for q in range(no, no + nr):
+            j = found[q]
+            if j != i:
                 t = min(t, _ray_circle(x, y, ux, uy, w.pose[b, j, 0], w.pose[b, j, 1], w.radius[b, j]))
         row[slots.lidar_start + k] = range_noise(u, b, i, first + k, min(t, slots.lidar_range), slots.lidar_range)
 
@@ -324,18 +324,21 @@ def _walls(row, w, slots, b, i, me):
 
 
 @jit
-def observe_worlds(out, w, nodes, assigned, progress, slots, observed, first, stop, u):
+def observe_worlds(out, w, nodes, assigned, progress, slots, observed, first, stop, grid, u):
     """Observations of worlds first..stop-1 into out (B, N, size) float32 (any contents): per
     robot the head, its nearest obstacles and robots (`Slots`), then its lidar readings and
     nearest wall if the slots have them, all in its own frame (as it believes it is, with the
     noise and last heard values of `Uncertainty` u); zero
     rows where observed (B, N) is False. w: `WorldState`; nodes: `Nodes`; assigned (B, N) node
-    or -1; progress (B,) in [0, 1]. Values are computed in float64, rounded once into out."""
+    or -1; progress (B,) in [0, 1]; grid: the neighbour `grid.Grid` (`World.kernel_grid`). Values are
+    computed in float64, rounded once into out."""
     n, m = w.active.shape[1], w.obstacle_radius.shape[1]
     ko, kr = min(slots.obstacles, m), (min(slots.robots, n) if n > 1 else 0)
     # per robot: cos, sin of its heading, then with pose noise the pose it believes it has (x, y, cos, sin)
     posed = u.noise.shape[2] > 0 and (u.sigma[2] > 0.0 or u.sigma[3] > 0.0)
-    gap_o, gap_r, frames = np.empty(m), np.empty(n), np.empty((stop - first, 6 if posed else 2, n))
+    scratch, frames = neighbour_scratch(w), np.empty((stop - first, 6 if posed else 2, n))
+    found, gap, best = scratch  # unpacked once: a tuple of arrays handed on costs reference counts
+    robots, obstacles = neighbours(w, grid)
     for b in range(first, stop):  # the libm calls in a loop of their own: in the main loop they make it spill
         f = frames[b - first]
         for i in range(n):
@@ -343,6 +346,8 @@ def observe_worlds(out, w, nodes, assigned, progress, slots, observed, first, st
             if posed:
                 f[2, i], f[3, i], theta = believed(w, u, b, i)
                 f[4, i], f[5, i] = math.cos(theta), math.sin(theta)
+    refresh(robots, first, stop)
+    refresh(obstacles, first, stop)
     for b in range(first, stop):
         trig = frames[b - first]
         for i in range(n):
@@ -357,12 +362,21 @@ def observe_worlds(out, w, nodes, assigned, progress, slots, observed, first, st
             me = (trig[2, i], trig[3, i], trig[4, i], trig[5, i]) if posed else (w.pose[b, i, 0], w.pose[b, i, 1],
                                                                                  trig[0, i], trig[1, i])
             _head(row, w, nodes, assigned[b, i], progress[b], b, i, me)
+            x, y, r = w.pose[b, i, 0], w.pose[b, i, 1], w.radius[b, i]
             if ko:
-                _obstacles(row, w, slots, gap_o, b, i, me, u)
+                near = every_within(obstacles, b, x, y, r, -1, slots.reach, found, gap) if one_cell(
+                    obstacles, b) else nearest(obstacles, b, x, y, r, -1, slots.obstacles, slots.reach, found, gap, best)
+                _obstacles(row, w, slots, found, gap, near, b, i, me, u)
             if kr:
-                _robots(row, w, slots, gap_r, trig, b, i, me, u)
+                near = every_within(robots, b, x, y, r, i, slots.reach, found, gap) if one_cell(robots, b) else nearest(
+                    robots, b, x, y, r, i, slots.robots, slots.reach, found, gap, best)
+                _robots(row, w, slots, found, gap, near, trig, b, i, me, u)
             if slots.beam.shape[1]:
-                _lidar(row, w, slots, b, i, trig[0, i], trig[1, i], u)
+                reach = slots.lidar_range + reach_of(obstacles, b)
+                no = every(obstacles, b, found) if one_cell(obstacles, b) else gather(obstacles, b, x, y, reach, found)
+                rest, reach = found[no:], slots.lidar_range + reach_of(robots, b)
+                nr = every(robots, b, rest) if one_cell(robots, b) else gather(robots, b, x, y, reach, rest)
+                _lidar(row, w, slots, found, no, nr, b, i, trig[0, i], trig[1, i], u)
             if slots.walls:
                 _walls(row, w, slots, b, i, me)
 

@@ -23,7 +23,7 @@ from .observations import Slots, observe_worlds
 from .rewards import reward_world
 from .structure import Nodes, move_target, nodes_of, place_nodes
 from .uncertainty import actuate, commanded, hear, uncertainty_of
-from .world import Touch, advance, state_of, touch_of
+from .world import Touch, advance, gaps, grid_of, neighbour_scratch, neighbours, state_of, touch_of
 
 
 class Episode(NamedTuple):
@@ -87,10 +87,11 @@ def _settings_of(s):
 
 @jit
 def _named(contacts, episode, w, s, u):
-    """The groups of a kernel called from Python, given as `jit.plain` tuples or named already."""
+    """The groups of a kernel called from Python, given as `jit.plain` tuples or named already;
+    w: (`WorldState`, `grid.Grid`) (`World.kernel_args`), returned as two."""
     was, now, counts = contacts
-    return (Contacts(touch_of(was), touch_of(now), counts), Episode(*episode), state_of(w), _settings_of(s),
-            uncertainty_of(u))
+    return (Contacts(touch_of(was), touch_of(now), counts), Episode(*episode), state_of(w[0]), grid_of(w[1]),
+            _settings_of(s), uncertainty_of(u))
 
 
 @jit
@@ -99,11 +100,11 @@ def _outputs_of(out):
 
 
 @jit
-def _physics(actions, contacts, episode, w, s, first, stop, u):
+def _physics(actions, contacts, episode, w, g, s, first, stop, u):
     """Worlds first..stop-1: actions (B, N, 2) in [-1, 1] scaled to controls (v = a0 v_max, or
     (a0 + 1) v_max / 2 forward only; omega = a1 omega_max; zero for absent slots), the world
-    step (`world.advance`, obstacles already moved) under them, or under them with actuation
-    noise (`Uncertainty` u), step_count + 1."""
+    step (`world.advance`, obstacles already moved, neighbours into `grid.Grid` g) under them,
+    or under them with actuation noise (`Uncertainty` u), step_count + 1."""
     half = 0.5 * s.v_max
     for b in range(first, stop):
         for i in range(episode.present.shape[1]):
@@ -114,7 +115,7 @@ def _physics(actions, contacts, episode, w, s, first, stop, u):
         episode.step_count[b] += 1
     noisy = u.noise.shape[2] > 0 and (u.sigma[0] > 0.0 or u.sigma[1] > 0.0)
     applied = actuate(episode.controls, episode.present, u, s, first, stop) if noisy else episode.controls
-    advance(w, applied, s.dt, contacts.was, contacts.now, contacts.counts, first, stop)
+    advance(w, g, applied, s.dt, contacts.was, contacts.now, contacts.counts, first, stop)
     if noisy:
         commanded(w, episode.controls, first, stop)
 
@@ -161,28 +162,32 @@ def _errors(w, nodes, assigned, error, b):
 
 
 @jit
-def _after_events(observed, out, contacts, episode, w, s, first, stop, u):
+def _after_events(observed, out, contacts, episode, w, g, s, first, stop, u):
     """Worlds first..stop-1 once targets, nodes and assignment are in place: the distance
     errors, the rewards of the observed (B, N) robots and, if out.obs has rows, the
-    observations, into `Outputs` out."""
+    observations, into `Outputs` out. g: the neighbour `grid.Grid`."""
+    near = np.empty((3, stop, w.active.shape[1]))
+    if s.weights[5]:  # the proximity term's gaps
+        robots, obstacles = neighbours(w, g)
+        gaps(w, robots, obstacles, neighbour_scratch(w), near, first, stop)
     for b in range(first, stop):
         _errors(w, out.nodes, out.assigned, out.error, b)
         reward_world(out.rewards, w, out.error, out.assigned, contacts.counts, contacts.now.any, episode.controls, s,
-                     observed, b)
+                     observed, near, b)
     if out.obs.shape[0]:
-        _observe(out, episode, w, s, observed, first, stop, u)
+        _observe(out, episode, w, g, s, observed, first, stop, u)
 
 
 PHYSICS, TARGETS, NODES, ASSIGN, AFTER, OBSERVE = 1, 2, 4, 8, 16, 32  # the stages `run` runs, as bits
 
 
 @jit
-def _observe(out, episode, w, s, observed, first, stop, u):
+def _observe(out, episode, w, g, s, observed, first, stop, u):
     """The observations of worlds first..stop-1 into out.obs, from out's nodes and assignment."""
     progress = np.empty(stop)
     for b in range(first, stop):
         progress[b] = min(episode.step_count[b] / s.max_cycles, 1.0)
-    observe_worlds(out.obs, w, out.nodes, out.assigned, progress, s.slots, observed, first, stop, u)
+    observe_worlds(out.obs, w, out.nodes, out.assigned, progress, s.slots, observed, first, stop, g, u)
 
 
 @jit
@@ -195,10 +200,10 @@ def run(stages, actions, previous, observed, out, contacts, episode, w, s, first
     NODES and ASSIGN, then AFTER; `observations()` OBSERVE. NODES also runs the robots'
     communication (`uncertainty.hear`) with a comm_range. The groups come as `jit.plain`
     tuples (or named), u the `Uncertainty`."""
-    contacts, episode, w, s, u = _named(contacts, episode, w, s, u)
+    contacts, episode, w, g, s, u = _named(contacts, episode, w, s, u)
     out = _outputs_of(out)
     if stages & PHYSICS:
-        _physics(actions, contacts, episode, w, s, first, stop, u)
+        _physics(actions, contacts, episode, w, g, s, first, stop, u)
     for b in range(first, stop):
         if stages & TARGETS:
             move_target(episode.target, s.dt, b)
@@ -216,6 +221,6 @@ def run(stages, actions, previous, observed, out, contacts, episode, w, s, first
             _assign(w.pose, out.nodes.pos, episode.node_mask, episode.present, episode.priority, previous,
                     s.hysteresis, out.assigned, first, stop)
     if stages & AFTER:
-        _after_events(observed, out, contacts, episode, w, s, first, stop, u)
+        _after_events(observed, out, contacts, episode, w, g, s, first, stop, u)
     if stages & OBSERVE:
-        _observe(out, episode, w, s, observed, first, stop, u)
+        _observe(out, episode, w, g, s, observed, first, stop, u)

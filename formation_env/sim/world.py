@@ -25,7 +25,9 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .jit import arc, jit, plain
+from .grid import (SINGLE_CELL_BODIES, Grid, every, every_within, gather, index, measure, nearest, obstacle_cells,
+                   one_cell, reach_of, refresh, robot_cells, slack_of, unpack)
+from .jit import arc, inline, jit, plain
 
 CONTACT_GAP = 1e-6  # m: bodies closer than this are touching
 OVERLAP_TOL = 1e-9  # m: rounding allowance when checking that nothing overlaps
@@ -41,7 +43,8 @@ class WorldState(NamedTuple):
     """What the world kernels read and write: the `World`'s arrays (shapes there), the wall
     bounds of each robot's centre lo, hi (B, N, 2) m = arena +- radius, the arena (B, 4) m
     itself, and the resolution settings: walls (an arena exists), passes (projection passes),
-    tol (m, overlap allowance), gap (m, contact distance)."""
+    tol (m, overlap allowance), gap (m, contact distance). The neighbour `grid.Grid` travels
+    beside it: every array a kernel's argument group holds costs each call that takes it."""
 
     pose: np.ndarray
     velocity: np.ndarray
@@ -85,6 +88,12 @@ def _untouched(b, n, m):
 def state_of(w):
     """w (a `WorldState` or its `plain` tuple) as a `WorldState`."""
     return WorldState(*w)
+
+
+@jit
+def grid_of(packed):
+    """The `grid.Grid` of its packed form (`World.kernel_args`, `grid.unpack`)."""
+    return unpack(packed)
 
 
 @jit
@@ -133,37 +142,60 @@ def _wall_depth(w, b, i, x, y):
     return -nearest_wall(w, b, i, x, y)[0]  # exact: a - b is -(b - a) in IEEE arithmetic
 
 
+@inline
+def neighbours(w, g):
+    """(robots, obstacles): the `grid.Cells` of every world of `WorldState` w in `grid.Grid` g,
+    made once a kernel call (whole arrays: the queries take the world index)."""
+    return (robot_cells(g, w.pose, w.radius, w.active),
+            obstacle_cells(g, w.obstacle_pos, w.obstacle_radius, w.obstacle_mask))
+
+
 @jit
-def _touching(w, gap, now, b):
-    """OR into now (`Touch`) the pairs of world b whose overlap depth r_i + r_j - |z_i - z_j|
-    (or the wall depth) exceeds -gap m: both robots active, i != j; robot active and obstacle
-    real; an active robot and the arena. Returns (whether it set any, whether a depth > 0)."""
-    n, m = w.active.shape[1], w.obstacle_radius.shape[1]
-    hit = over = False
-    for i in range(n):
-        if not w.active[b, i]:
-            continue
-        x, y, r = w.pose[b, i, 0], w.pose[b, i, 1], w.radius[b, i]
-        for j in range(i + 1, n):
-            if w.active[b, j]:
-                dx, dy = x - w.pose[b, j, 0], y - w.pose[b, j, 1]
-                d2, reach = dx * dx + dy * dy, r + w.radius[b, j]
-                if _near(d2, reach + gap) and reach - math.sqrt(d2) > -gap:
-                    now.rr[b, i, j] = now.rr[b, j, i] = hit = True
-                    over |= reach - math.sqrt(d2) > 0.0
-        for j in range(m):
-            if w.obstacle_mask[b, j]:
+def neighbour_scratch(w):
+    """Scratch of the neighbour queries: (found (N + M + 1,) int64 body indices, gap (N + M + 1,)
+    m, best (N + M + 1,) m)."""
+    size = w.active.shape[1] + w.obstacle_radius.shape[1] + 1
+    return np.empty(size, np.int64), np.empty(size), np.empty(size)
+
+
+@jit
+def _touching(w, robots, obstacles, gap, now, found, hit, over, first, stop):
+    """OR into now (`Touch`, and its any) the pairs of worlds first..stop-1 whose overlap depth
+    r_i + r_j - |z_i - z_j| (or the wall depth) exceeds -gap m: both robots active, i != j; robot
+    active and obstacle real; an active robot and the arena. Sets hit[b] (B,) bool: world b has
+    such a pair, and over[b]: one of them has a depth > 0. robots, obstacles: `neighbours`,
+    indexed this step; found: `neighbour_scratch`'s."""
+    measure(robots, first, stop)
+    for b in range(first, stop):
+        hit[b] = over[b] = False
+        for i in range(w.active.shape[1]):
+            if not w.active[b, i]:
+                continue
+            x, y, r = w.pose[b, i, 0], w.pose[b, i, 1], w.radius[b, i]
+            near = every(robots, b, found) if one_cell(robots, b) else gather(
+                robots, b, x, y, r + reach_of(robots, b) + gap, found)
+            for t in range(near):
+                j = found[t]
+                if j > i:
+                    dx, dy = x - w.pose[b, j, 0], y - w.pose[b, j, 1]
+                    d2, reach = dx * dx + dy * dy, r + w.radius[b, j]
+                    if _near(d2, reach + gap) and reach - math.sqrt(d2) > -gap:
+                        now.rr[b, i, j] = now.rr[b, j, i] = now.any[b, i] = now.any[b, j] = hit[b] = True
+                        over[b] |= reach - math.sqrt(d2) > 0.0
+            near = every(obstacles, b, found) if one_cell(obstacles, b) else gather(
+                obstacles, b, x, y, r + reach_of(obstacles, b) + gap, found)
+            for t in range(near):
+                j = found[t]
                 dx, dy = x - w.obstacle_pos[b, j, 0], y - w.obstacle_pos[b, j, 1]
                 d2, reach = dx * dx + dy * dy, r + w.obstacle_radius[b, j]
                 if _near(d2, reach + gap) and reach - math.sqrt(d2) > -gap:
-                    now.ro[b, i, j] = hit = True
-                    over |= reach - math.sqrt(d2) > 0.0
-        if w.walls:
-            depth = _wall_depth(w, b, i, x, y)
-            if depth > -gap:
-                now.rw[b, i] = hit = True
-                over |= depth > 0.0
-    return hit, over
+                    now.ro[b, i, j] = now.any[b, i] = hit[b] = True
+                    over[b] |= reach - math.sqrt(d2) > 0.0
+            if w.walls:
+                depth = _wall_depth(w, b, i, x, y)
+                if depth > -gap:
+                    now.rw[b, i] = now.any[b, i] = hit[b] = True
+                    over[b] |= depth > 0.0
 
 
 @jit
@@ -176,41 +208,53 @@ def _clear(now, b):
 
 
 @jit
-def _events(now, was, counts, b):
-    """Contact events of world b that started now: counts (B, N, 3) int64 (zeroed) = (robots,
-    obstacles, wall 0/1) of the flags set in now and not in was (`Touch`); sets now.any."""
-    n, m = now.ro.shape[1:]
-    for i in range(n):
-        for j in range(n):
-            if now.rr[b, i, j]:
-                now.any[b, i] = True
-                counts[b, i, 0] += not was.rr[b, i, j]
-        for j in range(m):
-            if now.ro[b, i, j]:
-                now.any[b, i] = True
-                counts[b, i, 1] += not was.ro[b, i, j]
-        if now.rw[b, i]:
-            now.any[b, i] = True
-            counts[b, i, 2] = not was.rw[b, i]
+def _events(w, robots, obstacles, now, was, counts, found, touched, first, stop):
+    """Contact events of worlds first..stop-1 with touched[b] (B,) bool that started now: counts
+    (B, N, 3) int64 (zeroed) = (robots, obstacles, wall 0/1) of the flags set in now and not in
+    was (`Touch`). The flags were set where the robots are or where they were indexed this step
+    (attempted overlaps): the robots' slack widens the search for obstacles."""
+    measure(robots, first, stop)
+    for b in range(first, stop):
+        if not touched[b]:
+            continue
+        for i in range(w.active.shape[1]):
+            if not now.any[b, i]:
+                continue
+            x, y, r = w.pose[b, i, 0], w.pose[b, i, 1], w.radius[b, i]
+            near = every(robots, b, found) if one_cell(robots, b) else gather(
+                robots, b, x, y, r + reach_of(robots, b) + w.gap, found)
+            for t in range(near):
+                counts[b, i, 0] += now.rr[b, i, found[t]] and not was.rr[b, i, found[t]]
+            near = every(obstacles, b, found) if one_cell(obstacles, b) else gather(
+                obstacles, b, x, y, r + reach_of(obstacles, b) + w.gap + slack_of(robots, b), found)
+            for t in range(near):
+                counts[b, i, 1] += now.ro[b, i, found[t]] and not was.ro[b, i, found[t]]
+            if now.rw[b, i]:
+                counts[b, i, 2] = not was.rw[b, i]
 
 
-@jit
-def _overlaps(w, zx, zy, b, i):
-    """Whether robot i of world b, with robot centres (zx, zy) (N,) m, overlaps a robot, an
-    obstacle or a wall by more than w.tol m."""
+@inline
+def _overlaps(w, robots, obstacles, found, b, i):
+    """Whether robot i of world b overlaps a robot, an obstacle or a wall by more than w.tol m;
+    robots, obstacles: `neighbours`, fit for queries."""
     if not w.active[b, i]:
         return False
-    for j in range(len(zx)):
-        if j != i and w.active[b, j]:
-            dx, dy = zx[i] - zx[j], zy[i] - zy[j]
-            if (w.radius[b, i] + w.radius[b, j]) - math.sqrt(dx * dx + dy * dy) > w.tol:
-                return True
-    for j in range(w.obstacle_radius.shape[1]):
-        if w.obstacle_mask[b, j]:
-            dx, dy = zx[i] - w.obstacle_pos[b, j, 0], zy[i] - w.obstacle_pos[b, j, 1]
-            if (w.radius[b, i] + w.obstacle_radius[b, j]) - math.sqrt(dx * dx + dy * dy) > w.tol:
-                return True
-    return w.walls and _wall_depth(w, b, i, zx[i], zy[i]) > w.tol
+    x, y, r = w.pose[b, i, 0], w.pose[b, i, 1], w.radius[b, i]
+    near = every(robots, b, found) if one_cell(robots, b) else gather(robots, b, x, y, r + reach_of(robots, b),
+                                                                      found)
+    for t in range(near):
+        j = found[t]
+        dx, dy = x - w.pose[b, j, 0], y - w.pose[b, j, 1]
+        if j != i and (r + w.radius[b, j]) - math.sqrt(dx * dx + dy * dy) > w.tol:
+            return True
+    near = every(obstacles, b, found) if one_cell(obstacles, b) else gather(
+        obstacles, b, x, y, r + reach_of(obstacles, b), found)
+    for t in range(near):
+        j = found[t]
+        dx, dy = x - w.obstacle_pos[b, j, 0], y - w.obstacle_pos[b, j, 1]
+        if (r + w.obstacle_radius[b, j]) - math.sqrt(dx * dx + dy * dy) > w.tol:
+            return True
+    return w.walls and _wall_depth(w, b, i, x, y) > w.tol
 
 
 @jit
@@ -227,152 +271,189 @@ def _push(ox, oy, reach):
     return True, depth, 0.0
 
 
+@inline
+def _pushes(c, b, x, y, r, skip, found):
+    """(any, px, py): the sum of the pushes (`_push`) of the bodies of world b of `grid.Cells` c
+    (body skip left out) on a robot of radius r m at (x, y) m, in increasing body index; a pair
+    of robots is pushed apart along (lower index - higher index), as from the lower's side."""
+    hits = 0
+    pos, radius = c.pos, c.radius
+    near = every(c, b, found) if one_cell(c, b) else gather(c, b, x, y, r + reach_of(c, b), found)
+    for t in range(near):
+        j = found[t]
+        if j != skip and _push(x - pos[b, j, 0], y - pos[b, j, 1], r + radius[b, j])[0]:
+            found[hits] = j
+            hits += 1
+    for t in range(1, hits):  # the all-pairs order: a float sum depends on it
+        j, u = found[t], t
+        while u > 0 and found[u - 1] > j:
+            found[u] = found[u - 1]
+            u -= 1
+        found[u] = j
+    px = py = 0.0
+    for t in range(hits):
+        j = found[t]
+        if j < skip:
+            _, dx, dy = _push(pos[b, j, 0] - x, pos[b, j, 1] - y, radius[b, j] + r)
+            px, py = px - dx, py - dy
+        else:
+            _, dx, dy = _push(x - pos[b, j, 0], y - pos[b, j, 1], r + radius[b, j])
+            px, py = px + dx, py + dy
+    return hits > 0, px, py
+
+
 @jit
-def _project(w, z, move, b):
-    """One Jacobi pass of world b on centres z (2, N) m, in place, with scratch move (2, N):
+def _project(w, robots, obstacles, move, found, b):
+    """One Jacobi pass of world b on its robots' centres, in place, with scratch move (N, 2):
     obstacles push robots out (the robot takes the whole correction), then robots push each
     other apart (half each; coincident centres: +x for the lower index), then walls clip.
     Returns whether anything moved."""
-    n, m = z.shape[1], w.obstacle_radius.shape[1]
+    n = w.active.shape[1]
     busy = False
     for i in range(n):
         if w.active[b, i]:
-            for j in range(m):
-                if w.obstacle_mask[b, j]:
-                    hit, px, py = _push(z[0, i] - w.obstacle_pos[b, j, 0], z[1, i] - w.obstacle_pos[b, j, 1],
-                                        w.radius[b, i] + w.obstacle_radius[b, j])
-                    busy |= hit
-                    move[0, i] += px
-                    move[1, i] += py
-            z[0, i] += move[0, i]
-            z[1, i] += move[1, i]
-    move[:] = 0.0
+            hit, px, py = _pushes(obstacles, b, w.pose[b, i, 0], w.pose[b, i, 1], w.radius[b, i], -1, found)
+            busy |= hit
+            w.pose[b, i, 0] += px
+            w.pose[b, i, 1] += py
+    measure(robots, b, b + 1)
     for i in range(n):
-        for j in range(i + 1, n):  # each pair once: from j's side the push is exactly the negation
-            if w.active[b, i] and w.active[b, j]:
-                hit, px, py = _push(z[0, i] - z[0, j], z[1, i] - z[1, j], w.radius[b, i] + w.radius[b, j])
-                busy |= hit
-                move[0, i] += px
-                move[1, i] += py
-                move[0, j] -= px
-                move[1, j] -= py
+        if w.active[b, i]:
+            hit, move[i, 0], move[i, 1] = _pushes(robots, b, w.pose[b, i, 0], w.pose[b, i, 1], w.radius[b, i], i,
+                                                  found)
+            busy |= hit
     for i in range(n):
-        z[0, i] += 0.5 * move[0, i]
-        z[1, i] += 0.5 * move[1, i]
+        x, y = w.pose[b, i, 0] + 0.5 * move[i, 0], w.pose[b, i, 1] + 0.5 * move[i, 1]
         if w.walls:
-            cx, cy = min(max(z[0, i], w.lo[b, i, 0]), w.hi[b, i, 0]), min(max(z[1, i], w.lo[b, i, 1]), w.hi[b, i, 1])
-            busy |= cx != z[0, i] or cy != z[1, i]
-            z[0, i], z[1, i] = cx, cy
+            cx, cy = min(max(x, w.lo[b, i, 0]), w.hi[b, i, 0]), min(max(y, w.lo[b, i, 1]), w.hi[b, i, 1])
+            busy |= cx != x or cy != y
+            x, y = cx, cy
+        w.pose[b, i, 0], w.pose[b, i, 1] = x, y
     move[:] = 0.0
     return busy
 
 
 @jit
-def _resolve(w, start, z, move, b):
+def _resolve(w, robots, obstacles, start, move, found, b):
     """Resolve the overlaps of world b in place on its poses: Jacobi projection passes until one
     moves nothing, then robots still overlapping by more than w.tol go back to their start
-    (2, N) m, round after round until none does (each round puts back at least one more robot).
-    z, move: scratch (2, N)."""
-    n = z.shape[1]
-    for i in range(n):
-        z[0, i], z[1, i] = w.pose[b, i, 0], w.pose[b, i, 1]
+    (N, 2) m, round after round until none does (each round puts back at least one more robot).
+    move: scratch (N, 2)."""
+    n = w.active.shape[1]
     move[:] = 0.0
     busy = True
     for _ in range(w.passes):
-        busy = _project(w, z, move, b)
+        busy = _project(w, robots, obstacles, move, found, b)
         if not busy:
             break
     while busy:
         busy = False
+        measure(robots, b, b + 1)
         for i in range(n):
-            away = z[0, i] != start[0, i] or z[1, i] != start[1, i]
-            if away and _overlaps(w, z[0], z[1], b, i):
-                move[0, i] = 1.0  # put back after this round's tests
+            away = w.pose[b, i, 0] != start[i, 0] or w.pose[b, i, 1] != start[i, 1]
+            if away and _overlaps(w, robots, obstacles, found, b, i):
+                move[i, 0] = 1.0  # put back after this round's tests
                 busy = True
         for i in range(n):
-            if move[0, i]:
-                z[0, i], z[1, i] = start[0, i], start[1, i]
-                move[0, i] = 0.0
-    for i in range(n):
-        w.pose[b, i, 0], w.pose[b, i, 1] = z[0, i], z[1, i]
+            if move[i, 0]:
+                w.pose[b, i, 0], w.pose[b, i, 1] = start[i, 0], start[i, 1]
+                move[i, 0] = 0.0
 
 
 @jit
-def advance(w, controls, dt, was, now, counts, first, stop):
+def advance(w, g, controls, dt, was, now, counts, first, stop):
     """Worlds first..stop-1 of `WorldState` w one dt s on: integrate controls (B, N, 2) = (v m/s,
-    omega rad/s), resolve the attempted overlaps, flag the contacts (depth > -w.gap) into now
-    (`Touch`, zeroed) and count into counts (B, N, 3) int64 (zeroed) those not in was. Attempted
-    overlaps count as contacts even when resolved away. Obstacles have moved before this."""
+    omega rad/s), index the neighbours into `grid.Grid` g, resolve the attempted overlaps, flag
+    the contacts (depth > -w.gap) into now (`Touch`, zeroed) and count into counts (B, N, 3)
+    int64 (zeroed) those not in was. Attempted overlaps count as contacts even when resolved
+    away. Obstacles have moved before this."""
     n = w.active.shape[1]
-    scratch = np.empty((3, 2, n))
-    start, z, move = scratch[0], scratch[1], scratch[2]
+    scratch, flags = np.empty((stop - first + 1, n, 2)), np.empty((2, stop), np.bool_)  # one allocation each
+    start, move, touch, clash = scratch[1:], scratch[0], flags[0], flags[1]
+    found = np.empty(n + w.obstacle_radius.shape[1] + 1, np.int64)  # `neighbour_scratch`'s first
+    robots, obstacles = neighbours(w, g)
     for b in range(first, stop):
         w.t[b] += dt
         for i in range(n):
-            start[0, i], start[1, i] = w.pose[b, i, 0], w.pose[b, i, 1]
+            start[b - first, i, 0], start[b - first, i, 1] = w.pose[b, i, 0], w.pose[b, i, 1]
         _integrate(w, controls, dt, b)
-        touch, clash = _touching(w, w.gap, now, b)
-        if clash:  # the attempted overlaps alone, then the contacts where the robots end up
+    index(robots, first, stop)
+    index(obstacles, first, stop)
+    _touching(w, robots, obstacles, w.gap, now, found, touch, clash, first, stop)
+    for b in range(first, stop):
+        if clash[b]:  # the attempted overlaps alone, then the contacts where the robots end up
             _clear(now, b)
-            _touching(w, 0.0, now, b)
-            _resolve(w, start, z, move, b)
-            _touching(w, w.gap, now, b)
-        if touch:
-            _events(now, was, counts, b)
+            _touching(w, robots, obstacles, 0.0, now, found, touch, clash, b, b + 1)
+            _resolve(w, robots, obstacles, start[b - first], move, found, b)
+            _touching(w, robots, obstacles, w.gap, now, found, touch, clash, b, b + 1)
+            touch[b] = True
+    _events(w, robots, obstacles, now, was, counts, found, touch, first, stop)
 
 
 @jit
 def step_world(w, controls, dt, was, now, counts, first, stop):
-    """`advance`, called from Python: w, was and now as `plain` tuples (or named)."""
-    advance(state_of(w), controls, dt, touch_of(was), touch_of(now), counts, first, stop)
+    """`advance`, called from Python: w (`World.kernel_args`), was and now as `plain` tuples."""
+    advance(state_of(w[0]), grid_of(w[1]), controls, dt, touch_of(was), touch_of(now), counts, first, stop)
 
 
 @jit
 def touch_now(w, now):
     """Who touches whom (`Touch` now, zeroed) in every world of w, without counting events."""
-    w, now = state_of(w), touch_of(now)
-    for b in range(w.active.shape[0]):
-        _touching(w, w.gap, now, b)
-        for i in range(w.active.shape[1]):
-            now.any[b, i] = now.rw[b, i] or now.rr[b, i].any() or now.ro[b, i].any()
+    w, g, now = state_of(w[0]), grid_of(w[1]), touch_of(now)
+    robots, obstacles = neighbours(w, g)
+    b = w.active.shape[0]
+    index(robots, 0, b)
+    index(obstacles, 0, b)
+    _touching(w, robots, obstacles, w.gap, now, neighbour_scratch(w)[0], np.empty(b, np.bool_), np.empty(b, np.bool_),
+              0, b)
 
 
 @jit
-def gaps(w, b, i):
-    """Smallest surface gaps (m) of robot i of world b to another active robot, an obstacle and
-    a wall (+inf where there is none)."""
-    x, y, r = w.pose[b, i, 0], w.pose[b, i, 1], w.radius[b, i]
-    robot = obstacle = np.inf
-    for j in range(w.active.shape[1]):
-        if j != i and w.active[b, j]:
-            dx, dy = x - w.pose[b, j, 0], y - w.pose[b, j, 1]
-            robot = min(robot, math.sqrt(dx * dx + dy * dy) - (r + w.radius[b, j]))
-    for j in range(w.obstacle_radius.shape[1]):
-        if w.obstacle_mask[b, j]:
-            dx, dy = x - w.obstacle_pos[b, j, 0], y - w.obstacle_pos[b, j, 1]
-            obstacle = min(obstacle, math.sqrt(dx * dx + dy * dy) - (r + w.obstacle_radius[b, j]))
-    return robot, obstacle, (-_wall_depth(w, b, i, x, y) if w.walls else np.inf)
+def gaps(w, robots, obstacles, scratch, out, first, stop):
+    """Smallest surface gaps (m) of every active robot of worlds first..stop-1 to another active
+    robot, an obstacle and a wall into out (3, B, N) (+inf where there is none, and for inactive
+    slots). robots, obstacles: `neighbours` (refreshed here: `grid.refresh`); scratch:
+    `neighbour_scratch(w)`."""
+    found, gap, best = scratch
+    refresh(robots, first, stop)
+    refresh(obstacles, first, stop)
+    for b in range(first, stop):
+        for i in range(w.active.shape[1]):
+            out[0, b, i] = out[1, b, i] = out[2, b, i] = np.inf
+            if not w.active[b, i]:
+                continue
+            x, y, r = w.pose[b, i, 0], w.pose[b, i, 1], w.radius[b, i]
+            near = every_within(robots, b, x, y, r, i, np.inf, found, gap) if one_cell(robots, b) else nearest(
+                robots, b, x, y, r, i, 1, np.inf, found, gap, best)
+            for t in range(near):
+                out[0, b, i] = min(out[0, b, i], gap[t])
+            near = every_within(obstacles, b, x, y, r, -1, np.inf, found, gap) if one_cell(obstacles, b) else nearest(
+                obstacles, b, x, y, r, -1, 1, np.inf, found, gap, best)
+            for t in range(near):
+                out[1, b, i] = min(out[1, b, i], gap[t])
+            if w.walls:
+                out[2, b, i] = -_wall_depth(w, b, i, x, y)
 
 
 @jit
 def _all_gaps(w, out):
     """gaps of every active robot into out (3, B, N) m (+inf for inactive slots)."""
-    w = state_of(w)
-    out[:] = np.inf
-    for b in range(w.active.shape[0]):
-        for i in range(w.active.shape[1]):
-            if w.active[b, i]:
-                out[0, b, i], out[1, b, i], out[2, b, i] = gaps(w, b, i)
+    w, g = state_of(w[0]), grid_of(w[1])
+    robots, obstacles = neighbours(w, g)
+    gaps(w, robots, obstacles, neighbour_scratch(w), out, 0, w.active.shape[0])
 
 
 @jit
 def _all_overlaps(w, out):
     """out (B, N) bool: robot overlaps a robot, an obstacle or a wall beyond w.tol."""
-    w = state_of(w)
+    w, g = state_of(w[0]), grid_of(w[1])
+    found = neighbour_scratch(w)[0]
+    robots, obstacles = neighbours(w, g)
+    refresh(robots, 0, w.active.shape[0])
+    refresh(obstacles, 0, w.active.shape[0])
     for b in range(w.active.shape[0]):
-        zx, zy = w.pose[b, :, 0].copy(), w.pose[b, :, 1].copy()
         for i in range(w.active.shape[1]):
-            out[b, i] = _overlaps(w, zx, zy, b, i)
+            out[b, i] = _overlaps(w, robots, obstacles, found, b, i)
 
 
 @dataclass
@@ -387,6 +468,9 @@ class World:
 
     Code that writes radius, obstacle_radius, obstacle_mask, obstacle_vel or arena outside
     `step` calls `invalidate()` (Simulation does on reset): the wall bounds are kept.
+    single_cell: the most robots (or obstacles) a world indexes in one cell (`grid.Grid.empty`):
+    0 always indexes the fine grid, a huge number always one cell (the all-pairs search), which
+    is how the tests compare the two.
     """
 
     pose: np.ndarray
@@ -399,6 +483,7 @@ class World:
     obstacle_mask: np.ndarray
     arena: np.ndarray
     t: np.ndarray
+    single_cell = SINGLE_CELL_BODIES  # a setting of the class, not a field: tests switch it for all worlds
 
     def __post_init__(self):
         self.touch = Touch.zeros(*self.shape)
@@ -422,12 +507,18 @@ class World:
             self._state = WorldState(self.pose, self.velocity, self.t, self.radius, self.active, self.obstacle_pos,
                                      self.obstacle_vel, self.obstacle_radius, self.obstacle_mask, lo, hi,
                                      np.ascontiguousarray(self.arena, float), bool(np.isfinite(self.arena).any()), PROJECTION_PASSES, OVERLAP_TOL, CONTACT_GAP)
+            self._grid, self._packed = Grid.empty(*self.shape, self.single_cell)
         return self._state
 
+    def kernel_grid(self):
+        """The neighbour `grid.Grid` of this world (the same object until `invalidate`)."""
+        self.kernel_state()
+        return self._grid
+
     def kernel_args(self):
-        """`kernel_state()` as the `plain` tuple kernels called from Python take."""
+        """(`kernel_state()` as a `plain` tuple, the packed `kernel_grid()` (`grid.unpack`)): what kernels called from Python take."""
         if self._state is None or self._plain is None:
-            self._plain = plain(self.kernel_state())
+            self._plain = plain(self.kernel_state()), self._packed
         return self._plain
 
     @property
