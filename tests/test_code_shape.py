@@ -28,7 +28,7 @@ def test_no_function_has_more_than_12_parameters():
 
 
 def test_the_package_stays_within_its_line_budget():
-    assert sum(len(p.read_text().splitlines()) for p in FILES) <= 9839  # 0.2.0 left it at 6,973 (#20); #21 and #25 brought it to 7,628, #22 (features, mixtures, imitation, central critic, curves) to 8,423; #24 items 1-3 (sensing range, lidar, walls) added 192 to 8,634 and raised the budget by as much; #24 items 4-5 (noise, delay, communication range) added 373 to 9,007, #24 item 7 (suite conditions, robustness table and figure) 112 and #23 items 2-4 (growing random start box, grid shape, node-grid assignment, swarm rendering) 194, to 9,314, and raised it by as much; #22's learning-rate schedule 18, to 9,332; #23 item 1 (neighbour grid, shaped so that small worlds do not pay for it) 507, to 9,839, and raised it by as much; new capabilities pay for their lines here
+    assert sum(len(p.read_text().splitlines()) for p in FILES) <= 9857  # 0.2.0 left it at 6,973 (#20); #21 and #25 brought it to 7,628, #22 (features, mixtures, imitation, central critic, curves) to 8,423; #24 items 1-3 (sensing range, lidar, walls) added 192 to 8,634 and raised the budget by as much; #24 items 4-5 (noise, delay, communication range) added 373 to 9,007, #24 item 7 (suite conditions, robustness table and figure) 112 and #23 items 2-4 (growing random start box, grid shape, node-grid assignment, swarm rendering) 194, to 9,314, and raised it by as much; #22's learning-rate schedule 18, to 9,332; #23 item 1 (neighbour grid, shaped so that small worlds do not pay for it) 507, to 9,839, and the assignment's free-node scan 18, to 9,857, and raised it by as much; new capabilities pay for their lines here
 
 
 def _imports():

@@ -26,19 +26,21 @@ METHODS = ("priority", "optimal", "fixed")
 _BRUTE_FORCE_MAX = 6  # up to 6! = 720 permutations the optimal matching is one numpy pass
 ONE_CELL = 16  # live nodes up to which the grid is a single cell (`node_grid`)
 _SLACK = 1e-9  # m: a ring is left unseen only when it is this much farther than the best cost (rounding)
+SCAN = 16  # a robot that has looked into more than (free nodes / SCAN) cells looks at every free node instead
 
 
 # Rows of the work array of `serial_dictatorship` (`scratch`): robots in priority order; per node
 # 1 if taken, its cell (-1: not live) and its place in MEMBERS; per cell its first member and its
-# number of free nodes; the live nodes by cell, the free ones of a cell first.
-ORDER, TAKEN, CELL, PLACE, START, FREE, MEMBERS = range(7)
+# number of free nodes; the live nodes by cell, the free ones of a cell first; the free nodes in
+# one list (LEFT) and each one's place in it (LEFT_AT).
+ORDER, TAKEN, CELL, PLACE, START, FREE, MEMBERS, LEFT, LEFT_AT = range(9)
 
 
 @jit
 def scratch(n, k):
-    """The (7, max(N, 3K + 2)) int64 work array of `serial_dictatorship` for n robots and k nodes
+    """The (9, max(N, 3K + 2)) int64 work array of `serial_dictatorship` for n robots and k nodes
     (one array, indexed by row: a tuple of arrays would cost reference counting per world)."""
-    return np.empty((7, max(n, 3 * k + 2)), np.int64)
+    return np.empty((9, max(n, 3 * k + 2)), np.int64)
 
 
 class Grid(NamedTuple):
@@ -91,12 +93,15 @@ def node_grid(node_xy, node_mask, work, b):
     for c in range(grid.gx * grid.gy):
         work[START, c + 1] = work[START, c] + work[FREE, c]
         work[FREE, c] = 0
+    live = 0
     for j in range(node_mask.shape[1]):
         if node_mask[b, j]:
             c = work[CELL, j]
             work[PLACE, j] = work[START, c] + work[FREE, c]
             work[MEMBERS, work[PLACE, j]] = j
             work[FREE, c] += 1
+            work[LEFT, live], work[LEFT_AT, j] = j, live
+            live += 1
     return grid
 
 
@@ -120,7 +125,9 @@ def serial_dictatorship(robot_xy, node_xy, grid, present, priority, previous, hy
 
     Each robot looks at its previous node first, then at the rings of the node grid's cells
     (`node_grid`) around its own cell, outwards, until the next ring is farther than its best
-    cost: before ring r every node unseen is at least (r - 1) cell sides away. One loop that
+    cost: before ring r every node unseen is at least (r - 1) cell sides away. Once it has looked
+    into more than 1 / `SCAN` as many cells as there are free nodes (a late robot whose near nodes
+    are taken, rings of empty cells around it), it looks at every free node instead. One loop that
     calls only on numbers: an array handed to a call costs a reference count each way, more
     than a small world's whole search (hence the grid is built by the caller)."""
     count = 0
@@ -142,8 +149,16 @@ def serial_dictatorship(robot_xy, node_xy, grid, present, priority, previous, hy
         # one cell: ring 0, at distance >= 0, is the whole grid wherever the robot is
         cx, cy = _cell_of(grid, x, y) if grid.gx * grid.gy > 1 else (0, 0)
         first = max(0, cx - (grid.gx - 1), -cx, cy - (grid.gy - 1), -cy)  # the nearest ring holding cells
+        seen = 0  # cells looked into
         for r in range(first, max(cx, grid.gx - 1 - cx, cy, grid.gy - 1 - cy) + 1):
             if best >= 0 and max(r - 1, 0) * grid.size > best_cost + _SLACK:
+                break
+            if SCAN * seen > left:  # few free nodes for the cells already searched: look at each one
+                for m in range(left):
+                    j = work[LEFT, m]
+                    cost = _cost(x, y, node_xy[b, j, 0], node_xy[b, j, 1], j == p, hysteresis)
+                    if best < 0 or cost < best_cost or (cost == best_cost and j < best):
+                        best, best_cost = j, cost
                 break
             for ry in range(max(cy - r, 0), min(cy + r, grid.gy - 1) + 1):
                 row = ry == cy - r or ry == cy + r  # a full row of the ring, else its two ends
@@ -152,6 +167,7 @@ def serial_dictatorship(robot_xy, node_xy, grid, present, priority, previous, hy
                     rx = t if row else cx - r + 2 * r * t
                     if 0 <= rx < grid.gx:
                         c = ry * grid.gx + rx
+                        seen += 1
                         for m in range(work[START, c], work[START, c] + work[FREE, c]):
                             j = work[MEMBERS, m]
                             cost = _cost(x, y, node_xy[b, j, 0], node_xy[b, j, 1], j == p, hysteresis)
@@ -164,6 +180,8 @@ def serial_dictatorship(robot_xy, node_xy, grid, present, priority, previous, hy
             work[MEMBERS, work[PLACE, best]], work[MEMBERS, last] = other, best
             work[PLACE, other], work[PLACE, best] = work[PLACE, best], last
             work[FREE, c] -= 1
+            last = work[LEFT, left - 1]  # out of the free list, the last one in its place
+            work[LEFT, work[LEFT_AT, best]], work[LEFT_AT, last] = last, work[LEFT_AT, best]
             left -= 1
             if left == 0:  # the rest keep -1
                 break
