@@ -370,7 +370,7 @@ def advance(w, g, controls, dt, was, now, counts, first, stop):
     n = w.active.shape[1]
     scratch, flags = np.empty((stop - first + 1, n, 2)), np.empty((2, stop), np.bool_)  # one allocation each
     start, move, touch, clash = scratch[1:], scratch[0], flags[0], flags[1]
-    found = np.empty(n + w.obstacle_radius.shape[1] + 1, np.int64)  # `neighbour_scratch`'s first
+    found = neighbour_scratch(w)[0]
     robots, obstacles = neighbours(w, g)
     for b in range(first, stop):
         w.t[b] += dt
