@@ -164,6 +164,39 @@ def test_critic_warmup_leaves_the_cloned_actor_untouched(tmp_path):
     assert not torch.equal(a.action_net.weight, PPO.load(tmp_path / "free" / "model.zip").policy.action_net.weight)
 
 
+def test_init_continues_a_checkpoint_with_its_own_exploration(tmp_path):
+    """[init] starts a run from a checkpoint's weights: with critic_warmup = 1 the first update
+    leaves the actor as loaded (log_std set to [init]'s), only the value net learns."""
+    import torch
+    from stable_baselines3 import PPO
+
+    base = _scratch_tiny(tmp_path)
+    base["train"]["timesteps"] = 1
+    del base["eval"]
+    train(base, tmp_path / "base", progress=False)
+    tuned = _scratch_tiny(tmp_path)
+    tuned["eval"]["every"] = 10 ** 9
+    tuned["init"] = {"model": str(tmp_path / "base" / "model.zip"), "log_std": -3.0, "critic_warmup": 1}
+    tuned["train"].update(timesteps=16 * 11, seed=7)  # one rollout of 16 steps x 11 robot slots
+    train(tuned, tmp_path / "tuned", progress=False)
+    a, b = (PPO.load(tmp_path / d / "model.zip").policy for d in ("base", "tuned"))
+    for p, q in zip([*a.mlp_extractor.policy_net.parameters(), *a.action_net.parameters()],
+                    [*b.mlp_extractor.policy_net.parameters(), *b.action_net.parameters()]):
+        assert torch.equal(p, q)
+    assert torch.equal(b.log_std, torch.full((2,), -3.0)) and not torch.equal(a.value_net.weight, b.value_net.weight)
+    rows = list(csv.DictReader((tmp_path / "tuned" / "eval.csv").open()))
+    assert int(rows[0]["timesteps"]) == 0  # the loaded policy's score opens the curve
+    other = {**tuned, "algo": {**tuned["algo"], "net_arch": [32]}}
+    with pytest.raises(ValueError, match="another network than"):
+        train(other, tmp_path / "other", progress=False)
+    with pytest.raises(ValueError, match=r"unknown \[init\] key\(s\) \['log_sd'\]"):
+        load_config({**tuned, "init": {"model": tuned["init"]["model"], "log_sd": -3}})
+    with pytest.raises(ValueError, match="model must be a model.zip file, got 'nowhere.zip'"):
+        load_config({**tuned, "init": {"model": "nowhere.zip"}})
+    with pytest.raises(ValueError, match="not with SAC"):
+        load_config({**tuned, "algo": {**tuned["algo"], "name": "SAC"}})
+
+
 def test_bad_imitation_tables_are_named(tmp_path):
     cfg = _scratch_tiny(tmp_path)
     with pytest.raises(ValueError, match=r"unknown \[imitate\] key\(s\) \['round'\]"):

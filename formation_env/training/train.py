@@ -51,7 +51,8 @@ EVAL_COLUMNS = ("timesteps", "wall_s", "score", "score_ci95", "formation_error_m
 
 def load_config(path):
     """The training config: [env] vector-env kwargs, [algo] name + SB3 kwargs, [train] budget,
-    optional [residual] {base, scale} and [eval] {suite, episodes, every, seed}. `path` is a
+    optional [residual] {base, scale}, [eval] {suite, episodes, every, seed} and a warm start,
+[imitate] (imitation.py) or [init] {model, log_std, critic_warmup} (`check_init`). `path` is a
     TOML file, a JSON file (.json) or an already-parsed dict, checked the same way."""
     cfg = path
     if not isinstance(path, dict):
@@ -78,6 +79,10 @@ def load_config(path):
         if name != "PPO" or "residual" in cfg:
             raise ValueError(f"{path}: [imitate] warm-starts a PPO actor that acts alone: not with {name} or [residual]")
         cfg = {**cfg, "imitate": check_imitation(cfg["imitate"], path)}
+    if "init" in cfg:
+        if name != "PPO" or "imitate" in cfg or "residual" in cfg:
+            raise ValueError(f"{path}: [init] continues a PPO checkpoint's network: not with {name}, [imitate] or [residual]")
+        cfg = {**cfg, "init": check_init(cfg["init"], path)}
     try:
         check_action_repeat(cfg["env"].get("action_repeat", 1))
     except ValueError as err:
@@ -90,6 +95,43 @@ def load_config(path):
             if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not rate >= 0:
                 raise ValueError(f"{path}: [algo] {key} must be a number >= 0 with learning_rate_final, got {rate!r}")
     return cfg
+
+
+def check_init(table, path="config"):
+    """The [init] table: `model` (a PPO model.zip whose weights, and normalizer statistics when a
+    vecnormalize.pkl lies beside it, start the run), `log_std` (the exploration it resumes with,
+    default: the checkpoint's) and `critic_warmup` (updates with the actor frozen, default 0)."""
+    unknown = sorted(set(table) - {"model", "log_std", "critic_warmup"})
+    if unknown:
+        raise ValueError(f"{path}: unknown [init] key(s) {unknown}; valid: ['critic_warmup', 'log_std', 'model']")
+    if not Path(str(table.get("model", ""))).is_file():
+        raise ValueError(f"{path}: [init] model must be a model.zip file, got {table.get('model')!r}")
+    warmup = table.get("critic_warmup", 0)
+    if isinstance(warmup, bool) or not isinstance(warmup, int) or warmup < 0:
+        raise ValueError(f"{path}: [init] critic_warmup must be an integer >= 0 (rollouts), got {warmup!r}")
+    log_std = table.get("log_std")
+    if log_std is not None and (isinstance(log_std, bool) or not isinstance(log_std, (int, float)) or not math.isfinite(log_std)):
+        raise ValueError(f"{path}: [init] log_std must be a finite number, got {log_std!r}")
+    return {"log_std": None, "critic_warmup": 0, **table}
+
+
+def start_from(model, venv, table):
+    """Load [init]'s checkpoint into `model` (the run's own, so its schedule, gamma and budget are
+    the config's): the policy's weights, the normalizer's observation statistics, then `log_std`."""
+    source = stable_baselines3.PPO.load(table["model"], device="cpu")
+    if source.observation_space.shape != model.observation_space.shape:
+        raise ValueError(f"[init] {table['model']} reads observations of shape {source.observation_space.shape}, "
+                         f"this run's are {model.observation_space.shape}")
+    try:
+        model.policy.load_state_dict(source.policy.state_dict())
+    except RuntimeError as err:
+        raise ValueError(f"[init] {table['model']} has another network than [algo] net_arch: {err}") from None
+    stats = Path(table["model"]).with_name("vecnormalize.pkl")
+    if venv.norm_obs and stats.is_file():
+        venv.obs_rms = VecNormalize.load(str(stats), venv.venv).obs_rms
+    if table["log_std"] is not None:
+        with torch.no_grad():
+            model.policy.log_std.fill_(float(table["log_std"]))
 
 
 class LinearRate:
@@ -194,6 +236,8 @@ def _setup(cfg, out, seed, obstacles, resume):
         model = getattr(stable_baselines3, cfg["algo"]["name"].upper()).load(str(out / "model.zip"), env=venv, device="cpu")
     else:
         model = new_model(cfg["algo"], venv, seed, raw.venv.local_size if raw.venv.central else None)
+        if "init" in cfg:
+            start_from(model, venv, cfg["init"])
     tensorboard = importlib.util.find_spec("tensorboard") is not None
     model.set_logger(configure(str(out), ["csv", "tensorboard"] if tensorboard else ["csv"]))
     return venv, model
@@ -231,8 +275,9 @@ def train(config, out, seed=None, timesteps=None, resume=False, progress=True, c
     bar = progress_bar(max(ends[-1] - start_steps, 0), "transition", progress, unit_scale=True)
     callbacks = [_Checkpoints(out, meta, every), MaskAbsentSlots() if algo_name == "PPO" else None,  # absent robot
                  evaluator, _Progress(bar, evaluator)]  # slots stay out of the PPO update
-    if "imitate" in cfg and model.num_timesteps == 0:
-        callbacks.append(CriticWarmup(cfg["imitate"]["critic_warmup"]))
+    warm_start = cfg.get("imitate") or cfg.get("init")
+    if warm_start and model.num_timesteps == 0:
+        callbacks.append(CriticWarmup(warm_start["critic_warmup"]))
     callbacks = [c for c in callbacks if c is not None]
     start, current = time.time(), 0
     with bar:
@@ -240,9 +285,9 @@ def train(config, out, seed=None, timesteps=None, resume=False, progress=True, c
             meta["imitation"] = imitate(model, vector_envs(cfg["env"], seed), cfg["imitate"], seed,
                                         cfg["env"].get("features", False), bar)
             _write_meta(out, meta)
-            if evaluator is not None:
-                evaluator.init_callback(model)
-                evaluator.run(0)  # the warm-started actor's score opens the curve
+        if warm_start and evaluator is not None and model.num_timesteps == 0 and not evaluator.rows:
+            evaluator.init_callback(model)
+            evaluator.run(0)  # the warm-started actor's score opens the curve
         for k, obstacles in enumerate(stages):
             # A resumed run picks the curriculum up where it stopped, towards the same total budget.
             todo = math.ceil(max(ends[k] - model.num_timesteps, 0) / unit) * unit
