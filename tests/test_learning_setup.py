@@ -110,6 +110,21 @@ def test_scratch_config_trains_and_its_checkpoint_acts_on_features(tmp_path):
         obs, *_ = env.step(actions)
 
 
+def test_a_checkpoint_of_feature_set_2_is_fed_that_set(tmp_path):
+    cfg = _scratch_tiny(tmp_path)
+    cfg["env"]["features"] = 2
+    cfg["train"]["timesteps"] = 1
+    del cfg["eval"]
+    train(cfg, tmp_path / "run", progress=False)
+    env = formation_env.parallel_env("paper_obstacles")
+    policy = make_policy(f"sb3:{tmp_path / 'run' / 'model.zip'}", env)
+    assert policy.features == 2 and policy.model.observation_space.shape == (82,)
+    obs, _ = env.reset(seed=0)
+    assert all(env.action_space(a).contains(act) for a, act in policy.act(obs).items())
+    with pytest.raises(ValueError, match=r"\[env\] features must be true, false, 1 or 2"):
+        load_config({**cfg, "env": {**cfg["env"], "features": 3}})
+
+
 def test_imitation_warm_start_moves_the_actor_to_the_teacher(tmp_path):
     cfg = _scratch_tiny(tmp_path, rounds=2, decisions=30, epochs=20, log_std=-2.0)
     cfg["train"]["timesteps"] = 0

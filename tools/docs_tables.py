@@ -304,7 +304,7 @@ def sensing_table():
 def feature_table():
     """The network features (policies.features): the head, one neighbour slot's block, then the
     sensing features where the layout has them."""
-    from formation_env.policies.features import HEAD_FEATURES, LIDAR_FEATURE, NEIGHBOUR_FEATURES, WALL_FEATURES
+    from formation_env.policies.features import HEAD_FEATURES, LIDAR_FEATURE, NEIGHBOUR_FEATURES, SIGNED_FEATURES, WALL_FEATURES
 
     rows = [[k, f"`{name}`", "head", formula] for k, (name, formula) in enumerate(HEAD_FEATURES)]
     start = len(HEAD_FEATURES)
@@ -313,6 +313,7 @@ def feature_table():
     end = f"{start}+8S"  # S: the slots, obstacles and robots
     rows += [[f"{end}+k", f"`{LIDAR_FEATURE[0]}k`", "lidar beam k (if set)", LIDAR_FEATURE[1]]]
     rows += [[f"{end}+B+{k}", f"`{name}`", "nearest wall (if set)", formula] for k, (name, formula) in enumerate(WALL_FEATURES)]
+    rows += [[f"{end}+B+4W+{k}", f"`{name}`", "set 2 only", formula] for k, (name, formula) in enumerate(SIGNED_FEATURES)]
     return _table(["index", "name", "part", "formula"], rows)
 
 

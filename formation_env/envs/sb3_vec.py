@@ -14,7 +14,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from gymnasium import spaces
 from stable_baselines3.common.vec_env import VecEnv
 
-from ..policies.features import env_features, feature_size
+from ..policies.features import env_features, feature_size, feature_version
 from ..sim.observations import state_size
 from .vector import FormationVectorEnv
 
@@ -25,8 +25,8 @@ class FormationSB3VecEnv(VecEnv):
     different scenarios (robot counts, obstacle densities, shapes) trains one network on their
     mixture; their observations must have one size.
 
-    `features=True` serves `policies.features` (fixed scales, in [-1, 1]) instead of the raw
-    observation. `central_critic=True` appends the world's `state()` to each row (padded to the
+    `features=True` (or 2, the feature set with the signed node offset) serves `policies.features`
+    (fixed scales, in [-1, 1]) instead of the raw observation. `central_critic=True` appends the world's `state()` to each row (padded to the
     largest scenario's robots, obstacles and nodes: `policies.central_critic` reads it in the
     critic only); `local_size` is the length of the rows' observation part. `stagger=True` ends each world's first episode early, after a uniform number of
     decisions drawn from the reset seed, so that later episodes start out of phase and each
@@ -36,7 +36,7 @@ class FormationSB3VecEnv(VecEnv):
         venvs = list(venv) if isinstance(venv, (list, tuple)) else [venv]
         self.venvs = [v if v is not None else FormationVectorEnv(**vector_env_kwargs) for v in venvs]
         self.venv = self.venvs[0]
-        self.features, self.stagger = bool(features), bool(stagger)
+        self.features, self.stagger = feature_version(features), bool(stagger)
         if self.stagger and not all(isinstance(v, FormationVectorEnv) for v in self.venvs):
             raise ValueError("stagger needs plain FormationVectorEnvs (a residual env's base would miss the restart)")
         sizes = {v.single_observation_space.shape for v in self.venvs}
@@ -47,7 +47,7 @@ class FormationSB3VecEnv(VecEnv):
         space = self.venv.single_observation_space
         if self.features:
             extra = space.shape[0] - self.venv.observation_layout.size
-            space = spaces.Box(-1.0, 1.0, (feature_size(self.venv.observation_layout) + extra,), np.float32)
+            space = spaces.Box(-1.0, 1.0, (feature_size(self.venv.observation_layout, self.features) + extra,), np.float32)
         self.local_size, self.central = space.shape[0], bool(central_critic)
         if self.central:
             pad = tuple(max(v.scenario.dims()[j] for v in self.venvs) for j in range(3))
@@ -72,7 +72,7 @@ class FormationSB3VecEnv(VecEnv):
         """obs (B, N, d) of `venv` as the flat (B*N, d') rows the network reads; `state` (B, S):
         the worlds' states for central-critic rows (default: `venv.state()` now)."""
         if self.features:
-            obs = env_features(venv, obs)
+            obs = env_features(venv, obs, self.features)
         if self.central:
             state = venv.state() if state is None else state
             present = obs.any(-1, keepdims=True)  # absent slots stay all-zero rows

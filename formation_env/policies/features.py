@@ -13,6 +13,12 @@ slot reads 0, "infinitely far", never "a body at your centre". The node offset i
 length scales, exp(-d / s) for s = 2, 10, 50, 200 cm (the score's own 2 and 10 cm among them), so
 the last centimetres before the node stay resolved and a missing node reads "far" as well.
 `FEATURES` is the table of docs/observations.md ("Network features").
+
+Versions: 1 is the set above. 2 appends the node offset itself, signed, tanh(x / s) and
+tanh(y / s) at s = 2 and 10 cm (`SIGNED_FEATURES`): the bearing flips from +1 to -1 as a robot
+passes its node, so under set 1 a network can only hold a node by alternating stop and go
+(a ~5 mm limit cycle at one decision per 0.2 s), where a signed offset lets it brake smoothly.
+A checkpoint's config.json says its version ([env] features = true, 1 or 2).
 """
 
 from __future__ import annotations
@@ -48,6 +54,9 @@ NEIGHBOUR_FEATURES = (
     ("vx", "tanh(vx / v_max), robot frame"),
     ("vy", "tanh(vy / v_max)"),
 )
+# Version 2 only, after everything else (docs: "Versions" above).
+SIGNED_FEATURES = tuple((f"node_{axis}_{round(s * 100)}cm", f"tanh({axis} / {s} m), {axis}: node offset, robot frame")
+                        for s in NODE_SCALES[:2] for axis in "xy")
 # After the slots, only where the layout has them (docs/sensing.md): each lidar beam, then the wall.
 LIDAR_FEATURE = ("lidar", "reading / lidar.range, in [0, 1]")
 WALL_FEATURES = (
@@ -59,17 +68,25 @@ _RAW = {name: k for k, (name, _, _) in enumerate(HEAD)}
 _RAW_BLOCK = {name: k for k, (name, _, _) in enumerate(NEIGHBOUR)}
 
 
-def feature_size(layout):
-    """Length of one robot's feature vector for an `ObservationLayout`."""
-    return len(feature_names(layout))
+def feature_version(value):
+    """The feature set of an [env] `features` value: 0 (raw observations; False), 1 (True) or 2."""
+    if isinstance(value, bool) or value in (0, 1, 2):
+        return int(value)
+    raise ValueError(f"features must be true, false, 1 or 2 (the feature set), got {value!r}")
 
 
-def feature_names(layout):
-    """[(name, formula)] of every entry of the feature vector."""
+def feature_size(layout, version=1):
+    """Length of one robot's feature vector for an `ObservationLayout` and feature set."""
+    return len(feature_names(layout, version))
+
+
+def feature_names(layout, version=1):
+    """[(name, formula)] of every entry of the feature vector of set `version` (1 or 2)."""
     rows = list(HEAD_FEATURES)
     for kind, count in (("obstacle", layout.obstacles), ("robot", layout.robots)):
         rows += [(f"{kind}{k}_{name}", formula) for k in range(count) for name, formula in NEIGHBOUR_FEATURES]
-    return rows + [(f"{LIDAR_FEATURE[0]}{k}", LIDAR_FEATURE[1]) for k in range(layout.beams)] + list(WALL_FEATURES) * layout.walls
+    rows += [(f"{LIDAR_FEATURE[0]}{k}", LIDAR_FEATURE[1]) for k in range(layout.beams)] + list(WALL_FEATURES) * layout.walls
+    return rows + list(SIGNED_FEATURES) * (feature_version(version) >= 2)
 
 
 def _unit(x, y):
@@ -79,8 +96,8 @@ def _unit(x, y):
     return np.where(d > 0, x / safe, 0.0), np.where(d > 0, y / safe, 0.0), d
 
 
-def features(obs, layout, v_max, omega_max):
-    """Features (..., feature_size(layout) + extra) float32 of observations (..., layout.size +
+def features(obs, layout, v_max, omega_max, version=1):
+    """Features (..., feature_size(layout, version) + extra) float32 of observations (..., layout.size +
     extra) (any leading shape): the observation's entries in [-1, 1], then its `extra` trailing
     columns as they are (a residual env's base action, already unit). Lidar readings and the
     nearest wall, where the layout has them, come after the slots (`LIDAR_FEATURE`, `WALL_FEATURES`). v_max (m/s) and omega_max
@@ -103,7 +120,9 @@ def features(obs, layout, v_max, omega_max):
     near = [mask * np.exp(-gap / s) for s in GAP_SCALES]
     per_slot = np.stack([mask, cos_n, sin_n, *near, np.tanh(radius / RADIUS_SCALE), np.tanh(b("vx") / v_max),
                          np.tanh(b("vy") / v_max)], -1)
-    out = np.concatenate([np.stack(head, -1), per_slot.reshape(*obs.shape[:-1], -1), _sensing(obs, layout), extra], -1)
+    signed = [has * np.tanh(h(f"node_{axis}") / s) for s in NODE_SCALES[:2] for axis in "xy"] * (feature_version(version) >= 2)
+    out = np.concatenate([np.stack(head, -1), per_slot.reshape(*obs.shape[:-1], -1), _sensing(obs, layout),
+                          np.stack(signed, -1) if signed else extra[..., :0], extra], -1)
     return out.astype(np.float32)
 
 
@@ -119,7 +138,7 @@ def _sensing(obs, layout):
     return np.concatenate([lidar, *near, wall[..., 1:]], -1)
 
 
-def env_features(env, obs):
-    """`features` of observations (..., obs_dim) of `env` (any env with `observation_layout`
-    and `scenario`), at its scenario's v_max and omega_max."""
-    return features(obs, env.observation_layout, env.scenario.v_max, env.scenario.omega_max)
+def env_features(env, obs, version=1):
+    """`features` (set `version`) of observations (..., obs_dim) of `env` (any env with
+    `observation_layout` and `scenario`), at its scenario's v_max and omega_max."""
+    return features(obs, env.observation_layout, env.scenario.v_max, env.scenario.omega_max, version)

@@ -1,6 +1,6 @@
 """A trained stable-baselines3 model as a Policy: `make_policy("sb3:path/to/model.zip", env)`.
 Observations reach the network as in training: as features (policies.features) when the
-config's [env] says `features = true`, else normalized with the checkpoint's `vecnormalize.pkl`
+config's [env] says `features = true` (or 2: that feature set), else normalized with the checkpoint's `vecnormalize.pkl`
 (its observation statistics, if it kept any); a model trained with residual actions (`config.json` has a `residual` table) acts through the same base
 policy and scale (formation_env.policies.residual). Needs the `rl` extra.
 """
@@ -16,7 +16,7 @@ import stable_baselines3
 
 from .residual import BASE_FIELDS, DEFAULT_BASE, DEFAULT_SCALE, apply_residual, with_base
 from .base import BatchPolicy
-from .features import env_features, feature_size
+from .features import env_features, feature_size, feature_version
 
 ALGORITHMS = ("PPO", "SAC")
 
@@ -39,8 +39,8 @@ class SB3Policy(BatchPolicy):
             self.base = make_base(residual.get("base", DEFAULT_BASE), env)
             self.scale = float(residual.get("scale", DEFAULT_SCALE))
         extra = len(BASE_FIELDS) if self.base is not None else 0
-        self.features = bool(config.get("config", {}).get("env", {}).get("features", False))
-        size = feature_size(env.observation_layout) if self.features else self.obs_dim
+        self.features = feature_version(config.get("config", {}).get("env", {}).get("features", False))
+        size = feature_size(env.observation_layout, self.features) if self.features else self.obs_dim
         expected, given = self.model.observation_space.shape, (size + extra,)
         # a central critic's rows end in the world state, which its actor never reads: zeros stand in
         self.state_pad = expected[0] - given[0] if config.get("config", {}).get("env", {}).get("central_critic") else 0
@@ -67,7 +67,7 @@ class SB3Policy(BatchPolicy):
         base = self.base.act_batch(obs) if self.base is not None else None
         full = with_base(obs, base) if base is not None else obs
         if self.features:
-            full = env_features(self._env, full)
+            full = env_features(self._env, full, self.features)
         if self.state_pad:
             full = np.concatenate([full, np.zeros((*full.shape[:2], self.state_pad), full.dtype)], -1)
         b, n, d = full.shape

@@ -42,9 +42,10 @@ def check_imitation(table, path="config"):
 
 
 def _student_input(venv, obs, use_features):
-    """The network's rows (B*N, d) for raw observations (B, N, obs_dim) of `venv`."""
+    """The network's rows (B*N, d) for raw observations (B, N, obs_dim) of `venv`, as features of
+    set `use_features` (0: raw)."""
     if use_features:
-        obs = env_features(venv, obs)
+        obs = env_features(venv, obs, use_features)
     return np.asarray(obs, np.float32).reshape(-1, obs.shape[-1])
 
 

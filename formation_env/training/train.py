@@ -38,6 +38,7 @@ from ..envs.vector import FormationVectorEnv
 from ..evaluation.harness import atomic_write, evaluate, progress_bar
 from ..evaluation.plots import pyplot, save_png
 from ..policies.central_critic import CentralCriticPolicy
+from ..policies.features import feature_version
 from ..policies.sb3 import ALGORITHMS
 from ..scenarios import RewardWeights, get_scenario
 from ..scenarios.loader import tomllib
@@ -85,6 +86,7 @@ def load_config(path):
         cfg = {**cfg, "init": check_init(cfg["init"], path)}
     try:
         check_action_repeat(cfg["env"].get("action_repeat", 1))
+        feature_version(cfg["env"].get("features", False))
     except ValueError as err:
         raise ValueError(f"{path}: [env] {err}") from None
     if "horizon_s" in cfg["algo"]:
@@ -283,7 +285,7 @@ def train(config, out, seed=None, timesteps=None, resume=False, progress=True, c
     with bar:
         if "imitate" in cfg and model.num_timesteps == 0 and not meta.get("imitation"):
             meta["imitation"] = imitate(model, vector_envs(cfg["env"], seed), cfg["imitate"], seed,
-                                        cfg["env"].get("features", False), bar)
+                                        feature_version(cfg["env"].get("features", False)), bar)
             _write_meta(out, meta)
         if warm_start and evaluator is not None and model.num_timesteps == 0 and not evaluator.rows:
             evaluator.init_callback(model)
