@@ -1,7 +1,6 @@
 """The docs cannot drift from the code: generated tables are current, examples run, files load."""
 
 import difflib
-import os
 import re
 from pathlib import Path
 

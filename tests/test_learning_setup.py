@@ -201,6 +201,14 @@ def test_init_continues_a_checkpoint_with_its_own_exploration(tmp_path):
     assert torch.equal(b.log_std, torch.full((2,), -3.0)) and not torch.equal(a.value_net.weight, b.value_net.weight)
     rows = list(csv.DictReader((tmp_path / "tuned" / "eval.csv").open()))
     assert int(rows[0]["timesteps"]) == 0  # the loaded policy's score opens the curve
+    wide = {**tuned, "env": {**tuned["env"], "features": 2}}  # set 1 -> set 2: the new inputs start at zero weight
+    train(wide, tmp_path / "wide", progress=False)
+    c = PPO.load(tmp_path / "wide" / "model.zip").policy
+    first = c.mlp_extractor.policy_net[0].weight
+    assert first.shape[1] == 82 and torch.equal(first[:, :78], a.mlp_extractor.policy_net[0].weight) and not first[:, 78:].any()
+    back = {**tuned, "init": {**tuned["init"], "model": str(tmp_path / "wide" / "model.zip")}}
+    with pytest.raises(ValueError, match=r"reads observations of shape \(82,\) \(feature set 2\), this run's are \(78,\) \(feature set 1\)"):
+        train(back, tmp_path / "back", progress=False)
     other = {**tuned, "algo": {**tuned["algo"], "net_arch": [32]}}
     with pytest.raises(ValueError, match="another network than"):
         train(other, tmp_path / "other", progress=False)

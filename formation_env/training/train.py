@@ -38,7 +38,7 @@ from ..envs.vector import FormationVectorEnv
 from ..evaluation.harness import atomic_write, evaluate, progress_bar
 from ..evaluation.plots import pyplot, save_png
 from ..policies.central_critic import CentralCriticPolicy
-from ..policies.features import feature_version
+from ..policies.features import SIGNED_FEATURES, feature_version
 from ..policies.sb3 import ALGORITHMS
 from ..scenarios import RewardWeights, get_scenario
 from ..scenarios.loader import tomllib
@@ -117,15 +117,22 @@ def check_init(table, path="config"):
     return {"log_std": None, "critic_warmup": 0, **table}
 
 
-def start_from(model, venv, table):
+def start_from(model, venv, table, features=0):
     """Load [init]'s checkpoint into `model` (the run's own, so its schedule, gamma and budget are
-    the config's): the policy's weights, the normalizer's observation statistics, then `log_std`."""
+    the config's): the policy's weights, the normalizer's observation statistics, then `log_std`.
+    A checkpoint on feature set 1 may start a run on set 2 (`features`): the signed-offset inputs
+    come last and their weights start at zero, so the network first acts exactly as loaded."""
     source = stable_baselines3.PPO.load(table["model"], device="cpu")
-    if source.observation_space.shape != model.observation_space.shape:
-        raise ValueError(f"[init] {table['model']} reads observations of shape {source.observation_space.shape}, "
-                         f"this run's are {model.observation_space.shape}")
+    (have,), (want,) = source.observation_space.shape, model.observation_space.shape
+    sidecar = Path(table["model"]).with_name("config.json")
+    was = feature_version(json.loads(sidecar.read_text())["config"]["env"].get("features", False)) if sidecar.is_file() else 0
+    if want != have and not (want - have == len(SIGNED_FEATURES) and (was, features) == (1, 2)):
+        raise ValueError(f"[init] {table['model']} reads observations of shape {(have,)} (feature set {was}), "
+                         f"this run's are {(want,)} (feature set {features})")
+    weights = {k: torch.cat([w, w.new_zeros(w.shape[0], want - have)], 1) if w.ndim == 2 and w.shape[1] == have else w
+               for k, w in source.policy.state_dict().items()}
     try:
-        model.policy.load_state_dict(source.policy.state_dict())
+        model.policy.load_state_dict(weights)
     except RuntimeError as err:
         raise ValueError(f"[init] {table['model']} has another network than [algo] net_arch: {err}") from None
     stats = Path(table["model"]).with_name("vecnormalize.pkl")
@@ -239,7 +246,7 @@ def _setup(cfg, out, seed, obstacles, resume):
     else:
         model = new_model(cfg["algo"], venv, seed, raw.venv.local_size if raw.venv.central else None)
         if "init" in cfg:
-            start_from(model, venv, cfg["init"])
+            start_from(model, venv, cfg["init"], feature_version(cfg["env"].get("features", False)))
     tensorboard = importlib.util.find_spec("tensorboard") is not None
     model.set_logger(configure(str(out), ["csv", "tensorboard"] if tensorboard else ["csv"]))
     return venv, model
