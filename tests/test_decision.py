@@ -176,3 +176,19 @@ def test_training_config_anneals_the_learning_rate():
     assert rate(1.0) == pytest.approx(3e-4) and rate(0.5) == pytest.approx(1.5e-4) and rate(0.0) == 0.0
     with pytest.raises(ValueError, match="learning_rate_final must be a number >= 0.*got -1"):
         load_config({**base, "algo": {"name": "PPO", "learning_rate_final": -1}})
+
+
+def test_a_checkpoint_deployed_at_another_period_is_scored_there(tmp_path):
+    """config.json's "deploy" table sets the period a checkpoint acts at, over its training's."""
+    import json
+
+    from formation_env.evaluation.harness import decision_period
+
+    meta = {"config": {"env": {"action_repeat": 4}}}
+    for name, extra, scored in (("trained", {}, 4), ("every_dt", {"deploy": {"action_repeat": 1}}, 1),
+                                ("every_2", {"deploy": {"action_repeat": 2}}, 2)):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "config.json").write_text(json.dumps({**meta, **extra}))
+        assert decision_period(f"sb3:{tmp_path / name / 'model.zip'}") == scored
+    with pytest.raises(ValueError, match=r"acts at action_repeat 2 \(its config.json\): it is scored at that period, not at action_repeat 4"):
+        decision_period(f"sb3:{tmp_path / 'every_2' / 'model.zip'}", 4)

@@ -99,7 +99,7 @@ def test_scratch_config_trains_and_its_checkpoint_acts_on_features(tmp_path):
     assert policy.features and policy.obs_rms is None  # fixed scales: no running statistics
     # scored at its own decision period (4 engine steps) in any run, beside every-step policies
     assert decision_period(name) == decision_period(name, 4) == 4 and decision_period("reference") == 1
-    with pytest.raises(ValueError, match="trained with action_repeat 4: it is scored at that period, not at action_repeat 2"):
+    with pytest.raises(ValueError, match=r"acts at action_repeat 4 \(its config.json\): it is scored at that period, not at action_repeat 2"):
         decision_period(name, 2)
     rows, _ = evaluate([name, "go_to_target"], suite="paper", episodes=1, progress=False)
     assert len(rows) == 4

@@ -115,17 +115,19 @@ def check_policies(names):
 
 def decision_period(policy, action_repeat=1):
     """Engine steps per decision `policy` is scored with: a checkpoint trained with `[env]
-    action_repeat = k` (its config.json) is scored as trained, at k; any other policy at
-    `action_repeat`. Asking another repeat than 1 or k of such a checkpoint is an error."""
+    action_repeat = k` (its config.json) is scored as trained, at k, unless its config.json
+    deploys it at another period (`"deploy": {"action_repeat": j}`: the same network deciding
+    every j engine steps); any other policy at `action_repeat`. Asking another repeat than 1 or
+    k (j) of such a checkpoint is an error."""
     from ..policies.registry import SB3_PREFIX
 
     sidecar = Path(policy[len(SB3_PREFIX):]).parent / "config.json" if policy.startswith(SB3_PREFIX) else None
-    trained = json.loads(sidecar.read_text()).get("config", {}).get("env", {}).get("action_repeat", 1) \
-        if sidecar is not None and sidecar.is_file() else 1
+    meta = json.loads(sidecar.read_text()) if sidecar is not None and sidecar.is_file() else {}
+    trained = meta.get("deploy", {}).get("action_repeat", meta.get("config", {}).get("env", {}).get("action_repeat", 1))
     if trained == 1:
         return action_repeat
     if action_repeat not in (1, trained):
-        raise ValueError(f"policy {policy!r} was trained with action_repeat {trained}: it is scored at that period, "
+        raise ValueError(f"policy {policy!r} acts at action_repeat {trained} (its config.json): it is scored at that period, "
                          f"not at action_repeat {action_repeat}")
     return trained
 

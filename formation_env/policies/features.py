@@ -15,10 +15,10 @@ the last centimetres before the node stay resolved and a missing node reads "far
 `FEATURES` is the table of docs/observations.md ("Network features").
 
 Versions: 1 is the set above. 2 appends the node offset itself, signed, tanh(x / s) and
-tanh(y / s) at s = 2 and 10 cm (`SIGNED_FEATURES`): the bearing flips from +1 to -1 as a robot
-passes its node, so under set 1 a network can only hold a node by alternating stop and go
-(a ~5 mm limit cycle at one decision per 0.2 s), where a signed offset lets it brake smoothly.
-A checkpoint's config.json says its version ([env] features = true, 1 or 2).
+tanh(y / s) at s = 2 and 10 cm (`SIGNED_FEATURES`), continuous through the node where the
+bearing flips from +1 to -1. (It was added to test whether that flip makes PPO hold a node by
+alternating stop and go; it does not: docs/learning.md.) A checkpoint's config.json says its
+version ([env] features = true, 1 or 2).
 """
 
 from __future__ import annotations
