@@ -120,9 +120,10 @@ def features(obs, layout, v_max, omega_max, version=1):
     near = [mask * np.exp(-gap / s) for s in GAP_SCALES]
     per_slot = np.stack([mask, cos_n, sin_n, *near, np.tanh(radius / RADIUS_SCALE), np.tanh(b("vx") / v_max),
                          np.tanh(b("vy") / v_max)], -1)
-    signed = [has * np.tanh(h(f"node_{axis}") / s) for s in NODE_SCALES[:2] for axis in "xy"] * (feature_version(version) >= 2)
-    out = np.concatenate([np.stack(head, -1), per_slot.reshape(*obs.shape[:-1], -1), _sensing(obs, layout),
-                          np.stack(signed, -1) if signed else extra[..., :0], extra], -1)
+    parts = [np.stack(head, -1), per_slot.reshape(*obs.shape[:-1], -1), _sensing(obs, layout)]
+    if feature_version(version) >= 2:
+        parts.append(np.stack([has * np.tanh(h(f"node_{axis}") / s) for s in NODE_SCALES[:2] for axis in "xy"], -1))
+    out = np.concatenate([*parts, extra], -1)
     return out.astype(np.float32)
 
 

@@ -31,14 +31,19 @@ def check_imitation(table, path="config"):
     if unknown:
         raise ValueError(f"{path}: unknown [imitate] key(s) {unknown}; valid: {sorted(DEFAULTS)}")
     cfg = {**DEFAULTS, **table}
-    if isinstance(cfg["critic_warmup"], bool) or not isinstance(cfg["critic_warmup"], int) or cfg["critic_warmup"] < 0:
-        raise ValueError(f"{path}: [imitate] critic_warmup must be an integer >= 0 (rollouts), got {cfg['critic_warmup']!r}")
+    check_warmup(cfg["critic_warmup"], "imitate", path)
     for key in ("rounds", "decisions", "epochs", "batch_size"):
         if isinstance(cfg[key], bool) or not isinstance(cfg[key], int) or cfg[key] < 1:
             raise ValueError(f"{path}: [imitate] {key} must be an integer >= 1, got {cfg[key]!r}")
     if not cfg["learning_rate"] > 0:
         raise ValueError(f"{path}: [imitate] learning_rate must be > 0, got {cfg['learning_rate']!r}")
     return cfg
+
+
+def check_warmup(rollouts, table, path="config"):
+    """A warm start's `critic_warmup` (PPO updates with the actor frozen): an integer >= 0."""
+    if isinstance(rollouts, bool) or not isinstance(rollouts, int) or rollouts < 0:
+        raise ValueError(f"{path}: [{table}] critic_warmup must be an integer >= 0 (rollouts), got {rollouts!r}")
 
 
 def _student_input(venv, obs, use_features):

@@ -30,7 +30,7 @@ from stable_baselines3.common.logger import configure
 from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
 from .arguments import add_train_arguments
-from .imitation import CriticWarmup, check_imitation, imitate
+from .imitation import CriticWarmup, check_imitation, check_warmup, imitate
 from ..envs.decision import check_action_repeat
 from ..envs.residual import ResidualVectorEnv
 from ..envs.sb3_vec import FormationSB3VecEnv, MaskAbsentSlots
@@ -53,8 +53,9 @@ EVAL_COLUMNS = ("timesteps", "wall_s", "score", "score_ci95", "formation_error_m
 def load_config(path):
     """The training config: [env] vector-env kwargs, [algo] name + SB3 kwargs, [train] budget,
     optional [residual] {base, scale}, [eval] {suite, episodes, every, seed} and a warm start,
-[imitate] (imitation.py) or [init] {model, log_std, critic_warmup} (`check_init`). `path` is a
-    TOML file, a JSON file (.json) or an already-parsed dict, checked the same way."""
+    [imitate] (imitation.py) or [init] {model, log_std, critic_warmup} (`check_init`). `path` is
+    a TOML file, a JSON file (.json) or an already-parsed dict, checked the same way; [env]
+    `features` comes back as its feature set (0, 1 or 2)."""
     cfg = path
     if not isinstance(path, dict):
         if not Path(path).is_file():
@@ -86,7 +87,8 @@ def load_config(path):
         cfg = {**cfg, "init": check_init(cfg["init"], path)}
     try:
         check_action_repeat(cfg["env"].get("action_repeat", 1))
-        feature_version(cfg["env"].get("features", False))
+        if "features" in cfg["env"]:
+            cfg = {**cfg, "env": {**cfg["env"], "features": feature_version(cfg["env"]["features"])}}
     except ValueError as err:
         raise ValueError(f"{path}: [env] {err}") from None
     if "horizon_s" in cfg["algo"]:
@@ -108,9 +110,7 @@ def check_init(table, path="config"):
         raise ValueError(f"{path}: unknown [init] key(s) {unknown}; valid: ['critic_warmup', 'log_std', 'model']")
     if not Path(str(table.get("model", ""))).is_file():
         raise ValueError(f"{path}: [init] model must be a model.zip file, got {table.get('model')!r}")
-    warmup = table.get("critic_warmup", 0)
-    if isinstance(warmup, bool) or not isinstance(warmup, int) or warmup < 0:
-        raise ValueError(f"{path}: [init] critic_warmup must be an integer >= 0 (rollouts), got {warmup!r}")
+    check_warmup(table.get("critic_warmup", 0), "init", path)
     log_std = table.get("log_std")
     if log_std is not None and (isinstance(log_std, bool) or not isinstance(log_std, (int, float)) or not math.isfinite(log_std)):
         raise ValueError(f"{path}: [init] log_std must be a finite number, got {log_std!r}")
@@ -246,7 +246,7 @@ def _setup(cfg, out, seed, obstacles, resume):
     else:
         model = new_model(cfg["algo"], venv, seed, raw.venv.local_size if raw.venv.central else None)
         if "init" in cfg:
-            start_from(model, venv, cfg["init"], feature_version(cfg["env"].get("features", False)))
+            start_from(model, venv, cfg["init"], cfg["env"].get("features", 0))
     tensorboard = importlib.util.find_spec("tensorboard") is not None
     model.set_logger(configure(str(out), ["csv", "tensorboard"] if tensorboard else ["csv"]))
     return venv, model
@@ -292,7 +292,7 @@ def train(config, out, seed=None, timesteps=None, resume=False, progress=True, c
     with bar:
         if "imitate" in cfg and model.num_timesteps == 0 and not meta.get("imitation"):
             meta["imitation"] = imitate(model, vector_envs(cfg["env"], seed), cfg["imitate"], seed,
-                                        feature_version(cfg["env"].get("features", False)), bar)
+                                        cfg["env"].get("features", 0), bar)
             _write_meta(out, meta)
         if warm_start and evaluator is not None and model.num_timesteps == 0 and not evaluator.rows:
             evaluator.init_callback(model)
