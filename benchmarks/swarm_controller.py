@@ -47,7 +47,7 @@ def _record(env, policy, steps, warmup=0):
 def _assign_ms(sim, states):
     """ms per step of the ASSIGN stage alone on the recorded states (the world's pose is overwritten)."""
     episode, settings = sim._kernel_args()
-    contacts = (tuple(sim.world.touch), tuple(sim.world.touch), sim.contacts)
+    contacts = (sim.world.contact_flags, sim.world.contact_flags, sim.contacts)
     (b, n), took = sim.present.shape, 0.0
     empty = np.empty((b, n)), np.empty((b, n)), np.empty((0, n, 1), np.float32)
     for pose, nodes, previous in states:

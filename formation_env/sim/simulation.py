@@ -14,11 +14,11 @@ import numpy as np
 from .assignment import assign
 from .observations import ObservationLayout
 from .rewards import reward_weights
-from .step import AFTER, ASSIGN, NODES, OBSERVE, PHYSICS, TARGETS, Contacts, Episode, Outputs, Settings, run
+from .step import AFTER, ASSIGN, NODES, OBSERVE, PHYSICS, TARGETS, Episode, Outputs, Settings, run
 from .structure import advance_target, node_offsets
 from .jit import plain
 from .uncertainty import Channels
-from .world import Touch, World
+from .world import World
 
 _EPS_T = 1e-9
 NEVER = 2**62  # step index of an event that never happens
@@ -100,7 +100,7 @@ class Simulation:
         self.observed = self.present | self.terminated
         out = self._outputs(False)
         episode, settings = self._kernel_args()
-        contacts = plain(Contacts(self.world.touch, self.world.touch, self.contacts))
+        contacts = (self.world.contact_flags, self.world.contact_flags, self.contacts)
         # the nodes where the targets start (no TARGETS: they do not move), then the assignment
         previous = np.where(sel[:, None], -1, self.assigned)  # a new episode has no assignment to keep
         views = self.channels.state.node[~sel].copy()  # the other worlds' assignment stays, and what they heard
@@ -202,17 +202,15 @@ class Simulation:
         if self._follow:  # waypoint steering; the kernels move the other targets
             advance_target(self.target, self.waypoints, self.waypoint_index, self.is_waypoints, self.max_turn_rate,
                            self.dt, True)
-        a = np.asarray(unit_actions)
+        a = np.ascontiguousarray(unit_actions, np.float64)  # float32 widens exactly; one compiled variant for every dtype
         if a.shape != self._controls.shape:
             raise ValueError(f"actions must have shape {self._controls.shape} (worlds, robot slots, 2), got {a.shape}")
-        a = np.ascontiguousarray(a, np.float64)  # float32 widens exactly; one compiled variant for every dtype
         wd, (episode, settings), u = self.world, self._kernel_args(), self._u
         if self.channels.noisy:
             self.channels.draw(self._all_worlds)
         observe = observe or bool(self.channels.delay)  # the delay keeps every step's observations
         nodes = (0 if self._follow else TARGETS) | NODES  # the waypoint steering moved its targets above
-        wd.move_obstacles(self.dt)
-        state = wd.kernel_args()
+        state = wd.move_obstacles(self.dt)
         now, counts = wd.new_contacts()
         out = self._outputs(observe)
         flat = tuple(out)
@@ -220,13 +218,13 @@ class Simulation:
             # Nobody leaves: who is observed is who is present (the same array: until the next
             # step or reset, which replace `observed` before they write `present`).
             self.terminated, self.observed = self._nobody, self.present
-            run(PHYSICS | nodes | ASSIGN | AFTER, a, self.assigned, self.observed, flat, (tuple(wd.touch), now, counts), episode, state,
+            run(PHYSICS | nodes | ASSIGN | AFTER, a, self.assigned, self.observed, flat, (wd.contact_flags, now, counts), episode, state,
                 settings, 0, self.num_worlds, u)
-            wd.touch = Touch(*now)
+            wd.contact_flags = now
         else:
-            run(PHYSICS, a, self.assigned, self.observed, flat, (tuple(wd.touch), now, counts), episode, state, settings,
+            run(PHYSICS, a, self.assigned, self.observed, flat, (wd.contact_flags, now, counts), episode, state, settings,
                 0, self.num_worlds, u)
-            wd.touch = Touch(*now)  # a robot that joins below refreshes it
+            wd.contact_flags = now  # a robot that joins below refreshes it
             if self._quiet <= 0 and (self.step_count >= self._next_event).any():
                 formation = self.formation_index
                 self.terminated = self._events(self._all_worlds)
@@ -243,7 +241,7 @@ class Simulation:
                 out.assigned[:] = self._assignment(out.nodes, self.assigned)
                 rest = AFTER
             # AFTER reads the contacts now (refreshed if a robot joined) and the counts
-            run(rest, a, self.assigned, self.observed, flat, (now, tuple(wd.touch), counts), episode, state, settings, 0,
+            run(rest, a, self.assigned, self.observed, flat, (now, wd.contact_flags, counts), episode, state, settings, 0,
                 self.num_worlds, u)
         self.contacts = counts
         self._set_ends()
@@ -275,14 +273,13 @@ class Simulation:
 
     def _outputs(self, observe):
         """New `Outputs` for a step (observations only if `observe`)."""
-        (b, k), n = self.node_mask.shape, self.assigned.shape[1]
+        b, (n, _, k) = self.num_worlds, self.dims[:3]
         return Outputs(np.empty((3, b, k, 2)), np.empty((b, n), np.int64), np.empty((b, n)), np.empty((b, n)),
                        np.empty((b if observe else 0, n, self._obs_size), np.float32))
 
     def _took(self, out):
         """Keep a step's `Outputs` as the Simulation's arrays."""
         self._nodes, self.assigned = out.nodes, out.assigned  # nodes: (3, B, K, 2)
-        self.node_pos, self.node_vel, self.node_dir = out.nodes
         self.distance_error, self.reward = out.error, out.rewards
 
     def _assignment(self, nodes, previous):
@@ -364,6 +361,10 @@ class Simulation:
         self.node_mask = self.formation_mask[b, f]
         self._kept = None
 
+    node_pos = property(lambda self: self._nodes[0], doc="(B, K, 2) m: the nodes (a view of the step's node block).")
+    node_vel = property(lambda self: self._nodes[1], doc="(B, K, 2) m/s: the nodes' velocities.")
+    node_dir = property(lambda self: self._nodes[2], doc="(B, K, 2): (cos, sin) of each node's heading.")
+
     @property
     def contacts_robot(self):
         """(B, N) int64: contact events this step with other robots (a view of `contacts`)."""
@@ -395,7 +396,7 @@ class Simulation:
         """The observations (B, N, obs_dim) float32 of the state now."""
         obs = np.empty((*self.present.shape, self._obs_size), np.float32)
         out = (self._nodes, self.assigned, self.distance_error, self.reward, obs)  # OBSERVE writes obs only
-        contacts = (tuple(self.world.touch), tuple(self.world.touch), self.contacts)
+        contacts = (self.world.contact_flags, self.world.contact_flags, self.contacts)
         episode, settings = self._kernel_args()
         run(OBSERVE, self._controls, self.assigned, self.observed, out, contacts, episode, self.world.kernel_args(),
             settings, 0, self.num_worlds, self._u)

@@ -58,8 +58,8 @@ class Settings(NamedTuple):
 
 
 class Contacts(NamedTuple):
-    """A step's contacts: was (`Touch`) before it, now (`Touch`, zeroed on entry) and the events
-    counts (B, N, 3) int64 (robots, obstacles, wall), zeroed on entry."""
+    """A step's contacts: was (`Touch`; from Python packed, `world.touch_of`) before it, now (the
+    same, zeroed on entry) and the events counts (B, N, 3) int64 (robots, obstacles, wall), zeroed."""
 
     was: Touch
     now: Touch

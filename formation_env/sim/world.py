@@ -66,22 +66,12 @@ class WorldState(NamedTuple):
 
 class Touch(NamedTuple):
     """Who touches whom: rr (B, N, N) robot-robot, ro (B, N, M) robot-obstacle, rw (B, N)
-    robot-wall, any (B, N) robot touches something; all bool."""
+    robot-wall, any (B, N) robot touches something; all bool, views of packed flags (`touch_of`)."""
 
     rr: np.ndarray
     ro: np.ndarray
     rw: np.ndarray
     any: np.ndarray
-
-    @classmethod
-    def zeros(cls, b, n, m):
-        """Nobody touches anybody in b worlds of n robots and m obstacles."""
-        return cls(*_untouched(b, n, m))
-
-
-def _untouched(b, n, m):
-    """The arrays of `Touch.zeros` as a plain tuple (what a step hands its kernel)."""
-    return np.zeros((b, n, n), bool), np.zeros((b, n, m), bool), np.zeros((b, n), bool), np.zeros((b, n), bool)
 
 
 @jit
@@ -97,9 +87,11 @@ def grid_of(packed):
 
 
 @jit
-def touch_of(t):
-    """t (a `Touch` or its `plain` tuple) as a `Touch`."""
-    return Touch(*t)
+def touch_of(flags):
+    """The `Touch` (views) of packed flags (B, N, N + M + 2) bool: rr, ro, rw and any side by
+    side on the last axis, one array for a kernel call to take (each array a call takes costs it)."""
+    n, m = flags.shape[1], flags.shape[2] - flags.shape[1] - 2
+    return Touch(flags[:, :, :n], flags[:, :, n:n + m], flags[:, :, n + m], flags[:, :, n + m + 1])
 
 
 @jit
@@ -392,13 +384,13 @@ def advance(w, g, controls, dt, was, now, counts, first, stop):
 
 @jit
 def step_world(w, controls, dt, was, now, counts, first, stop):
-    """`advance`, called from Python: w (`World.kernel_args`), was and now as `plain` tuples."""
+    """`advance`, called from Python: w (`World.kernel_args`), was and now packed (`touch_of`)."""
     advance(state_of(w[0]), grid_of(w[1]), controls, dt, touch_of(was), touch_of(now), counts, first, stop)
 
 
 @jit
 def touch_now(w, now):
-    """Who touches whom (`Touch` now, zeroed) in every world of w, without counting events."""
+    """Who touches whom (now: packed flags, zeroed) in every world of w, without counting events."""
     w, g, now = state_of(w[0]), grid_of(w[1]), touch_of(now)
     robots, obstacles = neighbours(w, g)
     b = w.active.shape[0]
@@ -464,7 +456,7 @@ class World:
     pose (B, N, 3) m, m, rad; velocity (B, N, 2) commanded (v m/s, omega rad/s); radius (B, N) m;
     active (B, N) bool; obstacle_pos/vel (B, M, 2) m, m/s; obstacle_radius (B, M) m;
     obstacle_mask (B, M) bool; arena (B, 4) = (x_min, x_max, y_min, y_max) m, +-inf if unbounded;
-    t (B,) s. touching (`Touch`): who touches whom now.
+    t (B,) s. contact_flags (B, N, N + M + 2) bool (`touch_of`): who touches whom now.
 
     Code that writes radius, obstacle_radius, obstacle_mask, obstacle_vel or arena outside
     `step` calls `invalidate()` (Simulation does on reset): the wall bounds are kept.
@@ -486,7 +478,9 @@ class World:
     single_cell = SINGLE_CELL_BODIES  # a setting of the class, not a field: tests switch it for all worlds
 
     def __post_init__(self):
-        self.touch = Touch.zeros(*self.shape)
+        b, n, m = self.shape
+        self._fresh = (b, n, n + m + 2), (b, n, 3)  # the shapes of `new_contacts`: fixed, as the arrays are
+        self.contact_flags = np.zeros(self._fresh[0], bool)
         self.invalidate()
 
     @property
@@ -522,22 +516,27 @@ class World:
         return self._plain
 
     @property
+    def touch(self):
+        """The `Touch` of `contact_flags` (views): who touches whom now."""
+        return touch_of(self.contact_flags)
+
+    @property
     def touching(self):
         """(B, N) bool: robot touches a robot, an obstacle or a wall now."""
-        return self.touch.any
+        return self.contact_flags[:, :, -1]
 
     def move_obstacles(self, dt):
-        """Move the obstacles dt s along their velocities (the first part of a step)."""
-        state = self.kernel_state()
+        """Move the obstacles dt s along their velocities (a step's first part); returns `kernel_args()`."""
+        args = self.kernel_args()  # and `_moving` with it
         if self._moving:  # adding 0 * dt would change nothing
             self.obstacle_pos += self.obstacle_vel * dt
-        return state
+        return args
 
     def new_contacts(self):
-        """Zeroed outputs of a step's contacts: (a `Touch`'s arrays as a plain tuple, event
-        counts (B, N, 3) int64)."""
-        (b, n), m = self.active.shape, self.obstacle_mask.shape[1]
-        return _untouched(b, n, m), np.zeros((b, n, 3), np.int64)
+        """Zeroed outputs of a step's contacts: (packed flags (`touch_of`), event counts (B, N, 3)
+        int64)."""
+        flags, counts = self._fresh
+        return np.zeros(flags, bool), np.zeros(counts, np.int64)
 
     def step(self, controls, dt):
         """Advance every world by dt (s) under controls (B, N, 2) = (v m/s, omega rad/s).
@@ -545,17 +544,17 @@ class World:
         Inactive slots do not move. Returns the contact events that started this step, per
         robot: counts (B, N, 3) int64 of (other robots, obstacles, wall 0/1).
         """
-        self.move_obstacles(dt)
+        args = self.move_obstacles(dt)
         now, counts = self.new_contacts()
-        step_world(self.kernel_args(), np.ascontiguousarray(controls, float), dt, tuple(self.touch), now, counts, 0,
+        step_world(args, np.ascontiguousarray(controls, float), dt, self.contact_flags, now, counts, 0,
                    self.shape[0])
-        self.touch = Touch(*now)
+        self.contact_flags = now
         return counts
 
     def refresh_contacts(self):
         """Re-read who touches whom (after robots appear or vanish) without counting events."""
-        self.touch = Touch.zeros(*self.shape)
-        touch_now(self.kernel_args(), plain(self.touch))
+        self.contact_flags = np.zeros(self._fresh[0], bool)
+        touch_now(self.kernel_args(), self.contact_flags)
 
     def overlaps(self):
         """Per-robot flag (B, N): overlaps a robot, an obstacle or a wall beyond rounding."""
