@@ -14,7 +14,7 @@ import numpy as np
 from .assignment import assign
 from .observations import ObservationLayout
 from .rewards import reward_weights
-from .step import AFTER, ASSIGN, NODES, OBSERVE, PHYSICS, TARGETS, Episode, Outputs, Settings, run
+from .step import AFTER, ASSIGN, NODES, OBSERVE, PHYSICS, TARGETS, Episode, Settings, run
 from .structure import advance_target, node_offsets
 from .jit import plain
 from .uncertainty import Channels
@@ -104,12 +104,13 @@ class Simulation:
         # the nodes where the targets start (no TARGETS: they do not move), then the assignment
         previous = np.where(sel[:, None], -1, self.assigned)  # a new episode has no assignment to keep
         views = self.channels.state.node[~sel].copy()  # the other worlds' assignment stays, and what they heard
-        run(NODES | ASSIGN if self._priority else NODES, self._controls, previous, self.observed, tuple(out), contacts,
+        run(NODES | ASSIGN if self._priority else NODES, self._controls, previous, self.observed, out, contacts,
             episode, self.world.kernel_args(), settings, 0, self.num_worlds, self._u)
         self.channels.state.node[~sel] = views
-        new = out.assigned if self._priority else self._assignment(out.nodes, previous)
-        out.assigned[:] = np.where(sel[:, None], new, self.assigned)
-        run(AFTER, self._controls, self.assigned, self.observed, tuple(out), contacts, episode, self.world.kernel_args(),
+        block, assigned = out[:2]
+        new = assigned if self._priority else self._assignment(block, previous)
+        assigned[:] = np.where(sel[:, None], new, self.assigned)
+        run(AFTER, self._controls, self.assigned, self.observed, out, contacts, episode, self.world.kernel_args(),
             settings, 0, self.num_worlds, self._u)
         self._took(out)
         if self.channels.delay:  # their first observation, seen until `delay` steps have passed
@@ -213,16 +214,15 @@ class Simulation:
         state = wd.move_obstacles(self.dt)
         now, counts = wd.new_contacts()
         out = self._outputs(observe)
-        flat = tuple(out)
         if self._priority and self._quiet > 0:
             # Nobody leaves: who is observed is who is present (the same array: until the next
             # step or reset, which replace `observed` before they write `present`).
             self.terminated, self.observed = self._nobody, self.present
-            run(PHYSICS | nodes | ASSIGN | AFTER, a, self.assigned, self.observed, flat, (wd.contact_flags, now, counts), episode, state,
+            run(PHYSICS | nodes | ASSIGN | AFTER, a, self.assigned, self.observed, out, (wd.contact_flags, now, counts), episode, state,
                 settings, 0, self.num_worlds, u)
             wd.contact_flags = now
         else:
-            run(PHYSICS, a, self.assigned, self.observed, flat, (wd.contact_flags, now, counts), episode, state, settings,
+            run(PHYSICS, a, self.assigned, self.observed, out, (wd.contact_flags, now, counts), episode, state, settings,
                 0, self.num_worlds, u)
             wd.contact_flags = now  # a robot that joins below refreshes it
             if self._quiet <= 0 and (self.step_count >= self._next_event).any():
@@ -236,19 +236,19 @@ class Simulation:
             self.observed = self.present | self.terminated  # (B, N): present, or left this step
             rest = nodes | ASSIGN | AFTER
             if not self._priority:
-                run(nodes, a, self.assigned, self.observed, flat, (now, now, counts), episode, state, settings, 0,
+                run(nodes, a, self.assigned, self.observed, out, (now, now, counts), episode, state, settings, 0,
                     self.num_worlds, u)
-                out.assigned[:] = self._assignment(out.nodes, self.assigned)
+                out[1][:] = self._assignment(out[0], self.assigned)  # assigned, from the nodes
                 rest = AFTER
             # AFTER reads the contacts now (refreshed if a robot joined) and the counts
-            run(rest, a, self.assigned, self.observed, flat, (now, wd.contact_flags, counts), episode, state, settings, 0,
+            run(rest, a, self.assigned, self.observed, out, (now, wd.contact_flags, counts), episode, state, settings, 0,
                 self.num_worlds, u)
         self.contacts = counts
         self._set_ends()
-        self._took(out)
+        obs = self._took(out)
         if self.channels.delay:
-            return self.channels.push(out.obs, self.observed)
-        return out.obs if observe else None
+            return self.channels.push(obs, self.observed)
+        return obs if observe else None
 
     def _slow_down(self):
         """Formation feedback (Ren & Beard 2004), the scenario's `structure_feedback` k (1/m): the
@@ -272,15 +272,15 @@ class Simulation:
         return self._kept
 
     def _outputs(self, observe):
-        """New `Outputs` for a step (observations only if `observe`)."""
+        """New outputs of a step (obs only if `observe`): `Outputs`' fields, a plain tuple (cheaper to dispatch)."""
         b, (n, _, k) = self.num_worlds, self.dims[:3]
-        return Outputs(np.empty((3, b, k, 2)), np.empty((b, n), np.int64), np.empty((b, n)), np.empty((b, n)),
-                       np.empty((b if observe else 0, n, self._obs_size), np.float32))
+        return (np.empty((3, b, k, 2)), np.empty((b, n), np.int64), np.empty((b, n)), np.empty((b, n)),
+                np.empty((b if observe else 0, n, self._obs_size), np.float32))
 
     def _took(self, out):
-        """Keep a step's `Outputs` as the Simulation's arrays."""
-        self._nodes, self.assigned = out.nodes, out.assigned  # nodes: (3, B, K, 2)
-        self.distance_error, self.reward = out.error, out.rewards
+        """Keep a step's outputs (`_outputs`) as the Simulation's arrays; returns its observations."""
+        self._nodes, self.assigned, self.distance_error, self.reward, obs = out  # nodes: (3, B, K, 2)
+        return obs
 
     def _assignment(self, nodes, previous):
         """The scenario's assignment (B, N) int64 of robots to nodes (the (3, B, K, 2) block of
