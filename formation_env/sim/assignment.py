@@ -5,10 +5,11 @@ ignored), node positions (B, K, 2) m, masks of present robots (B, N) and existin
 and return the node index per robot (B, N) int, -1 for none; `optimal_assignment` takes the
 distances (B, N, K) m of robot i to node k instead.
 
-Algorithm 1 (`serial_dictatorship`) looks for each robot's nearest free node in a grid of the
-nodes, ring of cells by ring outwards, and stops as soon as no node left unseen can be nearer: a
-robot within the hysteresis of its previous node looks at no other, so a settled formation costs
-O(N + K) per step instead of the N x K distances of a dense pass, for the same assignment.
+Algorithm 1 (`serial_dictatorship`) finds each robot's nearest free node in a k-d tree of the
+nodes built once a step (`node_tree`), whose branches count their free nodes: a robot looks only
+into branches that hold a free node and may hold one nearer than its best so far, so a step
+costs O((N + K) log K) wherever the robots are (a robot within the hysteresis of its previous
+node looks at no other), for the same assignment as the N x K distances of a dense pass.
 """
 
 from __future__ import annotations
@@ -16,93 +17,96 @@ from __future__ import annotations
 import math
 from functools import lru_cache
 from itertools import permutations
-from typing import NamedTuple
 
 import numpy as np
 
-from .jit import jit
+from .jit import inline, jit
 
 METHODS = ("priority", "optimal", "fixed")
 _BRUTE_FORCE_MAX = 6  # up to 6! = 720 permutations the optimal matching is one numpy pass
-ONE_CELL = 16  # live nodes up to which the grid is a single cell (`node_grid`)
-_SLACK = 1e-9  # m: a ring is left unseen only when it is this much farther than the best cost (rounding)
-SCAN = 16  # a robot that has looked into more than (free nodes / SCAN) cells looks at every free node instead
+LEAF = 12  # live nodes up to which a branch of the tree is not split (a small world's tree is one leaf)
+_SLACK = 1e-9  # m: a branch is left unseen only when it is this much farther than the best cost (rounding)
 
 
-# Rows of the work array of `serial_dictatorship` (`scratch`): robots in priority order; per node
-# 1 if taken, its cell (-1: not live) and its place in MEMBERS; per cell its first member and its
-# number of free nodes; the live nodes by cell, the free ones of a cell first; the free nodes in
-# one list (LEFT) and each one's place in it (LEFT_AT).
-ORDER, TAKEN, CELL, PLACE, START, FREE, MEMBERS, LEFT, LEFT_AT = range(9)
+# Rows of the int64 work array of `serial_dictatorship` (`scratch`): robots in priority order;
+# per node 1 if taken and the branch (leaf) that holds it (-1: not live); the live nodes in the
+# tree's order; per branch its first and past-the-last place in that order (first -1: no such
+# branch) and its number of free nodes; the search's stack of branches.
+ORDER, TAKEN, LEAF_OF, MEMBERS, FIRST, STOP, FREE, STACK = range(8)
+_DEPTH = 64  # branches on the search's stack at most: two per level of a tree of <= 2^62 nodes
 
 
 @jit
 def scratch(n, k):
-    """The (9, max(N, 3K + 2)) int64 work array of `serial_dictatorship` for n robots and k nodes
-    (one array, indexed by row: a tuple of arrays would cost reference counting per world)."""
-    return np.empty((9, max(n, 3 * k + 2)), np.int64)
-
-
-class Grid(NamedTuple):
-    """Square cells of side `size` m, gx x gy of them from (x0, y0) m; cell c = cy gx + cx holds
-    the free nodes work[MEMBERS, work[START, c]:work[START, c] + work[FREE, c]]."""
-
-    x0: float
-    y0: float
-    size: float
-    gx: int
-    gy: int
+    """The work arrays of `serial_dictatorship` for n robots and k nodes: (8, max(N, K + 1, 64))
+    int64 (rows above) and (4, K + 1) m the branches' bounding boxes (x_lo, x_hi, y_lo, y_hi)."""
+    return np.empty((8, max(n, k + 1, _DEPTH)), np.int64), np.empty((4, k + 1))
 
 
 @jit
-def _cell_of(grid, x, y):
-    """(cx, cy) of the cell holding (x, y) m, unclipped (a robot may lie outside the grid)."""
-    return int(math.floor((x - grid.x0) / grid.size)), int(math.floor((y - grid.y0) / grid.size))
+def _split(node_xy, members, lo, hi, axis, b):
+    """Reorder members[lo:hi] (node indices of world b) so that the one at mid = (lo + hi) // 2
+    has its coordinate `axis` at the median: none before it above, none after it below
+    (Hoare's selection, in place)."""
+    mid = (lo + hi) // 2
+    lo, hi = lo, hi - 1
+    while lo < hi:
+        pivot = node_xy[b, members[(lo + hi) // 2], axis]
+        i, j = lo, hi
+        while i <= j:
+            while node_xy[b, members[i], axis] < pivot:
+                i += 1
+            while node_xy[b, members[j], axis] > pivot:
+                j -= 1
+            if i <= j:
+                members[i], members[j] = members[j], members[i]
+                i += 1
+                j -= 1
+        if mid <= j:
+            hi = j
+        elif mid >= i:
+            lo = i
+        else:
+            break
 
 
 @jit
-def node_grid(node_xy, node_mask, work, b):
-    """The `Grid` of world b's L live nodes (node_xy (B, K, 2) m, node_mask (B, K)) for
-    `serial_dictatorship`, into work (TAKEN cleared, CELL,
-    and a counting sort of the live nodes by cell, in node order: START, FREE, MEMBERS, PLACE). The
-    cell side gives about one node per cell: sqrt(area / L) over their bounding box, at least
-    its longer side / L (nodes on a line), so there are at most 3 L + 1 cells; up to ONE_CELL
-    nodes one cell holds them all (a scan of every free node, as cheap as cells for so few)."""
-    x0, y0, x1, y1, live = np.inf, np.inf, -np.inf, -np.inf, 0
-    for j in range(node_mask.shape[1]):
-        work[TAKEN, j], work[CELL, j] = 0, -1
-        if node_mask[b, j]:
-            x0, x1 = min(x0, node_xy[b, j, 0]), max(x1, node_xy[b, j, 0])
-            y0, y1 = min(y0, node_xy[b, j, 1]), max(y1, node_xy[b, j, 1])
-            live += 1
-    w, h = x1 - x0, y1 - y0
-    size = max(math.sqrt(w * h / live), max(w, h) / live) if live > ONE_CELL else max(w, h) + 1.0
-    grid = Grid(x0, y0, size if size > 0.0 else 1.0, 1, 1)
-    if live > ONE_CELL:
-        gx, gy = _cell_of(grid, x1, y1)
-        grid = Grid(x0, y0, grid.size, min(gx, 3 * live) + 1, min(gy, 3 * live) + 1)
-    work[START, 0], work[FREE, 0] = 0, 0
-    for c in range(1, grid.gx * grid.gy):
-        work[FREE, c] = 0
-    for j in range(node_mask.shape[1]):
-        if node_mask[b, j]:
-            cx, cy = _cell_of(grid, node_xy[b, j, 0], node_xy[b, j, 1]) if live > ONE_CELL else (0, 0)
-            c = min(max(cy, 0), grid.gy - 1) * grid.gx + min(max(cx, 0), grid.gx - 1)
-            work[CELL, j] = c
-            work[FREE, c] += 1
-    for c in range(grid.gx * grid.gy):
-        work[START, c + 1] = work[START, c] + work[FREE, c]
-        work[FREE, c] = 0
+def node_tree(node_xy, node_mask, work, box, b):
+    """The k-d tree of world b's live nodes (node_xy (B, K, 2) m, node_mask (B, K)) into the
+    `scratch` arrays work and box, for `serial_dictatorship`: branch t (children 2t + 1 and
+    2t + 2) holds work[MEMBERS, FIRST[t]:STOP[t]] and its bounding box, and is halved at the
+    median of its longer side while it holds more than LEAF nodes. TAKEN and FREE cleared.
+    Returns the number of live nodes."""
     live = 0
     for j in range(node_mask.shape[1]):
+        work[TAKEN, j], work[LEAF_OF, j] = 0, -1
         if node_mask[b, j]:
-            c = work[CELL, j]
-            work[PLACE, j] = work[START, c] + work[FREE, c]
-            work[MEMBERS, work[PLACE, j]] = j
-            work[FREE, c] += 1
-            work[LEFT, live], work[LEFT_AT, j] = j, live
+            work[MEMBERS, live] = j
             live += 1
-    return grid
+    branches = work.shape[1] if live > LEAF else 1
+    for t in range(max(branches, 3)):  # the root's children too: a search reads them
+        work[FIRST, t] = -1
+    work[FIRST, 0], work[STOP, 0] = 0, live
+    for t in range(branches):  # parents before children
+        lo, hi = work[FIRST, t], work[STOP, t]
+        if lo < 0:
+            continue
+        x0, x1, y0, y1 = np.inf, -np.inf, np.inf, -np.inf
+        for m in range(lo, hi):
+            j = work[MEMBERS, m]
+            x0, x1 = min(x0, node_xy[b, j, 0]), max(x1, node_xy[b, j, 0])
+            y0, y1 = min(y0, node_xy[b, j, 1]), max(y1, node_xy[b, j, 1])
+        box[0, t], box[1, t], box[2, t], box[3, t] = x0, x1, y0, y1
+        work[FREE, t] = hi - lo
+        if hi - lo > LEAF:
+            _split(node_xy, work[MEMBERS], lo, hi, 0 if x1 - x0 >= y1 - y0 else 1, b)
+            mid = (lo + hi) // 2
+            work[FIRST, 2 * t + 1], work[STOP, 2 * t + 1] = lo, mid
+            work[FIRST, 2 * t + 2], work[STOP, 2 * t + 2] = mid, hi
+        else:
+            for m in range(lo, hi):
+                work[LEAF_OF, work[MEMBERS, m]] = t
+    return live
 
 
 @jit
@@ -113,23 +117,30 @@ def _cost(x, y, node_x, node_y, previous, hysteresis):
     return math.sqrt(dx * dx + dy * dy) - (hysteresis if hysteresis > 0.0 and previous else 0.0)
 
 
+@inline
+def _beyond(box, t, x, y, bound):
+    """Whether every point of branch t's box is farther than bound m from (x, y) (a negative
+    bound: anything is)."""
+    dx = max(box[0, t] - x, x - box[1, t], 0.0)
+    dy = max(box[2, t] - y, y - box[3, t], 0.0)
+    return bound < 0.0 or dx * dx + dy * dy > bound * bound
+
+
 @jit
-def serial_dictatorship(robot_xy, node_xy, grid, present, priority, previous, hysteresis, out, work, b):
+def serial_dictatorship(robot_xy, node_xy, live, present, priority, previous, hysteresis, out, work, box, b):
     """The paper's Algorithm 1 in world b, into out (B, N) int64 (-1: no node): present robots,
     best priority (lowest value) first, take their nearest free node, ties to the lower node
     index; a robot's previous node counts `hysteresis` m nearer (against swap chatter between
-    equidistant nodes). robot_xy (B, N, >= 2), node_xy (B, K, 2) m; grid: `node_grid` of world
-    b's nodes into work (`scratch`); present (B, N) bool; priority, previous (B, N) int
-    (priorities distinct among present robots). Whole arrays and b, not views of world b: a view
-    costs a reference count each way, per world.
+    equidistant nodes). robot_xy (B, N, >= 2), node_xy (B, K, 2) m; live: the number of live
+    nodes in the `node_tree` of world b in work and box (`scratch`); present (B, N) bool;
+    priority, previous (B, N) int (priorities distinct among present robots). Whole arrays and
+    b, not views of world b: a view costs a reference count each way, per world.
 
-    Each robot looks at its previous node first, then at the rings of the node grid's cells
-    (`node_grid`) around its own cell, outwards, until the next ring is farther than its best
-    cost: before ring r every node unseen is at least (r - 1) cell sides away. Once it has looked
-    into more than 1 / `SCAN` as many cells as there are free nodes (a late robot whose near nodes
-    are taken, rings of empty cells around it), it looks at every free node instead. One loop that
-    calls only on numbers: an array handed to a call costs a reference count each way, more
-    than a small world's whole search (hence the grid is built by the caller)."""
+    Each robot starts from its previous node if it is free, then searches the tree depth first,
+    the nearer child first, skipping branches with no free node or none nearer than its best
+    cost; the node it takes leaves the free counts of its branches. One loop that calls only on
+    numbers (and the boxes): an array handed to a call costs a reference count each way, more
+    than a small world's whole search."""
     count = 0
     for i in range(present.shape[1]):  # present robots in priority order (insertion sort: O(N) when slots are in order)
         out[b, i] = -1
@@ -140,51 +151,37 @@ def serial_dictatorship(robot_xy, node_xy, grid, present, priority, previous, hy
                 pos -= 1
             work[ORDER, pos] = i
             count += 1
-    left = work[START, grid.gx * grid.gy]  # live nodes
-    for q in range(count if left > 0 else 0):
+    for q in range(min(count, live)):  # each takes one node: the rest keep -1
         i, best, best_cost = work[ORDER, q], -1, np.inf
         x, y, p = robot_xy[b, i, 0], robot_xy[b, i, 1], previous[b, i]
-        if 0 <= p < node_xy.shape[1] and work[CELL, p] >= 0 and work[TAKEN, p] == 0:
+        if 0 <= p < node_xy.shape[1] and work[LEAF_OF, p] >= 0 and work[TAKEN, p] == 0:
             best, best_cost = p, _cost(x, y, node_xy[b, p, 0], node_xy[b, p, 1], True, hysteresis)
-        # one cell: ring 0, at distance >= 0, is the whole grid wherever the robot is
-        cx, cy = _cell_of(grid, x, y) if grid.gx * grid.gy > 1 else (0, 0)
-        first = max(0, cx - (grid.gx - 1), -cx, cy - (grid.gy - 1), -cy)  # the nearest ring holding cells
-        seen = 0  # cells looked into
-        for r in range(first, max(cx, grid.gx - 1 - cx, cy, grid.gy - 1 - cy) + 1):
-            if best >= 0 and max(r - 1, 0) * grid.size > best_cost + _SLACK:
-                break
-            if SCAN * seen > left:  # few free nodes for the cells already searched: look at each one
-                for m in range(left):
-                    j = work[LEFT, m]
+        work[STACK, 0], depth = 0, 1
+        while depth > 0:
+            depth -= 1
+            t = work[STACK, depth]
+            if work[FREE, t] == 0 or (best >= 0 and _beyond(box, t, x, y, best_cost + _SLACK)):
+                continue
+            near = 2 * t + 1
+            if near < work.shape[1] and work[FIRST, near] >= 0:  # a split branch: both children, the nearer on top
+                far = near + 1
+                dx, dy = x - 0.5 * (box[0, far] + box[1, far]), y - 0.5 * (box[2, far] + box[3, far])
+                ex, ey = x - 0.5 * (box[0, near] + box[1, near]), y - 0.5 * (box[2, near] + box[3, near])
+                if dx * dx + dy * dy < ex * ex + ey * ey:
+                    near, far = far, near
+                work[STACK, depth], work[STACK, depth + 1] = far, near
+                depth += 2
+                continue
+            for m in range(work[FIRST, t], work[STOP, t]):
+                j = work[MEMBERS, m]
+                if work[TAKEN, j] == 0:
                     cost = _cost(x, y, node_xy[b, j, 0], node_xy[b, j, 1], j == p, hysteresis)
                     if best < 0 or cost < best_cost or (cost == best_cost and j < best):
                         best, best_cost = j, cost
-                break
-            for ry in range(max(cy - r, 0), min(cy + r, grid.gy - 1) + 1):
-                row = ry == cy - r or ry == cy + r  # a full row of the ring, else its two ends
-                lo, hi = (max(cx - r, 0), min(cx + r, grid.gx - 1) + 1) if row else (0, 2)
-                for t in range(lo, hi):
-                    rx = t if row else cx - r + 2 * r * t
-                    if 0 <= rx < grid.gx:
-                        c = ry * grid.gx + rx
-                        seen += 1
-                        for m in range(work[START, c], work[START, c] + work[FREE, c]):
-                            j = work[MEMBERS, m]
-                            cost = _cost(x, y, node_xy[b, j, 0], node_xy[b, j, 1], j == p, hysteresis)
-                            if best < 0 or cost < best_cost or (cost == best_cost and j < best):
-                                best, best_cost = j, cost
-        if best >= 0:  # best is taken: behind the free members of its cell
-            out[b, i], work[TAKEN, best], c = best, 1, work[CELL, best]
-            last = work[START, c] + work[FREE, c] - 1
-            other = work[MEMBERS, last]
-            work[MEMBERS, work[PLACE, best]], work[MEMBERS, last] = other, best
-            work[PLACE, other], work[PLACE, best] = work[PLACE, best], last
-            work[FREE, c] -= 1
-            last = work[LEFT, left - 1]  # out of the free list, the last one in its place
-            work[LEFT, work[LEFT_AT, best]], work[LEFT_AT, last] = last, work[LEFT_AT, best]
-            left -= 1
-            if left == 0:  # the rest keep -1
-                break
+        out[b, i], work[TAKEN, best], t = best, 1, work[LEAF_OF, best]  # a free node is left: best >= 0
+        while t >= 0:
+            work[FREE, t] -= 1
+            t = (t - 1) // 2 if t > 0 else -1
 
 
 @jit
@@ -237,10 +234,10 @@ def _nearest_free(dist, node_mask, previous, hysteresis, taken, i):
 
 @jit
 def _priority_all(robot_xy, node_xy, node_mask, present, priority, previous, hysteresis, out):
-    work = scratch(present.shape[1], node_mask.shape[1])
+    work, box = scratch(present.shape[1], node_mask.shape[1])
     for b in range(robot_xy.shape[0]):
-        serial_dictatorship(robot_xy, node_xy, node_grid(node_xy, node_mask, work, b), present, priority, previous,
-                            hysteresis, out, work, b)
+        live = node_tree(node_xy, node_mask, work, box, b)
+        serial_dictatorship(robot_xy, node_xy, live, present, priority, previous, hysteresis, out, work, box, b)
 
 
 def priority_assignment(robot_xy, node_xy, robot_mask, node_mask, priority, previous=None, hysteresis=0.0):

@@ -16,7 +16,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .assignment import heard_dictatorship, node_grid, serial_dictatorship
+from .assignment import heard_dictatorship, node_tree, serial_dictatorship
 from .assignment import scratch as assignment_scratch
 from .jit import jit
 from .observations import Slots, observe_worlds
@@ -126,10 +126,10 @@ def _assign(pose, node_pos, node_mask, present, priority, previous, hysteresis, 
     robots at pose (B, N, 3), nodes at node_pos (B, K, 2) m, the `Episode`'s node_mask, present
     and priority. Arrays come whole and alone, not in their groups nor as views of a world: each
     array handed to a call or view made costs a reference count each way, per world."""
-    scratch = assignment_scratch(present.shape[1], node_mask.shape[1])
+    work, box = assignment_scratch(present.shape[1], node_mask.shape[1])
     for b in range(first, stop):
-        grid = node_grid(node_pos, node_mask, scratch, b)
-        serial_dictatorship(pose, node_pos, grid, present, priority, previous, hysteresis, out, scratch, b)
+        live = node_tree(node_pos, node_mask, work, box, b)
+        serial_dictatorship(pose, node_pos, live, present, priority, previous, hysteresis, out, work, box, b)
 
 
 @jit
