@@ -3,6 +3,8 @@ all-pairs search through the same code, gives: the same contacts and events, the
 poses, the same gaps and the same bodies in the same observation slots, on random dense worlds
 with bodies exactly on cell borders and on every bundled scenario."""
 
+import hashlib
+
 import numpy as np
 import pytest
 
@@ -73,6 +75,27 @@ def test_fine_grid_gives_what_one_cell_gives_on_dense_worlds(monkeypatch, seed, 
     for a, b in zip(fine, one):
         for x, y in zip(a if isinstance(a, tuple) else (a,), b if isinstance(b, tuple) else (b,)):
             np.testing.assert_array_equal(x, y)
+
+
+# The poses, events and contacts of the dense worlds over 40 random steps of 0.1 s, recorded on
+# 605c184, where every projection pass and put-back round looked from every robot; the engine,
+# which looks only from the robots that moved and those they may touch (`world._resolve`), must
+# reproduce them exactly.
+SWEEPS_DIGEST = "c5483b2d70d624d8"
+
+
+def test_the_overlap_resolution_gives_what_full_sweeps_gave():
+    digest = hashlib.sha256()
+    for seed in range(4):
+        for arena in (None, (-0.05, 1.4, 0.02, 1.55)):
+            world = dense_world(seed, arena=arena)
+            rng = np.random.default_rng(seed)
+            for _ in range(40):
+                counts = world.step(np.stack([rng.uniform(-1.0, 1.0, world.active.shape),
+                                              rng.uniform(-3.0, 3.0, world.active.shape)], -1), 0.1)
+                for a in (world.pose, counts, *world.touch):
+                    digest.update(np.ascontiguousarray(a).tobytes())
+    assert digest.hexdigest()[:16] == SWEEPS_DIGEST
 
 
 def test_a_far_flung_robot_does_not_break_the_grid(monkeypatch):

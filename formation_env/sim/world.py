@@ -150,18 +150,22 @@ def neighbour_scratch(w):
     return np.empty(size, np.int64), np.empty(size), np.empty(size)
 
 
+_EVERY = np.zeros(0, np.bool_)  # `_touching`'s `only` for every robot
+
+
 @jit
-def _touching(w, robots, obstacles, gap, now, found, hit, over, first, stop):
+def _touching(w, robots, obstacles, gap, now, found, hit, over, first, stop, only):
     """OR into now (`Touch`, and its any) the pairs of worlds first..stop-1 whose overlap depth
     r_i + r_j - |z_i - z_j| (or the wall depth) exceeds -gap m: both robots active, i != j; robot
     active and obstacle real; an active robot and the arena. Sets hit[b] (B,) bool: world b has
     such a pair, and over[b]: one of them has a depth > 0. robots, obstacles: `neighbours`,
-    indexed this step; found: `neighbour_scratch`'s."""
+    indexed this step; found: `neighbour_scratch`'s; only (N,) bool: the robots to look from
+    (a pair is found from its lower robot: both must be in it), or empty (`_EVERY`) for all."""
     measure(robots, first, stop)
     for b in range(first, stop):
         hit[b] = over[b] = False
         for i in range(w.active.shape[1]):
-            if not w.active[b, i]:
+            if not w.active[b, i] or (only.shape[0] and not only[i]):
                 continue
             x, y, r = w.pose[b, i, 0], w.pose[b, i, 1], w.radius[b, i]
             near = every(robots, b, found) if one_cell(robots, b) else gather(
@@ -295,30 +299,38 @@ def _pushes(c, b, x, y, r, skip, found):
 
 
 @jit
-def _project(w, robots, obstacles, move, found, b):
+def _project(w, robots, obstacles, move, found, b, marks):
     """One Jacobi pass of world b on its robots' centres, in place, with scratch move (N, 2):
     obstacles push robots out (the robot takes the whole correction), then robots push each
     other apart (half each; coincident centres: +x for the lower index), then walls clip.
-    Returns whether anything moved."""
+    Pushes are looked for only from the robots in marks[0] (N,) bool, which must hold every
+    robot that overlaps a body (any other gets none); the robots pushed or clipped are set in
+    marks[1]. Returns whether anything moved."""
     n = w.active.shape[1]
     busy = False
     for i in range(n):
-        if w.active[b, i]:
+        if marks[0, i] and w.active[b, i]:
             hit, px, py = _pushes(obstacles, b, w.pose[b, i, 0], w.pose[b, i, 1], w.radius[b, i], -1, found)
             busy |= hit
+            marks[1, i] |= hit
             w.pose[b, i, 0] += px
             w.pose[b, i, 1] += py
     measure(robots, b, b + 1)
+    if busy:  # robots the obstacles pushed may now overlap robots that did not
+        _mark_near(w, robots, marks, found, b)
     for i in range(n):
-        if w.active[b, i]:
+        if marks[0, i] and w.active[b, i]:
             hit, move[i, 0], move[i, 1] = _pushes(robots, b, w.pose[b, i, 0], w.pose[b, i, 1], w.radius[b, i], i,
                                                   found)
             busy |= hit
+            marks[1, i] |= hit
     for i in range(n):
         x, y = w.pose[b, i, 0] + 0.5 * move[i, 0], w.pose[b, i, 1] + 0.5 * move[i, 1]
         if w.walls:
             cx, cy = min(max(x, w.lo[b, i, 0]), w.hi[b, i, 0]), min(max(y, w.lo[b, i, 1]), w.hi[b, i, 1])
-            busy |= cx != x or cy != y
+            clipped = cx != x or cy != y
+            busy |= clipped
+            marks[1, i] |= clipped
             x, y = cx, cy
         w.pose[b, i, 0], w.pose[b, i, 1] = x, y
     move[:] = 0.0
@@ -326,30 +338,58 @@ def _project(w, robots, obstacles, move, found, b):
 
 
 @jit
-def _resolve(w, robots, obstacles, start, move, found, b):
+def _mark_near(w, robots, marks, found, b):
+    """Set in marks[0] the robots of world b in marks[1] (N,) bool (those that moved) and every
+    robot they may now touch (robots: fit for queries). After a move only a pair with a robot
+    that moved can have come to overlap."""
+    for i in range(w.active.shape[1]):
+        if marks[1, i]:
+            marks[0, i] = True
+            x, y, r = w.pose[b, i, 0], w.pose[b, i, 1], w.radius[b, i]
+            near = every(robots, b, found) if one_cell(robots, b) else gather(robots, b, x, y, r + reach_of(robots, b),
+                                                                              found)
+            for t in range(near):
+                marks[0, found[t]] = True
+
+
+@jit
+def _spread(w, robots, marks, found, b):
+    """marks[0] := the robots of world b in marks[1] and those they may now touch (`_mark_near`):
+    all a pass or a round must look from; marks[1] cleared."""
+    marks[0, :] = False
+    measure(robots, b, b + 1)
+    _mark_near(w, robots, marks, found, b)
+    marks[1, :] = False
+
+
+@jit
+def _resolve(w, robots, obstacles, start, move, found, b, marks):
     """Resolve the overlaps of world b in place on its poses: Jacobi projection passes until one
     moves nothing, then robots still overlapping by more than w.tol go back to their start
     (N, 2) m, round after round until none does (each round puts back at least one more robot).
-    move: scratch (N, 2)."""
+    move: scratch (N, 2); marks (2, N) bool: in marks[0] every robot that overlaps a body
+    (`_project`), marks[1] clear. Each pass and round looks only from the robots the one before
+    moved and their neighbours (`_spread`): the same result as looking from every robot."""
     n = w.active.shape[1]
     move[:] = 0.0
     busy = True
-    for _ in range(w.passes):
-        busy = _project(w, robots, obstacles, move, found, b)
+    for p in range(w.passes):
+        if p:
+            _spread(w, robots, marks, found, b)
+        busy = _project(w, robots, obstacles, move, found, b, marks)
         if not busy:
             break
     while busy:
         busy = False
-        measure(robots, b, b + 1)
+        _spread(w, robots, marks, found, b)
         for i in range(n):
             away = w.pose[b, i, 0] != start[i, 0] or w.pose[b, i, 1] != start[i, 1]
-            if away and _overlaps(w, robots, obstacles, found, b, i):
-                move[i, 0] = 1.0  # put back after this round's tests
+            if marks[0, i] and away and _overlaps(w, robots, obstacles, found, b, i):
+                marks[1, i] = True  # put back after this round's tests
                 busy = True
         for i in range(n):
-            if move[i, 0]:
+            if marks[1, i]:
                 w.pose[b, i, 0], w.pose[b, i, 1] = start[i, 0], start[i, 1]
-                move[i, 0] = 0.0
 
 
 @jit
@@ -371,13 +411,16 @@ def advance(w, g, controls, dt, was, now, counts, first, stop):
         _integrate(w, controls, dt, b)
     index(robots, first, stop)
     index(obstacles, first, stop)
-    _touching(w, robots, obstacles, w.gap, now, found, touch, clash, first, stop)
+    _touching(w, robots, obstacles, w.gap, now, found, touch, clash, first, stop, _EVERY)
     for b in range(first, stop):
         if clash[b]:  # the attempted overlaps alone, then the contacts where the robots end up
+            marks = np.zeros((2, n), np.bool_)
+            marks[0] = now.any[b]  # both robots of a pair that overlaps are in contact
             _clear(now, b)
-            _touching(w, robots, obstacles, 0.0, now, found, touch, clash, b, b + 1)
-            _resolve(w, robots, obstacles, start[b - first], move, found, b)
-            _touching(w, robots, obstacles, w.gap, now, found, touch, clash, b, b + 1)
+            _touching(w, robots, obstacles, 0.0, now, found, touch, clash, b, b + 1, marks[0])
+            marks[0] = now.any[b]
+            _resolve(w, robots, obstacles, start[b - first], move, found, b, marks)
+            _touching(w, robots, obstacles, w.gap, now, found, touch, clash, b, b + 1, _EVERY)
             touch[b] = True
     _events(w, robots, obstacles, now, was, counts, found, touch, first, stop)
 
@@ -397,7 +440,7 @@ def touch_now(w, now):
     index(robots, 0, b)
     index(obstacles, 0, b)
     _touching(w, robots, obstacles, w.gap, now, neighbour_scratch(w)[0], np.empty(b, np.bool_), np.empty(b, np.bool_),
-              0, b)
+              0, b, _EVERY)
 
 
 @jit
