@@ -33,7 +33,7 @@ _SLACK = 1e-9  # m: a branch is left unseen only when it is this much farther th
 # tree's order; per branch its first and past-the-last place in that order (first -1: no such
 # branch) and its number of free nodes; the search's stack of branches.
 ORDER, TAKEN, LEAF_OF, MEMBERS, FIRST, STOP, FREE, STACK = range(8)
-_DEPTH = 64  # branches on the search's stack at most: two per level of a tree of <= 2^62 nodes
+_DEPTH = 64  # branches on the search's stack at most: each level down adds one, and trees are < 63 levels deep
 
 
 @jit
