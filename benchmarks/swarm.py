@@ -1,4 +1,4 @@
-"""Swarm scale (issue 23): `python -m benchmarks.swarm [--quick] [--no-peers] [--out PATH]`.
+"""Swarm scale (issue 23): `python -m benchmarks.swarm [--quick] [--no-peers] [--timeline N] [--out PATH]`.
 
 One world of N robots under random actions, N = 64, 256 and 1024, and B = 8 worlds of 1024:
 env-steps/s of the vector env (one env-step steps every world once) beside navground's world of
@@ -118,13 +118,39 @@ def swarm_table(quick=False, peers=True, log=print, sizes=None):
     return rows
 
 
+def timeline(n, steps=130, window=10, log=print):
+    """One world of `swarm_scenario(n)` from a reset under the random actions of `bench_swarm`:
+    per window of steps, the median env.step (us) and the mean number of robots in contact.
+    The random walk brings the robots, 0.3 m apart, into contact after about 2 s, and each
+    robot in contact costs the overlap resolution its queries."""
+    env = formation_env.vector_env(swarm_scenario(n), num_worlds=1, seed=0)
+    acts = np.random.default_rng(0).uniform(-1, 1, (32, 1, n, 2)).astype(np.float32)
+    for reset in range(2):  # the first pass compiles
+        env.reset(seed=0)
+        times, touching = [], []
+        for k in range(steps if reset else 5):
+            t0 = time.perf_counter()
+            env.step(acts[k % len(acts)])
+            times.append((time.perf_counter() - t0) * 1e6)
+            touching.append(int(env.sim.world.touching.sum()))
+    rows = []
+    for k in range(0, steps, window):
+        rows.append({"steps": [k, min(k + window, steps) - 1], "median_us": statistics.median(times[k:k + window]),
+                     "robots_in_contact": statistics.mean(touching[k:k + window])})
+        log(f"  N={n} steps {k}-{rows[-1]['steps'][1]}: {rows[-1]['median_us']:.0f} us a step, "
+            f"{rows[-1]['robots_in_contact']:.1f} robots in contact")
+    return rows
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(prog="python -m benchmarks.swarm", description=__doc__)
     parser.add_argument("--quick", action="store_true", help="fewer steps and repeats")
     parser.add_argument("--no-peers", action="store_true", help="skip navground even when installed")
     parser.add_argument("--out", help="write the rows as JSON here")
+    parser.add_argument("--timeline", type=int, metavar="N", help="instead: step cost and robots in contact over "
+                        "130 steps from a reset, one world of N robots")
     args = parser.parse_args(argv)
-    rows = swarm_table(args.quick, not args.no_peers)
+    rows = timeline(args.timeline) if args.timeline else swarm_table(args.quick, not args.no_peers)
     if args.out:
         with open(args.out, "w") as f:
             json.dump(rows, f, indent=1)

@@ -72,3 +72,15 @@ def test_against_times_two_versions_in_one_process():
     out = subprocess.run([sys.executable, "-m", "benchmarks.against", "HEAD", "--worlds", "2", "--rounds", "2"],
                          cwd=ROOT, env=env, check=True, capture_output=True, text=True, timeout=300).stdout
     assert "HEAD against the working tree, vector env 2x4x4, 2 rounds" in out and "old/new" in out
+
+
+def test_the_swarm_timeline_counts_the_robots_in_contact():
+    if not (ROOT / "benchmarks" / "swarm.py").exists():
+        pytest.skip("benchmarks/ is not part of this checkout")
+    sys.path.insert(0, str(ROOT))
+    from benchmarks.swarm import timeline
+
+    rows = timeline(64, steps=60, window=20, log=lambda line: None)
+    assert [r["steps"] for r in rows] == [[0, 19], [20, 39], [40, 59]]
+    assert all(r["median_us"] > 0 for r in rows)
+    assert rows[0]["robots_in_contact"] == 0 < rows[-1]["robots_in_contact"]  # the random walk bumps by 2-3 s
