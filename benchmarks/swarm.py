@@ -125,19 +125,22 @@ def timeline(n, steps=130, window=10, log=print):
     robot in contact costs the overlap resolution its queries."""
     env = formation_env.vector_env(swarm_scenario(n), num_worlds=1, seed=0)
     acts = np.random.default_rng(0).uniform(-1, 1, (32, 1, n, 2)).astype(np.float32)
-    for reset in range(2):  # the first pass compiles
-        env.reset(seed=0)
-        times, touching = [], []
-        for k in range(steps if reset else 5):
-            t0 = time.perf_counter()
-            env.step(acts[k % len(acts)])
-            times.append((time.perf_counter() - t0) * 1e6)
-            touching.append(int(env.sim.world.touching.sum()))
+    env.reset(seed=0)
+    for k in range(5):  # compiles
+        env.step(acts[k])
+    env.reset(seed=0)
+    times, touching = [], []
+    for k in range(steps):
+        t0 = time.perf_counter()
+        env.step(acts[k % len(acts)])
+        times.append((time.perf_counter() - t0) * 1e6)
+        touching.append(int(env.sim.world.touching.sum()))
     rows = []
     for k in range(0, steps, window):
-        rows.append({"steps": [k, min(k + window, steps) - 1], "median_us": statistics.median(times[k:k + window]),
-                     "robots_in_contact": statistics.mean(touching[k:k + window])})
-        log(f"  N={n} steps {k}-{rows[-1]['steps'][1]}: {rows[-1]['median_us']:.0f} us a step, "
+        last = min(k + window, steps) - 1
+        rows.append({"steps": [k, last], "median_us": statistics.median(times[k:last + 1]),
+                     "robots_in_contact": statistics.mean(touching[k:last + 1])})
+        log(f"  N={n} steps {k}-{last}: {rows[-1]['median_us']:.0f} us a step, "
             f"{rows[-1]['robots_in_contact']:.1f} robots in contact")
     return rows
 

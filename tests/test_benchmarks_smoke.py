@@ -74,10 +74,10 @@ def test_against_times_two_versions_in_one_process():
     assert "HEAD against the working tree, vector env 2x4x4, 2 rounds" in out and "old/new" in out
 
 
-def test_the_swarm_timeline_counts_the_robots_in_contact():
+def test_the_swarm_timeline_counts_the_robots_in_contact(monkeypatch):
     if not (ROOT / "benchmarks" / "swarm.py").exists():
         pytest.skip("benchmarks/ is not part of this checkout")
-    sys.path.insert(0, str(ROOT))
+    monkeypatch.syspath_prepend(str(ROOT))
     from benchmarks.swarm import timeline
 
     rows = timeline(64, steps=60, window=20, log=lambda line: None)
