@@ -60,11 +60,17 @@ def _median_rate(step, steps, repeats, warmup=5):
     return statistics.median(rates)
 
 
+def random_walk(n, b=1):
+    """(env, actions): the vector env of b worlds of `swarm_scenario(n)`, reset, and 32 steps of
+    uniform random actions (32, b, n, 2), replayed in a loop by the swarm benchmarks."""
+    env = formation_env.vector_env(swarm_scenario(n), num_worlds=b, seed=0)
+    env.reset(seed=0)
+    return env, np.random.default_rng(0).uniform(-1, 1, (32, b, n, 2)).astype(np.float32)
+
+
 def bench_swarm(n, b=1, steps=20, repeats=5):
     """The vector env of b worlds of `swarm_scenario(n)` under random actions: env-steps/s."""
-    env = formation_env.vector_env(swarm_scenario(n), num_worlds=b, seed=0)
-    env.reset()
-    acts = np.random.default_rng(0).uniform(-1, 1, (32, b, n, 2)).astype(np.float32)
+    env, acts = random_walk(n, b)
     rate = _median_rate(lambda k: env.step(acts[k % len(acts)]), steps, repeats)
     return {"N": n, "B": b, "env_steps_per_s": rate, "world_steps_per_s": rate * b}
 
@@ -119,13 +125,11 @@ def swarm_table(quick=False, peers=True, log=print, sizes=None):
 
 
 def timeline(n, steps=130, window=10, log=print):
-    """One world of `swarm_scenario(n)` from a reset under the random actions of `bench_swarm`:
+    """One world of `swarm_scenario(n)` from a reset under the random actions of `random_walk`:
     per window of steps, the median env.step (us) and the mean number of robots in contact.
     The random walk brings the robots, 0.3 m apart, into contact after about 2 s, and each
     robot in contact costs the overlap resolution its queries."""
-    env = formation_env.vector_env(swarm_scenario(n), num_worlds=1, seed=0)
-    acts = np.random.default_rng(0).uniform(-1, 1, (32, 1, n, 2)).astype(np.float32)
-    env.reset(seed=0)
+    env, acts = random_walk(n)
     for k in range(5):  # compiles
         env.step(acts[k])
     env.reset(seed=0)
